@@ -1,0 +1,275 @@
+//! Serde mirrors of the ROS 2 messages riskshare speaks.
+//!
+//! The field order and types follow the canonical `.msg` definitions exactly, because
+//! CDR (the DDS wire format and the format of rosbag2's MCAP files) is positional: a
+//! struct here serializes to the same bytes as the message does from rclcpp or rclpy.
+//! Fixed-size arrays (`float64[36]`, `float64[4]`, ...) are CDR sequences without a
+//! length prefix, i.e. serde tuples; variable arrays are serde sequences.
+//!
+//! Standard types: `builtin_interfaces/Time`, `std_msgs/Header`, `geometry_msgs/{Point,
+//! Quaternion, Pose, PoseWithCovariance, Vector3, Twist, TwistWithCovariance,
+//! TwistStamped}`, `nav_msgs/Odometry`, `rosgraph_msgs/Clock`. riskshare's own types are
+//! `riskshare_msgs/{AgentSpec, RiskState}`, defined in `msgs/msg/*.msg`.
+
+use serde::de::{Deserializer, Error as _, SeqAccess, Visitor};
+use serde::ser::{SerializeTuple, Serializer};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// A fixed-size `float64[N]` array (CDR: N doubles, no length prefix).
+///
+/// serde derives tuples only up to 32 elements; covariance matrices have 36, so this
+/// newtype serializes any length as a tuple.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct F64Array<const N: usize>(pub [f64; N]);
+
+impl<const N: usize> Default for F64Array<N> {
+    fn default() -> Self {
+        Self([0.0; N])
+    }
+}
+
+impl<const N: usize> Serialize for F64Array<N> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut tuple = serializer.serialize_tuple(N)?;
+        for value in &self.0 {
+            tuple.serialize_element(value)?;
+        }
+        tuple.end()
+    }
+}
+
+impl<'de, const N: usize> Deserialize<'de> for F64Array<N> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct ArrayVisitor<const M: usize>;
+        impl<'de, const M: usize> Visitor<'de> for ArrayVisitor<M> {
+            type Value = F64Array<M>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "an array of {M} float64 values")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+                let mut out = [0.0; M];
+                for (k, slot) in out.iter_mut().enumerate() {
+                    *slot = seq
+                        .next_element()?
+                        .ok_or_else(|| A::Error::invalid_length(k, &self))?;
+                }
+                Ok(F64Array(out))
+            }
+        }
+        deserializer.deserialize_tuple(N, ArrayVisitor::<N>)
+    }
+}
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Time {
+    /// Whole seconds.
+    pub sec: i32,
+    /// Nanoseconds within the second, in `0..1_000_000_000`.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// The time `nanos` nanoseconds after the epoch (sim time starts at 0).
+    pub fn from_nanos(nanos: u64) -> Self {
+        Self {
+            sec: (nanos / 1_000_000_000) as i32,
+            nanosec: (nanos % 1_000_000_000) as u32,
+        }
+    }
+
+    /// Nanoseconds since the epoch; negative seconds saturate at 0.
+    pub fn to_nanos(self) -> u64 {
+        if self.sec < 0 {
+            return 0;
+        }
+        self.sec as u64 * 1_000_000_000 + u64::from(self.nanosec)
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Time of the data.
+    pub stamp: Time,
+    /// Coordinate frame of the data.
+    pub frame_id: String,
+}
+
+/// `geometry_msgs/msg/Point`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+    /// z (m).
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Quaternion`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x component.
+    pub x: f64,
+    /// y component.
+    pub y: f64,
+    /// z component.
+    pub z: f64,
+    /// w component.
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    /// The identity rotation (the ROS 2 default is `w = 1`).
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+impl Quaternion {
+    /// A rotation by `yaw` radians about z.
+    pub fn from_yaw(yaw: f64) -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: (yaw / 2.0).sin(),
+            w: (yaw / 2.0).cos(),
+        }
+    }
+}
+
+/// `geometry_msgs/msg/Pose`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Position (m).
+    pub position: Point,
+    /// Orientation.
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/msg/PoseWithCovariance`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovariance {
+    /// The pose.
+    pub pose: Pose,
+    /// Row-major 6x6 covariance over (x, y, z, rot x, rot y, rot z).
+    pub covariance: F64Array<36>,
+}
+
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Twist`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    /// Linear velocity (m/s).
+    pub linear: Vector3,
+    /// Angular velocity (rad/s).
+    pub angular: Vector3,
+}
+
+/// `geometry_msgs/msg/TwistWithCovariance`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistWithCovariance {
+    /// The twist.
+    pub twist: Twist,
+    /// Row-major 6x6 covariance.
+    pub covariance: F64Array<36>,
+}
+
+/// `geometry_msgs/msg/TwistStamped`: the velocity command an agent sends the simulator.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistStamped {
+    /// `stamp` is the stamp of the observation the command answers.
+    pub header: Header,
+    /// The commanded velocity (m/s) in `linear.x`, `linear.y`.
+    pub twist: Twist,
+}
+
+/// `nav_msgs/msg/Odometry`: one agent's state, as the simulator publishes it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Odometry {
+    /// Stamp (sim time) and frame (`world`).
+    pub header: Header,
+    /// The agent's name.
+    pub child_frame_id: String,
+    /// Position in `world`.
+    pub pose: PoseWithCovariance,
+    /// Realized velocity over the last step (m/s), in `world` axes.
+    pub twist: TwistWithCovariance,
+}
+
+/// `rosgraph_msgs/msg/Clock`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Clock {
+    /// Current sim time.
+    pub clock: Time,
+}
+
+/// `riskshare_msgs/msg/AgentSpec` (see `msgs/msg/AgentSpec.msg`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AgentSpecMsg {
+    /// Stamp of publication.
+    pub header: Header,
+    /// Agent name.
+    pub name: String,
+    /// Safety radius (m).
+    pub radius: f64,
+    /// CBF gain (1/s).
+    pub gamma: f64,
+    /// Velocity bound per axis (m/s).
+    pub u_max: f64,
+    /// Noise mean (m/s).
+    pub noise_mean: F64Array<2>,
+    /// Noise covariance, row-major 2x2.
+    pub noise_cov: F64Array<4>,
+}
+
+/// `riskshare_msgs/msg/RiskState` (see `msgs/msg/RiskState.msg`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RiskStateMsg {
+    /// `stamp` is the stamp of the observation answered.
+    pub header: Header,
+    /// Agent name.
+    pub name: String,
+    /// Aggregated risk R_i.
+    pub risk: f64,
+    /// Observed neighbours.
+    pub neighbour_ids: Vec<String>,
+    /// R_j for each neighbour.
+    pub neighbour_risks: Vec<f64>,
+    /// w_ij for each neighbour.
+    pub neighbour_shares: Vec<f64>,
+    /// Nominal velocity.
+    pub nominal: Vector3,
+    /// Chosen command.
+    pub command: Vector3,
+    /// One of the `STATUS_*` constants.
+    pub status: u8,
+    /// Decision wall time (us).
+    pub solve_time_us: f64,
+}
+
+impl RiskStateMsg {
+    /// The QP was solved exactly.
+    pub const STATUS_OPTIMAL: u8 = 0;
+    /// The QP was infeasible; the relaxation was solved.
+    pub const STATUS_RELAXED: u8 = 1;
+    /// The agent's own observation was stale; it commands zero.
+    pub const STATUS_STALE: u8 = 2;
+}
