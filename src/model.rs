@@ -11,7 +11,7 @@ pub type Vec2 = Vector2<f64>;
 pub type Mat2 = Matrix2<f64>;
 
 /// The static specification of one agent: what every other agent can observe of it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct AgentSpec {
     /// Safety radius `rho_i` (m). The pairwise margin is `r_ij = rho_i + rho_j`.
     pub radius: f64,
