@@ -1,0 +1,176 @@
+//! `riskshare`: the command-line front end (in-process runs, single decisions, and the
+//! tools that work on recorded runs).
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use riskshare::metrics::RunSummary;
+use riskshare::runner::{self, ControllerKind, NullSink};
+use riskshare::scenario::Scenario;
+use riskshare::snapshot::{self, Snapshot};
+use std::io::{IsTerminal, Read};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Risk-aware decentralized safe control with dynamic responsibility allocation.
+///
+/// Every agent evaluates a CVaR-based, CBF-inspired risk for itself and every neighbour,
+/// splits each pairwise safety constraint by responsibility shares w_ij = R_j/(R_i+R_j),
+/// and solves a small QP for its velocity. See README.md for the method and defaults.
+#[derive(Parser, Debug)]
+#[command(name = "riskshare", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// One decision for every agent of a snapshot: JSON in (file or `-` for stdin), JSON out.
+    ///
+    /// Input: {"params": {gamma, radius, alpha, c, noise_mean?, noise_cov, u_max,
+    /// allocation}, "agents": [{id, position, velocity, nominal, gamma?, radius?, u_max?,
+    /// noise_mean?, noise_cov?}]}. Output, in input order: {"agents": [{id, risk, shares,
+    /// command, status}]}. Bad input: one line on stderr naming the field, exit status 2.
+    Step {
+        /// Snapshot JSON file, or `-` for standard input.
+        snapshot: PathBuf,
+        /// Solve one centralized QP over all agents instead (risk and shares omitted).
+        #[arg(long)]
+        centralized: bool,
+    },
+    /// Run a scenario in-process (no DDS) and print a JSON summary on stdout.
+    Run {
+        /// Scenario TOML file (see scenarios/).
+        scenario: PathBuf,
+        /// Controller: risk-aware shares, equal shares, or one centralized QP.
+        #[arg(long, value_enum, default_value_t = ControllerKind::Risk)]
+        controller: ControllerKind,
+        /// Seed of the first trial (trial k uses seed + k); default: the scenario's.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Number of trials.
+        #[arg(long, default_value_t = 1)]
+        trials: u64,
+        /// Number of agents (generated swap scenarios only).
+        #[arg(long)]
+        agents: Option<usize>,
+    },
+}
+
+/// Bad input: the message is printed as one line and the exit status is 2.
+#[derive(Debug)]
+struct BadInput(String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+fn bad(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(msg.into()))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if let Some(b) = e.downcast_ref::<BadInput>() {
+                eprintln!("riskshare: error: {b}");
+                ExitCode::from(2)
+            } else {
+                eprintln!("riskshare: error: {e:#}");
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Step {
+            snapshot,
+            centralized,
+        } => cmd_step(&snapshot, centralized),
+        Command::Run {
+            scenario,
+            controller,
+            seed,
+            trials,
+            agents,
+        } => cmd_run(&scenario, controller, seed, trials, agents),
+    }
+}
+
+fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
+    let mut text = String::new();
+    if path.as_os_str() == "-" {
+        std::io::stdin()
+            .read_to_string(&mut text)
+            .map_err(|e| bad(format!("stdin: {e}")))?;
+    } else {
+        text = std::fs::read_to_string(path)
+            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    }
+    let snap = Snapshot::from_json(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    let out = snapshot::step(&snap, centralized)
+        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+/// Loads a scenario, applying `--agents`; errors are bad input.
+fn load_scenario(path: &PathBuf, agents: Option<usize>) -> anyhow::Result<Scenario> {
+    let scn = Scenario::from_file(path).map_err(|e| bad(e.to_string()))?;
+    match agents {
+        Some(n) => scn.with_agents(n).map_err(|e| bad(e.to_string())),
+        None => Ok(scn),
+    }
+}
+
+fn cmd_run(
+    path: &PathBuf,
+    kind: ControllerKind,
+    seed: Option<u64>,
+    trials: u64,
+    agents: Option<usize>,
+) -> anyhow::Result<()> {
+    let scn = load_scenario(path, agents)?;
+    if trials == 0 {
+        return Err(bad("--trials must be at least 1"));
+    }
+    let first = seed.unwrap_or(scn.seed);
+    let bar = if trials > 1 && std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(trials);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} trials, {eta} left")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_message(format!("{} / {}", scn.name, kind.name()));
+        Some(b)
+    } else {
+        None
+    };
+    let mut summary = RunSummary {
+        scenario: scn.name.clone(),
+        controller: kind.name().into(),
+        trials: Vec::new(),
+    };
+    for k in 0..trials {
+        let s = first.wrapping_add(k);
+        let trial = runner::run_trial(&scn, kind, s, &mut NullSink)
+            .with_context(|| format!("trial with seed {s}"))?;
+        summary.trials.push(trial);
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}

@@ -1,0 +1,68 @@
+//! Nominal controllers: what an agent would do if nobody else were there.
+//!
+//! * Move-to-goal (position swap): `ubar = -k (x - x_goal)`, its norm clipped to the
+//!   velocity bound, plus the right-hand deadlock rule (after Pierson et al. 2020): a
+//!   rightward bias of `right_hand_bias` times the nominal speed, always or only when a
+//!   neighbour blocks the way ahead. The rule belongs to the nominal layer; the safety
+//!   filter never sees it as anything but the nominal.
+//! * Lane following (ramp merge): the desired speed along the lane's tangent at the
+//!   closest centreline point, plus a lateral pull towards the centreline.
+
+use crate::model::{AgentObs, Vec2};
+use crate::scenario::{RightHand, Scenario, Task};
+
+/// Clips the norm of `v` to `limit`.
+pub fn clip_norm(v: Vec2, limit: f64) -> Vec2 {
+    let n = v.norm();
+    if n > limit && n > 0.0 { v * (limit / n) } else { v }
+}
+
+/// The right-hand normal of `v` (`v` rotated by -90 degrees).
+pub fn right_of(v: Vec2) -> Vec2 {
+    Vec2::new(v.y, -v.x)
+}
+
+/// The nominal velocity of `agents[me]` (whose scenario index is `agents[me].id`).
+pub fn nominal(scn: &Scenario, agents: &[AgentObs], me: usize) -> Vec2 {
+    let this = &agents[me];
+    let Some(cfg) = scn.agents.get(this.id) else {
+        return Vec2::zeros();
+    };
+    let u_max = this.spec.u_max;
+    let p = &scn.nominal;
+    match &cfg.task {
+        Task::Goal { goal, tolerance } => {
+            let to_goal = goal - this.position;
+            let base = clip_norm(to_goal * p.gain, u_max);
+            let speed = base.norm();
+            if speed == 0.0 || to_goal.norm() <= *tolerance {
+                return base;
+            }
+            let heading = base / speed;
+            let biased = match p.right_hand {
+                RightHand::Off => false,
+                RightHand::Always => true,
+                RightHand::Blocked => agents.iter().enumerate().any(|(k, o)| {
+                    if k == me {
+                        return false;
+                    }
+                    let rel = o.position - this.position;
+                    let dist = rel.norm();
+                    let surface = dist - this.spec.radius - o.spec.radius;
+                    dist > 0.0 && surface < p.blocked_distance && rel.dot(&heading) > 0.5 * dist
+                }),
+            };
+            if biased {
+                clip_norm(base + right_of(heading) * (p.right_hand_bias * speed), u_max)
+            } else {
+                base
+            }
+        }
+        Task::Lane { lane, speed } => {
+            let lane = &scn.lanes[*lane];
+            let (_, closest, tangent) = lane.project(this.position);
+            let v = tangent * *speed + (closest - this.position) * p.lane_gain;
+            clip_norm(v, u_max)
+        }
+    }
+}

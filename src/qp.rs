@@ -1,0 +1,283 @@
+//! Quadratic programs of the method.
+//!
+//! * [`solve_exact`]: the per-agent QP `min |u - target|^2` s.t. `a_k . u <= b_k` and
+//!   `|u_x|, |u_y| <= u_max`, solved exactly in the plane by the incremental method
+//!   (start from the box optimum, and whenever a new row is violated the new optimum lies
+//!   on that row's line: a one-dimensional problem over the rows seen so far). It is the
+//!   hot path of every agent and allocates nothing.
+//! * [`QpProblem`] / [`solve_clarabel`]: a general diagonal-objective QP on Clarabel, used
+//!   for the centralized baseline, for the relaxation of infeasible problems, and as the
+//!   independent cross-check of the exact solver in the tests.
+
+use crate::model::Vec2;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
+
+/// One half-plane `a . u <= b` in velocity space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HalfPlane {
+    /// Row normal (any length; zero allowed).
+    pub a: Vec2,
+    /// Right-hand side.
+    pub b: f64,
+}
+
+/// Feasibility tolerance of the exact solver, relative to the normalized rows (m/s).
+const FEAS_TOL: f64 = 1e-9;
+/// Below this, a direction component or a normal is treated as zero.
+const TINY: f64 = 1e-14;
+
+/// Clamps each axis of `v` to `[-u_max, u_max]`.
+pub fn clamp_box(v: Vec2, u_max: f64) -> Vec2 {
+    Vec2::new(v.x.clamp(-u_max, u_max), v.y.clamp(-u_max, u_max))
+}
+
+/// Solves `min |u - target|^2` s.t. every row and the box `|u_k| <= u_max`, exactly.
+///
+/// Returns `None` when the rows and the box have no common point (up to a tolerance of
+/// 1e-9 in the normalized rows). The answer is the unique optimum; it satisfies every
+/// row to within that tolerance and lies inside the box.
+pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2> {
+    let finite = |v: &Vec2| v.x.is_finite() && v.y.is_finite();
+    if !finite(&target)
+        || !(u_max.is_finite() && u_max >= 0.0)
+        || rows.iter().any(|r| !finite(&r.a) || !r.b.is_finite())
+    {
+        return None;
+    }
+    let mut u = clamp_box(target, u_max);
+    for (i, row) in rows.iter().enumerate() {
+        let norm = row.a.norm();
+        if norm < TINY {
+            // 0 . u <= b: either always true or never.
+            if row.b < -FEAS_TOL {
+                return None;
+            }
+            continue;
+        }
+        let n = row.a / norm;
+        let beta = row.b / norm;
+        if n.dot(&u) <= beta + FEAS_TOL {
+            continue;
+        }
+        // The new optimum lies on the line n . u = beta: u = p + t dir.
+        let p = n * beta;
+        let dir = Vec2::new(-n.y, n.x);
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for k in 0..2 {
+            if dir[k].abs() < TINY {
+                if p[k].abs() > u_max + FEAS_TOL {
+                    return None;
+                }
+            } else {
+                let t1 = (-u_max - p[k]) / dir[k];
+                let t2 = (u_max - p[k]) / dir[k];
+                lo = lo.max(t1.min(t2));
+                hi = hi.min(t1.max(t2));
+            }
+        }
+        for prev in &rows[..i] {
+            let pn = prev.a.norm();
+            if pn < TINY {
+                continue;
+            }
+            let a = prev.a / pn;
+            let slack = prev.b / pn - a.dot(&p);
+            let rate = a.dot(&dir);
+            if rate.abs() < TINY {
+                if slack < -FEAS_TOL {
+                    return None;
+                }
+            } else if rate > 0.0 {
+                hi = hi.min(slack / rate);
+            } else {
+                lo = lo.max(slack / rate);
+            }
+        }
+        if lo > hi + FEAS_TOL {
+            return None;
+        }
+        let t = dir.dot(&(target - p)).clamp(lo, hi.max(lo));
+        u = clamp_box(p + dir * t, u_max);
+    }
+    Some(u)
+}
+
+/// Whether `u` satisfies every row and the box to within `tol` (in the normalized rows).
+pub fn is_feasible(u: Vec2, rows: &[HalfPlane], u_max: f64, tol: f64) -> bool {
+    u.x.abs() <= u_max + tol
+        && u.y.abs() <= u_max + tol
+        && rows.iter().all(|r| {
+            let n = r.a.norm();
+            if n < TINY {
+                r.b >= -tol
+            } else {
+                r.a.dot(&u) / n <= r.b / n + tol
+            }
+        })
+}
+
+/// A QP `min sum_k w_k (x_k - t_k)^2 + sum_k l_k x_k` s.t. `A x <= b`, `A` sparse.
+#[derive(Clone, Debug, Default)]
+pub struct QpProblem {
+    /// Number of variables.
+    pub n: usize,
+    /// Quadratic weights `w_k >= 0` (length `n`).
+    pub weights: Vec<f64>,
+    /// Targets `t_k` (length `n`).
+    pub targets: Vec<f64>,
+    /// Linear costs `l_k` (length `n`).
+    pub linear: Vec<f64>,
+    /// Constraint entries `(row, column, value)`.
+    pub entries: Vec<(usize, usize, f64)>,
+    /// Right-hand sides, one per row.
+    pub rhs: Vec<f64>,
+}
+
+impl QpProblem {
+    /// An empty problem over `n` variables with unit weights and zero targets.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            weights: vec![1.0; n],
+            targets: vec![0.0; n],
+            linear: vec![0.0; n],
+            entries: Vec::new(),
+            rhs: Vec::new(),
+        }
+    }
+
+    /// Appends the row `sum coeffs . x <= rhs`; returns its index.
+    pub fn push_row(&mut self, coeffs: &[(usize, f64)], rhs: f64) -> usize {
+        let row = self.rhs.len();
+        for &(col, v) in coeffs {
+            if v != 0.0 {
+                self.entries.push((row, col, v));
+            }
+        }
+        self.rhs.push(rhs);
+        row
+    }
+}
+
+/// How Clarabel ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ClarabelOutcome {
+    /// Solved to full or reduced accuracy.
+    Solved,
+    /// The constraints have no common point.
+    Infeasible,
+    /// Anything else (numerical trouble, iteration limit).
+    Failed,
+}
+
+/// Solves a [`QpProblem`] with Clarabel (tight tolerances); returns the outcome and `x`.
+pub fn solve_clarabel(problem: &QpProblem) -> (ClarabelOutcome, Vec<f64>) {
+    let n = problem.n;
+    let m = problem.rhs.len();
+    // 1/2 x^T P x + q^T x with P = 2 diag(w), q = l - 2 w t.
+    let p_rows: Vec<usize> = (0..n).collect();
+    let p_vals: Vec<f64> = problem.weights.iter().map(|w| 2.0 * w).collect();
+    let p = CscMatrix::new_from_triplets(n, n, p_rows.clone(), p_rows, p_vals);
+    let q: Vec<f64> = (0..n)
+        .map(|k| problem.linear[k] - 2.0 * problem.weights[k] * problem.targets[k])
+        .collect();
+    let (ri, ci, vi) = problem.entries.iter().fold(
+        (Vec::new(), Vec::new(), Vec::new()),
+        |(mut r, mut c, mut v), &(row, col, val)| {
+            r.push(row);
+            c.push(col);
+            v.push(val);
+            (r, c, v)
+        },
+    );
+    let a = CscMatrix::new_from_triplets(m, n, ri, ci, vi);
+    let cones = [NonnegativeConeT(m)];
+    let settings = match DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-11)
+        .tol_gap_rel(1e-11)
+        .tol_feas(1e-11)
+        .max_iter(400)
+        .presolve_enable(false)
+        .build()
+    {
+        Ok(s) => s,
+        Err(_) => return (ClarabelOutcome::Failed, vec![0.0; n]),
+    };
+    let mut solver = match DefaultSolver::new(&p, &q, &a, &problem.rhs, &cones, settings) {
+        Ok(s) => s,
+        Err(_) => return (ClarabelOutcome::Failed, vec![0.0; n]),
+    };
+    solver.solve();
+    let outcome = match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => ClarabelOutcome::Solved,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            ClarabelOutcome::Infeasible
+        }
+        _ => ClarabelOutcome::Failed,
+    };
+    (outcome, solver.solution.x.clone())
+}
+
+/// Penalty per unit of normalized row violation (m/s) in the relaxation.
+pub const RELAX_PENALTY: f64 = 1e4;
+
+/// The per-agent QP as a [`QpProblem`] on `u = (x[0], x[1])`; rows normalized.
+pub fn agent_problem(target: Vec2, rows: &[HalfPlane], u_max: f64) -> QpProblem {
+    let mut qp = QpProblem::new(2);
+    qp.targets = vec![target.x, target.y];
+    for r in rows {
+        let n = r.a.norm();
+        if n < TINY {
+            qp.push_row(&[], r.b);
+        } else {
+            qp.push_row(&[(0, r.a.x / n), (1, r.a.y / n)], r.b / n);
+        }
+    }
+    push_box(&mut qp, 0, u_max);
+    qp
+}
+
+/// Appends `|x_k| <= u_max` for `x_first` and `x_first + 1`.
+pub fn push_box(qp: &mut QpProblem, first: usize, u_max: f64) {
+    for k in first..first + 2 {
+        qp.push_row(&[(k, 1.0)], u_max);
+        qp.push_row(&[(k, -1.0)], u_max);
+    }
+}
+
+/// Adds one slack `s_r >= 0` to each of the first `rows` rows (`row_r - s_r <= b_r`) with
+/// linear cost [`RELAX_PENALTY`] and a tiny quadratic weight, keeping every other row hard.
+pub fn relax_rows(qp: &QpProblem, rows: usize) -> QpProblem {
+    let mut out = qp.clone();
+    let base = qp.n;
+    out.n = base + rows;
+    out.weights.extend(std::iter::repeat_n(1e-6, rows));
+    out.targets.extend(std::iter::repeat_n(0.0, rows));
+    out.linear.extend(std::iter::repeat_n(RELAX_PENALTY, rows));
+    for r in 0..rows {
+        out.entries.push((r, base + r, -1.0));
+    }
+    for r in 0..rows {
+        out.push_row(&[(base + r, -1.0)], 0.0);
+    }
+    out
+}
+
+/// Solves the per-agent QP's relaxation (box hard, CBF rows softened) with Clarabel.
+///
+/// Never fails to give a finite command inside the box: on a solver failure it falls
+/// back to the box-clamped target.
+pub fn solve_relaxed(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Vec2 {
+    let qp = relax_rows(&agent_problem(target, rows, u_max), rows.len());
+    let (outcome, x) = solve_clarabel(&qp);
+    let u = Vec2::new(x[0], x[1]);
+    if outcome == ClarabelOutcome::Solved && u.iter().all(|v| v.is_finite()) {
+        clamp_box(u, u_max)
+    } else {
+        clamp_box(target, u_max)
+    }
+}

@@ -1,0 +1,113 @@
+//! The in-process runner: the world, every agent's decision and the metrics in one
+//! process, at full speed, with no DDS. It calls the same per-agent policy
+//! ([`crate::controller::act`]) as the agent node.
+
+use crate::controller::{self, Workspace};
+use crate::metrics::{MetricsAccumulator, TrialSummary};
+use crate::model::{Allocation, Decision, Vec2};
+use crate::scenario::Scenario;
+use crate::world::{AgentState, World};
+
+/// Which controller a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// Risk-aware decentralized shares (the paper's method).
+    Risk,
+    /// Decentralized with fixed equal shares.
+    Equal,
+    /// One centralized QP over all agents.
+    Centralized,
+}
+
+impl ControllerKind {
+    /// `risk`, `equal` or `centralized`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Risk => "risk",
+            ControllerKind::Equal => "equal",
+            ControllerKind::Centralized => "centralized",
+        }
+    }
+}
+
+/// What happened at one step: the state observed at `step` and the decisions applied
+/// from it (empty on the final, terminal record, which has no decisions).
+#[derive(Clone, Copy, Debug)]
+pub struct StepRecord<'a> {
+    /// Step index.
+    pub step: u64,
+    /// Sim time (s).
+    pub time_s: f64,
+    /// Sim time (ns): the stamp of the observation.
+    pub stamp_nanos: u64,
+    /// Every agent's state, scenario order.
+    pub states: &'a [AgentState],
+    /// Every agent's decision, scenario order; empty on the terminal record.
+    pub decisions: &'a [Decision],
+}
+
+/// Receives every step of a run (a bag writer, a state dump, a plot).
+pub trait StepSink {
+    /// Takes one record.
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()>;
+}
+
+/// A sink that keeps nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NullSink;
+
+impl StepSink for NullSink {
+    fn on_step(&mut self, _rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// Runs one trial of `scn` (randomised by `seed`) with `kind`, feeding every record to
+/// `sink`, and returns its summary.
+pub fn run_trial(
+    scn: &Scenario,
+    kind: ControllerKind,
+    seed: u64,
+    sink: &mut dyn StepSink,
+) -> anyhow::Result<TrialSummary> {
+    let scn = scn.for_trial(seed);
+    let mut world = World::new(&scn, seed);
+    let mut metrics = MetricsAccumulator::new(&scn);
+    let params = controller::params_for(
+        &scn,
+        match kind {
+            ControllerKind::Equal => Allocation::Equal,
+            _ => Allocation::Risk,
+        },
+    );
+    let mut ws = Workspace::default();
+    loop {
+        let obs = world.observation();
+        let done = world.done();
+        let decisions: Vec<Decision> = if done {
+            Vec::new()
+        } else if kind == ControllerKind::Centralized {
+            controller::centralized(&scn, &params, &obs)
+        } else {
+            (0..obs.len())
+                .map(|i| controller::act_with(&scn, &params, &obs, i, &mut ws))
+                .collect()
+        };
+        let rec = StepRecord {
+            step: world.step_index(),
+            time_s: world.time_s(),
+            stamp_nanos: world.stamp_nanos(),
+            states: world.states(),
+            decisions: &decisions,
+        };
+        metrics.record(&rec);
+        sink.on_step(&rec)?;
+        if done {
+            break;
+        }
+        let commands: Vec<Vec2> = decisions.iter().map(|d| d.command).collect();
+        world.integrate(&commands);
+    }
+    Ok(metrics.finish(seed))
+}

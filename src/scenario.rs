@@ -1,0 +1,704 @@
+//! Scenario files (TOML): the world, the agents, their tasks and the method's parameters.
+//!
+//! A scenario either lists its agents (`[[agents]]`) or generates them (`[swap]`: N agents
+//! evenly on a circle, each going to the antipodal point). Agents have a goal point or
+//! follow a lane (a polyline, for the ramp merge). Per-trial randomisation (`[a, b]`
+//! ranges instead of numbers) is drawn from the trial's seed by [`Scenario::for_trial`].
+//! Unknown fields are errors; every error names the file, the field and the reason.
+
+use crate::model::{AgentSpec, Allocation, Mat2, MethodParams, Vec2};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Uniform};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A scenario that cannot be used, with the file, the field and the reason.
+#[derive(Debug, thiserror::Error)]
+#[error("{origin}: {field}: {reason}")]
+pub struct ScenarioError {
+    /// The file (or `<inline>`).
+    pub origin: String,
+    /// The offending field, as a dotted path (or `file` / `toml`).
+    pub field: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// A number, or a range `[lo, hi]` drawn uniformly per trial.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum Draw {
+    /// A fixed value.
+    Fixed(f64),
+    /// A uniform range `[lo, hi]`.
+    Range([f64; 2]),
+}
+
+impl Draw {
+    /// A draw from `rng`, or without one (the unrandomised scenario) the range's midpoint.
+    fn resolve(&self, rng: Option<&mut StdRng>) -> f64 {
+        match (*self, rng) {
+            (Draw::Fixed(v), _) => v,
+            (Draw::Range([lo, hi]), Some(rng)) if hi > lo => match Uniform::new(lo, hi) {
+                Ok(u) => u.sample(rng),
+                Err(_) => lo,
+            },
+            (Draw::Range([lo, hi]), _) => 0.5 * (lo + hi),
+        }
+    }
+
+    fn check(&self, field: &str) -> Result<(), (String, String)> {
+        let ok = match *self {
+            Draw::Fixed(v) => v.is_finite(),
+            Draw::Range([lo, hi]) => lo.is_finite() && hi.is_finite() && lo <= hi,
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err((field.into(), "must be a finite number or a range [lo, hi] with lo <= hi".into()))
+        }
+    }
+}
+
+/// What an agent is trying to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Task {
+    /// Reach `goal` (within `tolerance`, m) with the move-to-goal controller.
+    Goal {
+        /// Goal position (m).
+        goal: Vec2,
+        /// Arrival tolerance (m).
+        tolerance: f64,
+    },
+    /// Follow lane `lane` (an index into [`Scenario::lanes`]) at `speed` (m/s); arrived
+    /// once past the lane's end.
+    Lane {
+        /// Index into [`Scenario::lanes`].
+        lane: usize,
+        /// Desired speed (m/s).
+        speed: f64,
+    },
+}
+
+/// A lane: a polyline the vehicle follows, its centreline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lane {
+    /// Lane name.
+    pub name: String,
+    /// Vertices (m), at least two.
+    pub points: Vec<Vec2>,
+    /// Arc length (m) of the merge point along the lane (for placing vehicles).
+    pub merge_s: f64,
+}
+
+impl Lane {
+    /// Total length (m).
+    pub fn length(&self) -> f64 {
+        self.points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+    }
+
+    /// The point at arc length `s` (extrapolated past either end) and the unit tangent there.
+    pub fn at(&self, s: f64) -> (Vec2, Vec2) {
+        let mut acc = 0.0;
+        let last = self.points.len() - 2;
+        for (k, w) in self.points.windows(2).enumerate() {
+            let seg = w[1] - w[0];
+            let len = seg.norm();
+            if s <= acc + len || k == last {
+                let t = if len > 0.0 { seg / len } else { Vec2::x() };
+                return (w[0] + t * (s - acc), t);
+            }
+            acc += len;
+        }
+        (self.points[0], Vec2::x())
+    }
+
+    /// Projection of `p` on the lane: (arc length, closest point, unit tangent).
+    /// Beyond the last vertex the last segment is extended.
+    pub fn project(&self, p: Vec2) -> (f64, Vec2, Vec2) {
+        let mut best = (f64::INFINITY, 0.0, self.points[0], Vec2::x());
+        let mut acc = 0.0;
+        let last = self.points.len() - 2;
+        for (k, w) in self.points.windows(2).enumerate() {
+            let seg = w[1] - w[0];
+            let len = seg.norm();
+            let t = if len > 0.0 { seg / len } else { Vec2::x() };
+            let hi = if k == last { f64::INFINITY } else { len };
+            let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
+            let along = t.dot(&(p - w[0])).clamp(lo, hi);
+            let q = w[0] + t * along;
+            let dist = (p - q).norm();
+            if dist < best.0 {
+                best = (dist, acc + along, q, t);
+            }
+            acc += len;
+        }
+        (best.1, best.2, best.3)
+    }
+}
+
+/// When the right-hand deadlock rule biases the nominal velocity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RightHand {
+    /// Never.
+    Off,
+    /// Always (a constant rightward bias, scaled by the nominal speed).
+    Always,
+    /// Only when blocked: a neighbour within `blocked_distance` ahead.
+    Blocked,
+}
+
+/// Parameters of the nominal controllers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NominalParams {
+    /// Move-to-goal gain `k` (1/s): `ubar = -k (x - x_goal)`.
+    pub gain: f64,
+    /// Lateral gain towards the lane centreline (1/s).
+    pub lane_gain: f64,
+    /// When the right-hand rule applies.
+    pub right_hand: RightHand,
+    /// Rightward bias as a fraction of the nominal speed.
+    pub right_hand_bias: f64,
+    /// Distance (m, between surfaces) under which a neighbour ahead blocks.
+    pub blocked_distance: f64,
+}
+
+/// One agent of a scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentConfig {
+    /// Name (the ROS 2 namespace: `/<name>/odom`, ...).
+    pub name: String,
+    /// What others observe of it.
+    pub spec: AgentSpec,
+    /// Initial position (m).
+    pub start: Vec2,
+    /// Initial velocity (m/s).
+    pub start_velocity: Vec2,
+    /// Its task.
+    pub task: Task,
+}
+
+/// A scenario, validated and with its randomisation resolved for one trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    /// Scenario name (from the file).
+    pub name: String,
+    /// Time step (s).
+    pub dt: f64,
+    /// Step limit: the run ends here if not every agent arrived.
+    pub max_steps: u64,
+    /// Default seed.
+    pub seed: u64,
+    /// Method parameters (alpha, c, allocation, sensing range).
+    pub method: MethodParams,
+    /// Nominal controller parameters.
+    pub nominal: NominalParams,
+    /// Deviation (m/s) above which a step counts as an intervention.
+    pub intervention_threshold: f64,
+    /// Lanes (for lane-following agents).
+    pub lanes: Vec<Lane>,
+    /// The agents, in index order.
+    pub agents: Vec<AgentConfig>,
+    /// The source file's text (recorded in bags so that a bag is self-contained).
+    pub source: String,
+    raw: RawScenario,
+}
+
+// ---------------------------------------------------------------- raw file format
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: String,
+    #[serde(default)]
+    description: Option<String>,
+    dt: f64,
+    duration_s: f64,
+    #[serde(default = "default_seed")]
+    seed: u64,
+    #[serde(default = "default_threshold")]
+    intervention_threshold: f64,
+    #[serde(default)]
+    method: RawMethod,
+    #[serde(default)]
+    defaults: RawDefaults,
+    #[serde(default)]
+    nominal: RawNominal,
+    #[serde(default)]
+    swap: Option<RawSwap>,
+    #[serde(default)]
+    lanes: BTreeMap<String, RawLane>,
+    #[serde(default)]
+    agents: Vec<RawAgent>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+fn default_threshold() -> f64 {
+    1e-3
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMethod {
+    #[serde(default = "default_alpha")]
+    alpha: f64,
+    #[serde(default = "default_c")]
+    c: f64,
+    #[serde(default)]
+    allocation: Allocation,
+    #[serde(default)]
+    sensing_range: Option<f64>,
+}
+
+fn default_alpha() -> f64 {
+    0.95
+}
+fn default_c() -> f64 {
+    1.0
+}
+
+impl Default for RawMethod {
+    fn default() -> Self {
+        Self {
+            alpha: default_alpha(),
+            c: default_c(),
+            allocation: Allocation::Risk,
+            sensing_range: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawSpec {
+    radius: Option<f64>,
+    gamma: Option<f64>,
+    u_max: Option<f64>,
+    noise_mean: Option<[f64; 2]>,
+    noise_cov: Option<[[f64; 2]; 2]>,
+    goal_tolerance: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDefaults {
+    #[serde(default = "d_radius")]
+    radius: f64,
+    #[serde(default = "d_one")]
+    gamma: f64,
+    #[serde(default = "d_one")]
+    u_max: f64,
+    #[serde(default)]
+    noise_mean: [f64; 2],
+    #[serde(default = "d_cov")]
+    noise_cov: [[f64; 2]; 2],
+    #[serde(default = "d_tol")]
+    goal_tolerance: f64,
+}
+
+fn d_radius() -> f64 {
+    0.4
+}
+fn d_one() -> f64 {
+    1.0
+}
+fn d_cov() -> [[f64; 2]; 2] {
+    [[1e-4, 0.0], [0.0, 1e-4]]
+}
+fn d_tol() -> f64 {
+    0.05
+}
+
+impl Default for RawDefaults {
+    fn default() -> Self {
+        Self {
+            radius: d_radius(),
+            gamma: d_one(),
+            u_max: d_one(),
+            noise_mean: [0.0; 2],
+            noise_cov: d_cov(),
+            goal_tolerance: d_tol(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNominal {
+    #[serde(default = "d_one")]
+    gain: f64,
+    #[serde(default = "d_lane_gain")]
+    lane_gain: f64,
+    #[serde(default = "d_right_hand")]
+    right_hand: RightHand,
+    #[serde(default = "d_bias")]
+    right_hand_bias: f64,
+    #[serde(default = "d_blocked")]
+    blocked_distance: f64,
+}
+
+fn d_lane_gain() -> f64 {
+    2.0
+}
+fn d_right_hand() -> RightHand {
+    RightHand::Always
+}
+fn d_bias() -> f64 {
+    0.3
+}
+fn d_blocked() -> f64 {
+    1.0
+}
+
+impl Default for RawNominal {
+    fn default() -> Self {
+        Self {
+            gain: d_one(),
+            lane_gain: d_lane_gain(),
+            right_hand: d_right_hand(),
+            right_hand_bias: d_bias(),
+            blocked_distance: d_blocked(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSwap {
+    agents: usize,
+    circle_radius: f64,
+    #[serde(default)]
+    center: [f64; 2],
+    #[serde(default = "d_prefix")]
+    name_prefix: String,
+}
+
+fn d_prefix() -> String {
+    "agent_".into()
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLane {
+    points: Vec<[f64; 2]>,
+    merge_s: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAgent {
+    name: String,
+    #[serde(flatten)]
+    spec: RawSpec,
+    start: Option<[f64; 2]>,
+    #[serde(default)]
+    start_velocity: Option<[f64; 2]>,
+    goal: Option<[f64; 2]>,
+    lane: Option<String>,
+    speed: Option<Draw>,
+    /// Seconds the vehicle needs at `speed` to reach its lane's merge point: places it.
+    merge_time_s: Option<Draw>,
+}
+
+// ---------------------------------------------------------------- building
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            origin: origin.clone(),
+            field: "file".into(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// Parses and validates scenario text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError {
+            origin: origin.into(),
+            field: "toml".into(),
+            reason: e.message().to_string()
+                + &e.span()
+                    .map(|s| format!(" (at line {})", line_of(text, s.start)))
+                    .unwrap_or_default(),
+        })?;
+        let mut scn = build(raw, origin, None, 0)?;
+        scn.source = text.to_string();
+        Ok(scn)
+    }
+
+    /// The same scenario with `n` agents: only for generated (`[swap]`) scenarios.
+    pub fn with_agents(&self, n: usize) -> Result<Scenario, ScenarioError> {
+        let mut raw = self.raw.clone();
+        match raw.swap.as_mut() {
+            Some(swap) => swap.agents = n,
+            None => {
+                return Err(ScenarioError {
+                    origin: self.name.clone(),
+                    field: "swap".into(),
+                    reason: "--agents needs a generated scenario (a [swap] section)".into(),
+                });
+            }
+        }
+        let mut scn = build(raw, &self.name, None, 0)?;
+        scn.source = self.source.clone();
+        Ok(scn)
+    }
+
+    /// The scenario with its `[lo, hi]` ranges drawn from `seed` (trial randomisation).
+    /// Without ranges it is the scenario itself.
+    pub fn for_trial(&self, seed: u64) -> Scenario {
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_7121_a1a1_0001);
+        // Validation already passed on the same raw data, so this cannot fail; keep
+        // the unrandomised scenario if it somehow does.
+        match build(self.raw.clone(), &self.name, Some(&mut rng), 0) {
+            Ok(mut s) => {
+                s.source = self.source.clone();
+                s
+            }
+            Err(_) => self.clone(),
+        }
+    }
+
+    /// The index of the agent called `name`.
+    pub fn agent_index(&self, name: &str) -> Option<usize> {
+        self.agents.iter().position(|a| a.name == name)
+    }
+
+    /// Whether agent `i` at `position` has completed its task.
+    pub fn arrived(&self, i: usize, position: Vec2) -> bool {
+        match &self.agents[i].task {
+            Task::Goal { goal, tolerance } => (position - goal).norm() <= *tolerance,
+            Task::Lane { lane, .. } => {
+                let lane = &self.lanes[*lane];
+                lane.project(position).0 >= lane.length()
+            }
+        }
+    }
+
+    /// Whether this scenario is generated by `[swap]` (so `--agents` applies).
+    pub fn is_generated(&self) -> bool {
+        self.raw.swap.is_some()
+    }
+
+    /// The scenario's description, if any.
+    pub fn description(&self) -> Option<&str> {
+        self.raw.description.as_deref()
+    }
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+fn build(
+    raw: RawScenario,
+    origin: &str,
+    mut rng: Option<&mut StdRng>,
+    _depth: u8,
+) -> Result<Scenario, ScenarioError> {
+    let err = |field: &str, reason: &str| ScenarioError {
+        origin: origin.into(),
+        field: field.into(),
+        reason: reason.into(),
+    };
+    let positive = |v: f64, field: &str| {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(err(field, &format!("must be finite and > 0, got {v}")))
+        }
+    };
+    if raw.name.trim().is_empty() {
+        return Err(err("name", "must not be empty"));
+    }
+    let dt = positive(raw.dt, "dt")?;
+    let duration = positive(raw.duration_s, "duration_s")?;
+    let max_steps = (duration / dt).round() as u64;
+    if max_steps == 0 || max_steps > 100_000_000 {
+        return Err(err("duration_s", "must give between 1 and 1e8 steps of dt"));
+    }
+    let threshold = positive(raw.intervention_threshold, "intervention_threshold")?;
+    let mut method = MethodParams::new(raw.method.alpha, raw.method.c, raw.method.allocation)
+        .map_err(|e| {
+            let field = if e.starts_with("alpha") { "method.alpha" } else { "method.c" };
+            err(field, &e)
+        })?;
+    if let Some(r) = raw.method.sensing_range {
+        positive(r, "method.sensing_range")?;
+    }
+    method = method.with_sensing_range(raw.method.sensing_range);
+    let n = &raw.nominal;
+    let nominal = NominalParams {
+        gain: positive(n.gain, "nominal.gain")?,
+        lane_gain: positive(n.lane_gain, "nominal.lane_gain")?,
+        right_hand: n.right_hand,
+        right_hand_bias: if n.right_hand_bias.is_finite() && n.right_hand_bias >= 0.0 {
+            n.right_hand_bias
+        } else {
+            return Err(err("nominal.right_hand_bias", "must be finite and >= 0"));
+        },
+        blocked_distance: positive(n.blocked_distance, "nominal.blocked_distance")?,
+    };
+    let d = &raw.defaults;
+    let defaults = RawSpec {
+        radius: Some(d.radius),
+        gamma: Some(d.gamma),
+        u_max: Some(d.u_max),
+        noise_mean: Some(d.noise_mean),
+        noise_cov: Some(d.noise_cov),
+        goal_tolerance: Some(d.goal_tolerance),
+    };
+    let make_spec = |s: &RawSpec, field: &str| -> Result<(AgentSpec, f64), ScenarioError> {
+        let pick = |o: Option<f64>, dflt: Option<f64>| o.or(dflt).unwrap_or(f64::NAN);
+        let mean = s.noise_mean.or(defaults.noise_mean).unwrap_or([0.0; 2]);
+        let cov = s.noise_cov.or(defaults.noise_cov).unwrap_or([[0.0; 2]; 2]);
+        let spec = AgentSpec {
+            radius: pick(s.radius, defaults.radius),
+            gamma: pick(s.gamma, defaults.gamma),
+            u_max: pick(s.u_max, defaults.u_max),
+            noise_mean: Vec2::new(mean[0], mean[1]),
+            noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
+        };
+        spec.validate().map_err(|e| {
+            let key = e.split_whitespace().next().unwrap_or("spec");
+            err(&format!("{field}.{key}"), &e)
+        })?;
+        let tol = positive(pick(s.goal_tolerance, defaults.goal_tolerance), &format!("{field}.goal_tolerance"))?;
+        Ok((spec, tol))
+    };
+    make_spec(&RawSpec::default(), "defaults")?;
+
+    let mut lanes = Vec::new();
+    let mut lane_index = BTreeMap::new();
+    for (name, l) in &raw.lanes {
+        let field = format!("lanes.{name}");
+        if l.points.len() < 2 {
+            return Err(err(&format!("{field}.points"), "needs at least two points"));
+        }
+        if l.points.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(err(&format!("{field}.points"), "must be finite"));
+        }
+        let lane = Lane {
+            name: name.clone(),
+            points: l.points.iter().map(|p| Vec2::new(p[0], p[1])).collect(),
+            merge_s: l.merge_s,
+        };
+        if !(l.merge_s.is_finite() && l.merge_s >= 0.0 && l.merge_s <= lane.length()) {
+            return Err(err(&format!("{field}.merge_s"), "must lie between 0 and the lane's length"));
+        }
+        lane_index.insert(name.clone(), lanes.len());
+        lanes.push(lane);
+    }
+
+    let mut agents = Vec::new();
+    if let Some(swap) = &raw.swap {
+        if swap.agents == 0 || swap.agents > 10_000 {
+            return Err(err("swap.agents", "must be between 1 and 10000"));
+        }
+        let radius = positive(swap.circle_radius, "swap.circle_radius")?;
+        let (spec, tol) = make_spec(&RawSpec::default(), "defaults")?;
+        let c = Vec2::new(swap.center[0], swap.center[1]);
+        for k in 0..swap.agents {
+            let th = 2.0 * std::f64::consts::PI * k as f64 / swap.agents as f64;
+            let p = Vec2::new(th.cos(), th.sin()) * radius;
+            agents.push(AgentConfig {
+                name: format!("{}{k}", swap.name_prefix),
+                spec: spec.clone(),
+                start: c + p,
+                start_velocity: Vec2::zeros(),
+                task: Task::Goal {
+                    goal: c - p,
+                    tolerance: tol,
+                },
+            });
+        }
+    }
+    for (k, a) in raw.agents.iter().enumerate() {
+        let field = format!("agents[{k}]");
+        let (spec, tol) = make_spec(&a.spec, &field)?;
+        let v0 = a.start_velocity.map(|v| Vec2::new(v[0], v[1]));
+        let (start, start_velocity, task) = match (&a.goal, &a.lane) {
+            (Some(g), None) => {
+                let s = a.start.ok_or_else(|| err(&format!("{field}.start"), "a goal agent needs a start"))?;
+                (Vec2::new(s[0], s[1]), v0.unwrap_or_else(Vec2::zeros), Task::Goal { goal: Vec2::new(g[0], g[1]), tolerance: tol })
+            }
+            (None, Some(lane_name)) => {
+                let li = *lane_index.get(lane_name).ok_or_else(|| {
+                    err(&format!("{field}.lane"), &format!("no lane called `{lane_name}`"))
+                })?;
+                let speed_draw = a.speed.ok_or_else(|| err(&format!("{field}.speed"), "a lane agent needs a speed"))?;
+                speed_draw.check(&format!("{field}.speed")).map_err(|(f, r)| err(&f, &r))?;
+                let speed = speed_draw.resolve(rng.as_deref_mut());
+                if !(speed > 0.0 && speed <= spec.u_max) {
+                    return Err(err(&format!("{field}.speed"), "must be > 0 and at most u_max"));
+                }
+                let lane = &lanes[li];
+                let start = match (&a.start, &a.merge_time_s) {
+                    (Some(s), None) => Vec2::new(s[0], s[1]),
+                    (None, Some(mt)) => {
+                        mt.check(&format!("{field}.merge_time_s")).map_err(|(f, r)| err(&f, &r))?;
+                        let t = mt.resolve(rng.as_deref_mut());
+                        lane.at(lane.merge_s - speed * t).0
+                    }
+                    _ => return Err(err(&field, "a lane agent needs exactly one of start, merge_time_s")),
+                };
+                let tangent = lane.project(start).2;
+                (start, v0.unwrap_or(tangent * speed), Task::Lane { lane: li, speed })
+            }
+            _ => return Err(err(&field, "needs exactly one of goal, lane")),
+        };
+        if !(start.iter().all(|v| v.is_finite()) && start_velocity.iter().all(|v| v.is_finite())) {
+            return Err(err(&format!("{field}.start"), "must be finite"));
+        }
+        agents.push(AgentConfig {
+            name: a.name.clone(),
+            spec,
+            start,
+            start_velocity,
+            task,
+        });
+    }
+    if agents.is_empty() {
+        return Err(err("agents", "a scenario needs at least one agent ([[agents]] or [swap])"));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for a in &agents {
+        if !valid_name(&a.name) {
+            return Err(err("agents.name", &format!("`{}` is not a valid ROS 2 name (letters, digits, _; not starting with a digit)", a.name)));
+        }
+        if !seen.insert(a.name.clone()) {
+            return Err(err("agents.name", &format!("duplicate agent name `{}`", a.name)));
+        }
+    }
+    Ok(Scenario {
+        name: raw.name.clone(),
+        dt,
+        max_steps,
+        seed: raw.seed,
+        method,
+        nominal,
+        intervention_threshold: threshold,
+        lanes,
+        agents,
+        source: String::new(),
+        raw,
+    })
+}
+
+/// Whether `name` is usable as a ROS 2 namespace token.
+pub fn valid_name(name: &str) -> bool {
+    let mut chars = name.chars();
+    match chars.next() {
+        Some(c) if c.is_ascii_alphabetic() || c == '_' => {}
+        _ => return false,
+    }
+    chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}

@@ -1,0 +1,248 @@
+//! The `riskshare step` contract: one decision for every agent of a snapshot, JSON in
+//! and out. Per-agent `gamma`, `radius`, `u_max`, `noise_mean`, `noise_cov` override
+//! `params`; `noise_mean` defaults to zero everywhere.
+
+use crate::controller;
+use crate::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Vec2};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
+
+/// A snapshot that cannot be used; names the field.
+#[derive(Debug, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct SnapshotError {
+    /// The offending field (e.g. `agents[2].radius`).
+    pub field: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+fn err(field: impl Into<String>, reason: impl Into<String>) -> SnapshotError {
+    SnapshotError {
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
+/// Shared parameters of a snapshot.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SnapshotParams {
+    /// Default CBF gain.
+    pub gamma: f64,
+    /// Default radius (m).
+    pub radius: f64,
+    /// CVaR confidence level in (0, 1).
+    pub alpha: f64,
+    /// Loss offset.
+    pub c: f64,
+    /// Default noise mean (m/s).
+    #[serde(default)]
+    pub noise_mean: Option<[f64; 2]>,
+    /// Default noise covariance.
+    pub noise_cov: [[f64; 2]; 2],
+    /// Default velocity bound (m/s).
+    pub u_max: f64,
+    /// `risk` or `equal`.
+    pub allocation: Allocation,
+    /// Optional sensing range (m).
+    #[serde(default)]
+    pub sensing_range: Option<f64>,
+}
+
+/// One agent of a snapshot.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SnapshotAgent {
+    /// Agent id (unique).
+    pub id: String,
+    /// Position (m).
+    pub position: [f64; 2],
+    /// Velocity (m/s).
+    pub velocity: [f64; 2],
+    /// Nominal velocity (m/s).
+    pub nominal: [f64; 2],
+    /// Overrides `params.gamma`.
+    #[serde(default)]
+    pub gamma: Option<f64>,
+    /// Overrides `params.radius`.
+    #[serde(default)]
+    pub radius: Option<f64>,
+    /// Overrides `params.u_max`.
+    #[serde(default)]
+    pub u_max: Option<f64>,
+    /// Overrides `params.noise_mean`.
+    #[serde(default)]
+    pub noise_mean: Option<[f64; 2]>,
+    /// Overrides `params.noise_cov`.
+    #[serde(default)]
+    pub noise_cov: Option<[[f64; 2]; 2]>,
+}
+
+/// A snapshot: parameters and agents.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Snapshot {
+    /// Shared parameters.
+    pub params: SnapshotParams,
+    /// The agents, in output order.
+    pub agents: Vec<SnapshotAgent>,
+}
+
+/// One agent's answer.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct StepAnswer {
+    /// Agent id.
+    pub id: String,
+    /// Its aggregated risk (absent for the centralized QP).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub risk: Option<f64>,
+    /// Its share towards each other agent, by id (absent for the centralized QP).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub shares: Option<BTreeMap<String, f64>>,
+    /// The chosen velocity (m/s).
+    pub command: [f64; 2],
+    /// `optimal` or `relaxed`.
+    pub status: QpStatus,
+}
+
+/// The output document.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct StepOutput {
+    /// One answer per input agent, input order.
+    pub agents: Vec<StepAnswer>,
+}
+
+/// A validated snapshot: observations, nominals, parameters.
+#[derive(Clone, Debug)]
+pub struct Resolved {
+    /// Ids, input order.
+    pub ids: Vec<String>,
+    /// What every agent observes (everyone), input order.
+    pub agents: Vec<AgentObs>,
+    /// Nominal velocities.
+    pub nominals: Vec<Vec2>,
+    /// Method parameters.
+    pub params: MethodParams,
+}
+
+fn finite2(v: [f64; 2], field: &str) -> Result<Vec2, SnapshotError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(Vec2::new(v[0], v[1]))
+    } else {
+        Err(err(field, "must be finite"))
+    }
+}
+
+impl Snapshot {
+    /// Parses snapshot JSON; errors name the field.
+    pub fn from_json(text: &str) -> Result<Snapshot, SnapshotError> {
+        serde_json::from_str(text).map_err(|e| {
+            err(
+                format!("json (line {}, column {})", e.line(), e.column()),
+                e.to_string(),
+            )
+        })
+    }
+
+    /// Validates every number and builds the observations.
+    pub fn resolve(&self) -> Result<Resolved, SnapshotError> {
+        let p = &self.params;
+        let mut params = MethodParams::new(p.alpha, p.c, p.allocation).map_err(|e| {
+            let key = if e.starts_with("alpha") { "params.alpha" } else { "params.c" };
+            err(key, e)
+        })?;
+        if let Some(r) = p.sensing_range {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(err("params.sensing_range", "must be finite and > 0"));
+            }
+        }
+        params = params.with_sensing_range(p.sensing_range);
+        if self.agents.is_empty() {
+            return Err(err("agents", "needs at least one agent"));
+        }
+        let mut seen = HashSet::new();
+        let mut out = Resolved {
+            ids: Vec::new(),
+            agents: Vec::new(),
+            nominals: Vec::new(),
+            params,
+        };
+        for (k, a) in self.agents.iter().enumerate() {
+            let f = |name: &str| format!("agents[{k}].{name}");
+            if !seen.insert(a.id.clone()) {
+                return Err(err(f("id"), format!("duplicate id `{}`", a.id)));
+            }
+            let mean = a.noise_mean.or(p.noise_mean).unwrap_or([0.0; 2]);
+            let cov = a.noise_cov.unwrap_or(p.noise_cov);
+            let spec = AgentSpec {
+                radius: a.radius.unwrap_or(p.radius),
+                gamma: a.gamma.unwrap_or(p.gamma),
+                u_max: a.u_max.unwrap_or(p.u_max),
+                noise_mean: Vec2::new(mean[0], mean[1]),
+                noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
+            };
+            if let Err(e) = spec.validate() {
+                let key = e.split_whitespace().next().unwrap_or("spec").to_string();
+                let field = if match key.as_str() {
+                    "radius" => a.radius.is_some(),
+                    "gamma" => a.gamma.is_some(),
+                    "u_max" => a.u_max.is_some(),
+                    "noise_mean" => a.noise_mean.is_some(),
+                    _ => a.noise_cov.is_some(),
+                } {
+                    f(&key)
+                } else {
+                    format!("params.{key}")
+                };
+                return Err(err(field, e));
+            }
+            out.ids.push(a.id.clone());
+            out.agents.push(AgentObs {
+                id: k,
+                position: finite2(a.position, &f("position"))?,
+                velocity: finite2(a.velocity, &f("velocity"))?,
+                spec,
+            });
+            out.nominals.push(finite2(a.nominal, &f("nominal"))?);
+        }
+        Ok(out)
+    }
+}
+
+/// Decides for every agent of a snapshot (decentralized, or one centralized QP).
+pub fn step(snapshot: &Snapshot, centralized: bool) -> Result<StepOutput, SnapshotError> {
+    let r = snapshot.resolve()?;
+    let answers = if centralized {
+        controller::centralized_decide(&r.agents, &r.nominals, &r.params)
+            .into_iter()
+            .enumerate()
+            .map(|(k, d)| StepAnswer {
+                id: r.ids[k].clone(),
+                risk: None,
+                shares: None,
+                command: [d.command.x, d.command.y],
+                status: d.status,
+            })
+            .collect()
+    } else {
+        (0..r.agents.len())
+            .map(|k| {
+                let d = controller::decide(&r.agents, k, r.nominals[k], &r.params);
+                StepAnswer {
+                    id: r.ids[k].clone(),
+                    risk: Some(d.risk),
+                    shares: Some(
+                        d.neighbours
+                            .iter()
+                            .map(|n| (r.ids[n.id].clone(), n.share))
+                            .collect(),
+                    ),
+                    command: [d.command.x, d.command.y],
+                    status: d.status,
+                }
+            })
+            .collect()
+    };
+    Ok(StepOutput { agents: answers })
+}
