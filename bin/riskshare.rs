@@ -4,7 +4,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use riskshare::metrics::RunSummary;
-use riskshare::runner::{self, ControllerKind, NullSink};
+use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink};
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
 use std::io::{IsTerminal, Read};
@@ -54,6 +54,9 @@ enum Command {
         /// Number of agents (generated swap scenarios only).
         #[arg(long)]
         agents: Option<usize>,
+        /// Write every step of the first trial as JSON lines to this file.
+        #[arg(long, value_name = "FILE")]
+        trace: Option<PathBuf>,
     },
 }
 
@@ -101,7 +104,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             seed,
             trials,
             agents,
-        } => cmd_run(&scenario, controller, seed, trials, agents),
+            trace,
+        } => cmd_run(&scenario, controller, seed, trials, agents, trace.as_ref()),
     }
 }
 
@@ -112,12 +116,12 @@ fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
             .read_to_string(&mut text)
             .map_err(|e| bad(format!("stdin: {e}")))?;
     } else {
-        text = std::fs::read_to_string(path)
-            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+        text =
+            std::fs::read_to_string(path).map_err(|e| bad(format!("{}: {e}", path.display())))?;
     }
     let snap = Snapshot::from_json(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
-    let out = snapshot::step(&snap, centralized)
-        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    let out =
+        snapshot::step(&snap, centralized).map_err(|e| bad(format!("{}: {e}", path.display())))?;
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
 }
@@ -137,8 +141,15 @@ fn cmd_run(
     seed: Option<u64>,
     trials: u64,
     agents: Option<usize>,
+    trace: Option<&PathBuf>,
 ) -> anyhow::Result<()> {
     let scn = load_scenario(path, agents)?;
+    let mut trace_sink = match trace {
+        Some(p) => Some(JsonLinesSink::new(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        ))),
+        None => None,
+    };
     if trials == 0 {
         return Err(bad("--trials must be at least 1"));
     }
@@ -146,8 +157,10 @@ fn cmd_run(
     let bar = if trials > 1 && std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(trials);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} trials, {eta} left")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} trials, {eta} left",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b.set_message(format!("{} / {}", scn.name, kind.name()));
         Some(b)
@@ -161,7 +174,11 @@ fn cmd_run(
     };
     for k in 0..trials {
         let s = first.wrapping_add(k);
-        let trial = runner::run_trial(&scn, kind, s, &mut NullSink)
+        let sink: &mut dyn StepSink = match (&mut trace_sink, k) {
+            (Some(t), 0) => t,
+            _ => &mut NullSink,
+        };
+        let trial = runner::run_trial(&scn, kind, s, sink)
             .with_context(|| format!("trial with seed {s}"))?;
         summary.trials.push(trial);
         if let Some(b) = &bar {

@@ -10,7 +10,7 @@
 
 use crate::model::{AgentObs, Allocation, Decision, MethodParams, NeighbourShare, QpStatus, Vec2};
 use crate::qp::{self, ClarabelOutcome, HalfPlane, QpProblem};
-use crate::risk::{self, pair_terms};
+use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
 use crate::scenario::Scenario;
 
 /// Which solver decides the per-agent QP.
@@ -29,6 +29,141 @@ pub struct Workspace {
     risks: Vec<f64>,
     bounds: Vec<f64>,
     rows: Vec<HalfPlane>,
+    row: Vec<f64>,
+    flat: Flat,
+}
+
+impl Workspace {
+    /// The rows left by the last [`constraints`] (or decision): one per neighbour.
+    pub fn rows(&self) -> &[HalfPlane] {
+        &self.rows
+    }
+}
+
+/// The visible agents as flat arrays, so that the all-pairs loop streams through memory.
+#[derive(Clone, Debug, Default)]
+struct Flat {
+    px: Vec<f64>,
+    py: Vec<f64>,
+    vx: Vec<f64>,
+    vy: Vec<f64>,
+    mx: Vec<f64>,
+    my: Vec<f64>,
+    sxx: Vec<f64>,
+    sxy: Vec<f64>,
+    syy: Vec<f64>,
+    rho: Vec<f64>,
+    gamma: Vec<f64>,
+}
+
+impl Flat {
+    fn load(&mut self, agents: &[AgentObs], visible: &[usize]) {
+        let fields = [
+            &mut self.px,
+            &mut self.py,
+            &mut self.vx,
+            &mut self.vy,
+            &mut self.mx,
+            &mut self.my,
+            &mut self.sxx,
+            &mut self.sxy,
+            &mut self.syy,
+            &mut self.rho,
+            &mut self.gamma,
+        ];
+        for f in fields {
+            f.clear();
+        }
+        for &k in visible {
+            let a = &agents[k];
+            self.px.push(a.position.x);
+            self.py.push(a.position.y);
+            self.vx.push(a.velocity.x);
+            self.vy.push(a.velocity.y);
+            self.mx.push(a.spec.noise_mean.x);
+            self.my.push(a.spec.noise_mean.y);
+            self.sxx.push(a.spec.noise_cov[(0, 0)]);
+            self.sxy.push(a.spec.noise_cov[(0, 1)]);
+            self.syy.push(a.spec.noise_cov[(1, 1)]);
+            self.rho.push(a.spec.radius);
+            self.gamma.push(a.spec.gamma);
+        }
+    }
+
+    /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b`: the quadratic
+    /// part of a decision, written so that the compiler can keep it branch-free.
+    fn accumulate_losses(&self, k_alpha: f64, c: f64, risks: &mut [f64], row: &mut Vec<f64>) {
+        let n = self.px.len();
+        row.clear();
+        row.resize(n, 0.0);
+        for a in 0..n {
+            let m = n - a - 1;
+            // Equal-length tails: the indexing below needs no bounds checks and the
+            // loop vectorizes.
+            fn tail(v: &[f64], a: usize, m: usize) -> &[f64] {
+                &v[a + 1..][..m]
+            }
+            let (px, py, vx, vy) = (
+                tail(&self.px, a, m),
+                tail(&self.py, a, m),
+                tail(&self.vx, a, m),
+                tail(&self.vy, a, m),
+            );
+            let (mx, my) = (tail(&self.mx, a, m), tail(&self.my, a, m));
+            let (sxx, sxy, syy) = (
+                tail(&self.sxx, a, m),
+                tail(&self.sxy, a, m),
+                tail(&self.syy, a, m),
+            );
+            let (rho, gamma) = (tail(&self.rho, a, m), tail(&self.gamma, a, m));
+            let out = &mut risks[a + 1..][..m];
+            let losses = &mut row[..m];
+            for j in 0..m {
+                let p = PairInputs {
+                    dx: self.px[a] - px[j],
+                    dy: self.py[a] - py[j],
+                    dvx: self.vx[a] - vx[j],
+                    dvy: self.vy[a] - vy[j],
+                    dmx: self.mx[a] - mx[j],
+                    dmy: self.my[a] - my[j],
+                    sxx: self.sxx[a] + sxx[j],
+                    sxy: self.sxy[a] + sxy[j],
+                    syy: self.syy[a] + syy[j],
+                    margin: self.rho[a] + rho[j],
+                    gain: self.gamma[a].min(gamma[j]),
+                };
+                let loss = pair_scalars(p, k_alpha, c).3;
+                losses[j] = loss;
+                out[j] += loss;
+            }
+            // Four partial sums: no single chain of dependent additions.
+            let mut lanes = [0.0; 4];
+            for chunk in losses.chunks(4) {
+                for (lane, l) in lanes.iter_mut().zip(chunk) {
+                    *lane += l;
+                }
+            }
+            risks[a] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+        }
+    }
+
+    /// The inputs of the pair `(a, b)`.
+    #[inline(always)]
+    fn pair(&self, a: usize, b: usize) -> PairInputs {
+        PairInputs {
+            dx: self.px[a] - self.px[b],
+            dy: self.py[a] - self.py[b],
+            dvx: self.vx[a] - self.vx[b],
+            dvy: self.vy[a] - self.vy[b],
+            dmx: self.mx[a] - self.mx[b],
+            dmy: self.my[a] - self.my[b],
+            sxx: self.sxx[a] + self.sxx[b],
+            sxy: self.sxy[a] + self.sxy[b],
+            syy: self.syy[a] + self.syy[b],
+            margin: self.rho[a] + self.rho[b],
+            gain: self.gamma[a].min(self.gamma[b]),
+        }
+    }
 }
 
 /// One agent's decision with the exact solver (see [`decide_with`]).
@@ -56,39 +191,68 @@ pub fn decide_with(
     solver: Solver,
     ws: &mut Workspace,
 ) -> Decision {
+    let (risk_me, neighbours) = constraints(agents, me, params, ws);
+    let u_max = agents[me].spec.u_max;
+    let exact = match solver {
+        Solver::Exact => qp::solve_exact(nominal, &ws.rows, u_max),
+        Solver::Clarabel => {
+            let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, u_max));
+            (outcome == ClarabelOutcome::Solved)
+                .then(|| qp::clamp_box(Vec2::new(x[0], x[1]), u_max))
+        }
+    };
+    let (command, status) = match exact {
+        Some(u) => (u, QpStatus::Optimal),
+        None => (
+            qp::solve_relaxed(nominal, &ws.rows, u_max),
+            QpStatus::Relaxed,
+        ),
+    };
+    Decision {
+        command: finite_or_zero(command, u_max),
+        nominal,
+        risk: risk_me,
+        neighbours,
+        status,
+    }
+}
+
+/// Agent `agents[me]`'s risk evaluation and split constraints: returns its aggregated
+/// risk and its neighbours (risk, share), and leaves one row `-2 d_ij^T u_i <= w_ij b_ij`
+/// per neighbour, same order, in [`Workspace::rows`].
+pub fn constraints(
+    agents: &[AgentObs],
+    me: usize,
+    params: &MethodParams,
+    ws: &mut Workspace,
+) -> (f64, Vec<NeighbourShare>) {
     let this = &agents[me];
     ws.visible.clear();
     match params.sensing_range {
         Some(range) => {
             let r2 = range * range;
-            ws.visible.extend((0..agents.len()).filter(|&k| {
-                k == me || (agents[k].position - this.position).norm_squared() <= r2
-            }));
+            ws.visible.extend(
+                (0..agents.len()).filter(|&k| {
+                    k == me || (agents[k].position - this.position).norm_squared() <= r2
+                }),
+            );
         }
         None => ws.visible.extend(0..agents.len()),
     }
     let n = ws.visible.len();
-    let me_v = ws
-        .visible
-        .iter()
-        .position(|&k| k == me)
-        .unwrap_or_default();
+    let me_v = ws.visible.iter().position(|&k| k == me).unwrap_or_default();
     ws.risks.clear();
     ws.risks.resize(n, 0.0);
     ws.bounds.clear();
     ws.bounds.resize(n, 0.0);
-    // Every unordered pair once; the pairs with `me` also give the constraint bound.
-    for a in 0..n {
-        let oa = &agents[ws.visible[a]];
-        for b in a + 1..n {
-            let t = pair_terms(oa, &agents[ws.visible[b]], params);
-            ws.risks[a] += t.loss;
-            ws.risks[b] += t.loss;
-            if a == me_v {
-                ws.bounds[b] = t.bound;
-            } else if b == me_v {
-                ws.bounds[a] = t.bound;
-            }
+    ws.flat.load(agents, &ws.visible);
+    let (k_alpha, c) = (params.k_alpha(), params.c);
+    // Every unordered pair once (L_ab = L_ba), then the bounds of the pairs with `me`.
+    ws.flat
+        .accumulate_losses(k_alpha, c, &mut ws.risks, &mut ws.row);
+    for k in 0..n {
+        if k != me_v {
+            ws.bounds[k] = pair_scalars(ws.flat.pair(me_v, k), k_alpha, c).2;
         }
     }
     let risk_me = ws.risks[me_v];
@@ -111,28 +275,7 @@ pub fn decide_with(
             share: w,
         });
     }
-    let u_max = this.spec.u_max;
-    let exact = match solver {
-        Solver::Exact => qp::solve_exact(nominal, &ws.rows, u_max),
-        Solver::Clarabel => {
-            let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, u_max));
-            (outcome == ClarabelOutcome::Solved).then(|| qp::clamp_box(Vec2::new(x[0], x[1]), u_max))
-        }
-    };
-    let (command, status) = match exact {
-        Some(u) => (u, QpStatus::Optimal),
-        None => (
-            qp::solve_relaxed(nominal, &ws.rows, u_max),
-            QpStatus::Relaxed,
-        ),
-    };
-    Decision {
-        command: finite_or_zero(command, u_max),
-        nominal,
-        risk: risk_me,
-        neighbours,
-        status,
-    }
+    (risk_me, neighbours)
 }
 
 /// The last line of defence: a non-finite command becomes zero, and every command is

@@ -37,20 +37,82 @@ pub fn margin(a: &AgentObs, b: &AgentObs) -> f64 {
     a.spec.radius + b.spec.radius
 }
 
+/// The numbers one pairwise evaluation needs, as plain scalars (the hot loop of
+/// [`crate::controller`] feeds them from flat arrays).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairInputs {
+    /// `d = x_i - x_j` (m).
+    pub dx: f64,
+    /// y component of `d`.
+    pub dy: f64,
+    /// `v_i - v_j` (m/s).
+    pub dvx: f64,
+    /// y component of `v_i - v_j`.
+    pub dvy: f64,
+    /// `mu_i - mu_j` (m/s).
+    pub dmx: f64,
+    /// y component of `mu_i - mu_j`.
+    pub dmy: f64,
+    /// `(S_i + S_j)_xx`.
+    pub sxx: f64,
+    /// `(S_i + S_j)_xy` (covariances are symmetric).
+    pub sxy: f64,
+    /// `(S_i + S_j)_yy`.
+    pub syy: f64,
+    /// `r_ij = rho_i + rho_j` (m).
+    pub margin: f64,
+    /// `g_ij = min(gamma_i, gamma_j)` (1/s).
+    pub gain: f64,
+}
+
+/// `max(x, 0)`, with NaN mapped to 0 like `f64::max`, but as one `maxsd`.
+#[inline(always)]
+fn nonneg(x: f64) -> f64 {
+    if x > 0.0 { x } else { 0.0 }
+}
+
+/// The pairwise terms from scalars: `(h, cvar, bound, loss)`. The one place the
+/// pairwise mathematics of method.md is written down.
+#[inline(always)]
+pub fn pair_scalars(p: PairInputs, k_alpha: f64, c: f64) -> (f64, f64, f64, f64) {
+    let h = p.dx * p.dx + p.dy * p.dy - p.margin * p.margin;
+    // Y = d.(eps_i - eps_j) ~ N(m, s^2), m = d.(mu_i - mu_j), s^2 = d^T (S_i + S_j) d.
+    let m = p.dx * p.dmx + p.dy * p.dmy;
+    let s2 = p.dx * p.dx * p.sxx + 2.0 * p.dx * p.dy * p.sxy + p.dy * p.dy * p.syy;
+    // CVaR_alpha(-Y) = -m + s k_alpha: the expected worst-case closing from noise.
+    let cvar = -m + nonneg(s2).sqrt() * k_alpha;
+    let closing = -2.0 * (p.dx * p.dvx + p.dy * p.dvy);
+    // b_ij = g h - 2 cvar (method.md's sign: uncertainty tightens the constraint).
+    let bound = p.gain * h - 2.0 * cvar;
+    // L_ij = max(0, -2 d.(v_i - v_j) + 2 cvar - g h + c).
+    let loss = nonneg(closing + 2.0 * cvar - p.gain * h + c);
+    (h, cvar, bound, loss)
+}
+
 /// Evaluates the pairwise terms for `i` and `j` (method.md, "Pairwise terms").
 ///
 /// `loss` and `bound` are symmetric in `i` and `j`; `d` flips sign.
 pub fn pair_terms(i: &AgentObs, j: &AgentObs, params: &MethodParams) -> PairTerms {
     let d = i.position - j.position;
-    let r = margin(i, j);
-    let h = d.norm_squared() - r * r;
+    let s = i.spec.noise_cov + j.spec.noise_cov;
     let gain = i.spec.gamma.min(j.spec.gamma);
-    let m = d.dot(&(i.spec.noise_mean - j.spec.noise_mean));
-    let s2 = (d.transpose() * (i.spec.noise_cov + j.spec.noise_cov) * d)[(0, 0)];
-    let cvar = -m + s2.max(0.0).sqrt() * params.k_alpha();
-    let closing = -2.0 * d.dot(&(i.velocity - j.velocity));
-    let bound = gain * h - 2.0 * cvar;
-    let loss = (closing + 2.0 * cvar - gain * h + params.c).max(0.0);
+    let (h, cvar, bound, loss) = pair_scalars(
+        PairInputs {
+            dx: d.x,
+            dy: d.y,
+            dvx: i.velocity.x - j.velocity.x,
+            dvy: i.velocity.y - j.velocity.y,
+            dmx: i.spec.noise_mean.x - j.spec.noise_mean.x,
+            dmy: i.spec.noise_mean.y - j.spec.noise_mean.y,
+            sxx: s[(0, 0)],
+            sxy: s[(0, 1)],
+            syy: s[(1, 1)],
+            margin: margin(i, j),
+            gain,
+        },
+        params.k_alpha(),
+        params.c,
+    );
     PairTerms {
         d,
         h,
@@ -70,11 +132,7 @@ pub fn share(risk_i: f64, risk_j: f64, allocation: Allocation) -> f64 {
         Allocation::Equal => 0.5,
         Allocation::Risk => {
             let total = risk_i + risk_j;
-            if total > 0.0 {
-                risk_j / total
-            } else {
-                0.5
-            }
+            if total > 0.0 { risk_j / total } else { 0.5 }
         }
     }
 }

@@ -9,7 +9,9 @@ use crate::scenario::Scenario;
 use crate::world::{AgentState, World};
 
 /// Which controller a run uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerKind {
     /// Risk-aware decentralized shares (the paper's method).
@@ -110,4 +112,34 @@ pub fn run_trial(
         world.integrate(&commands);
     }
     Ok(metrics.finish(seed))
+}
+
+/// A sink that writes one JSON object per record (step, time, every agent's position,
+/// velocity, command and nominal) as a line: a plain-text trace of a run.
+pub struct JsonLinesSink<W: std::io::Write> {
+    out: W,
+}
+
+impl<W: std::io::Write> JsonLinesSink<W> {
+    /// A sink writing to `out`.
+    pub fn new(out: W) -> Self {
+        Self { out }
+    }
+}
+
+impl<W: std::io::Write> StepSink for JsonLinesSink<W> {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        let pair = |v: Vec2| [v.x, v.y];
+        let line = serde_json::json!({
+            "step": rec.step,
+            "time_s": rec.time_s,
+            "positions": rec.states.iter().map(|s| pair(s.position)).collect::<Vec<_>>(),
+            "velocities": rec.states.iter().map(|s| pair(s.velocity)).collect::<Vec<_>>(),
+            "commands": rec.decisions.iter().map(|d| pair(d.command)).collect::<Vec<_>>(),
+            "nominals": rec.decisions.iter().map(|d| pair(d.nominal)).collect::<Vec<_>>(),
+            "statuses": rec.decisions.iter().map(|d| d.status).collect::<Vec<_>>(),
+        });
+        writeln!(self.out, "{line}")?;
+        Ok(())
+    }
 }

@@ -1,0 +1,75 @@
+//! One agent's whole decision (every pairwise risk, the shares, the QP) among N agents,
+//! with the exact solver and with Clarabel on the same inputs.
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use riskshare::controller::{Solver, Workspace, decide_with};
+use riskshare::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, Vec2};
+use std::hint::black_box;
+
+/// N agents on a jittered grid, moving towards the centre: a crowded, deterministic scene.
+fn scene(n: usize) -> Vec<AgentObs> {
+    let side = (n as f64).sqrt().ceil() as usize;
+    (0..n)
+        .map(|k| {
+            let (gx, gy) = ((k % side) as f64, (k / side) as f64);
+            // Deterministic jitter from a small LCG-free hash of k.
+            let j = ((k * 7919) % 97) as f64 / 97.0 - 0.5;
+            let position = Vec2::new(gx * 1.5 + 0.3 * j, gy * 1.5 - 0.2 * j);
+            let centre = Vec2::new(side as f64 * 0.75, side as f64 * 0.75);
+            AgentObs {
+                id: k,
+                position,
+                velocity: (centre - position).normalize() * 0.5,
+                spec: AgentSpec {
+                    radius: 0.3 + 0.1 * (k % 3) as f64,
+                    gamma: 1.0 + 0.5 * (k % 2) as f64,
+                    u_max: 1.0,
+                    noise_mean: Vec2::zeros(),
+                    noise_cov: Mat2::identity() * 1e-3,
+                },
+            }
+        })
+        .collect()
+}
+
+fn bench_decide(c: &mut Criterion) {
+    let mut group = c.benchmark_group("decide");
+    let params = match MethodParams::new(0.95, 0.1, Allocation::Risk) {
+        Ok(p) => p,
+        Err(e) => panic!("bench parameters: {e}"),
+    };
+    for n in [2usize, 6, 12, 25, 50, 100] {
+        let agents = scene(n);
+        let me = n / 2;
+        let nominal = Vec2::new(0.8, -0.6);
+        let mut ws = Workspace::default();
+        group.bench_with_input(BenchmarkId::new("exact", n), &n, |b, _| {
+            b.iter(|| {
+                decide_with(
+                    black_box(&agents),
+                    me,
+                    nominal,
+                    &params,
+                    Solver::Exact,
+                    &mut ws,
+                )
+            })
+        });
+        group.bench_with_input(BenchmarkId::new("clarabel", n), &n, |b, _| {
+            b.iter(|| {
+                decide_with(
+                    black_box(&agents),
+                    me,
+                    nominal,
+                    &params,
+                    Solver::Clarabel,
+                    &mut ws,
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_decide);
+criterion_main!(benches);
