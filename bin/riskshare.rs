@@ -8,7 +8,7 @@ use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink}
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
 use std::io::{IsTerminal, Read};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Risk-aware decentralized safe control with dynamic responsibility allocation.
@@ -109,7 +109,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
+fn cmd_step(path: &Path, centralized: bool) -> anyhow::Result<()> {
     let mut text = String::new();
     if path.as_os_str() == "-" {
         std::io::stdin()
@@ -127,7 +127,7 @@ fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
 }
 
 /// Loads a scenario, applying `--agents`; errors are bad input.
-fn load_scenario(path: &PathBuf, agents: Option<usize>) -> anyhow::Result<Scenario> {
+fn load_scenario(path: &Path, agents: Option<usize>) -> anyhow::Result<Scenario> {
     let scn = Scenario::from_file(path).map_err(|e| bad(e.to_string()))?;
     match agents {
         Some(n) => scn.with_agents(n).map_err(|e| bad(e.to_string())),
@@ -136,7 +136,7 @@ fn load_scenario(path: &PathBuf, agents: Option<usize>) -> anyhow::Result<Scenar
 }
 
 fn cmd_run(
-    path: &PathBuf,
+    path: &Path,
     kind: ControllerKind,
     seed: Option<u64>,
     trials: u64,

@@ -41,8 +41,7 @@ pub fn clamp_box(v: Vec2, u_max: f64) -> Vec2 {
 /// row to within that tolerance and lies inside the box.
 pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2> {
     let finite = |v: &Vec2| v.x.is_finite() && v.y.is_finite();
-    if !finite(&target)
-        || !(u_max.is_finite() && u_max >= 0.0)
+    if !(finite(&target) && u_max.is_finite() && u_max >= 0.0)
         || rows.iter().any(|r| !finite(&r.a) || !r.b.is_finite())
     {
         return None;

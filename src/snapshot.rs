@@ -156,10 +156,10 @@ impl Snapshot {
             };
             err(key, e)
         })?;
-        if let Some(r) = p.sensing_range {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(err("params.sensing_range", "must be finite and > 0"));
-            }
+        if let Some(r) = p.sensing_range
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(err("params.sensing_range", "must be finite and > 0"));
         }
         params = params.with_sensing_range(p.sensing_range);
         if self.agents.is_empty() {

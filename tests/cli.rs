@@ -1,0 +1,168 @@
+//! The command-line contract: `riskshare step` and `riskshare run` outputs, and bad
+//! input answered with one line naming the field and exit status 2.
+
+use serde_json::{Value, json};
+use std::io::Write;
+use std::process::{Command, Output, Stdio};
+
+fn riskshare(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_riskshare"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(stdin.as_bytes())
+        .expect("write");
+    child.wait_with_output().expect("wait")
+}
+
+fn snapshot() -> Value {
+    json!({"params": {"gamma": 1.0, "radius": 0.3, "alpha": 0.95, "c": 100.0,
+                      "noise_mean": [0, 0], "noise_cov": [[0.01, 0], [0, 0.01]],
+                      "u_max": 1.0, "allocation": "risk"},
+           "agents": [{"id": "a0", "position": [0, 0], "velocity": [0.1, 0], "nominal": [1, 0],
+                       "gamma": 2.0, "radius": 0.2, "u_max": 1.5,
+                       "noise_mean": [0, 0], "noise_cov": [[0.02, 0], [0, 0.02]]},
+                      {"id": "a1", "position": [1, 0], "velocity": [-0.1, 0], "nominal": [-1, 0]}]})
+}
+
+fn assert_bad(out: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    assert!(err.contains(needle), "`{needle}` not in: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn step_answers_every_agent_in_input_order_with_the_contract_fields() {
+    let out = riskshare(&["step", "-"], &snapshot().to_string());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+    let agents = v["agents"].as_array().expect("agents");
+    assert_eq!(agents[0]["id"], "a0");
+    assert_eq!(agents[1]["id"], "a1");
+    for a in agents {
+        assert!(a["risk"].as_f64().expect("risk") >= 0.0);
+        assert!(a["shares"].is_object());
+        assert_eq!(a["command"].as_array().expect("command").len(), 2);
+        assert!(a["status"] == "optimal" || a["status"] == "relaxed");
+    }
+    let (w01, w10) = (
+        agents[0]["shares"]["a1"].as_f64().expect("w"),
+        agents[1]["shares"]["a0"].as_f64().expect("w"),
+    );
+    assert!((w01 + w10 - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn step_centralized_answers_commands_and_statuses() {
+    let out = riskshare(&["step", "-", "--centralized"], &snapshot().to_string());
+    assert!(out.status.success());
+    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["agents"].as_array().expect("agents").len(), 2);
+    assert!(v["agents"][0]["command"].is_array());
+}
+
+#[test]
+fn step_rejects_bad_input_with_one_line_naming_the_field() {
+    assert_bad(&riskshare(&["step", "-"], "{not json"), "json");
+    let mut s = snapshot();
+    s["params"].as_object_mut().expect("params").remove("alpha");
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "alpha");
+    let mut s = snapshot();
+    s["params"]["alpha"] = json!(1.0);
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "params.alpha");
+    let mut s = snapshot();
+    s["agents"][1]["radius"] = json!(-0.1);
+    assert_bad(
+        &riskshare(&["step", "-"], &s.to_string()),
+        "agents[1].radius",
+    );
+    let mut s = snapshot();
+    s["params"]["radius"] = json!(0.0);
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "params.radius");
+    let mut s = snapshot();
+    s["agents"][1]["id"] = json!("a0");
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "duplicate id");
+    let mut s = snapshot();
+    s["agents"] = json!([]);
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "agents");
+    // JSON has no NaN; an overflowing literal is the non-finite number it can carry.
+    let text = snapshot()
+        .to_string()
+        .replace("\"position\":[1,0]", "\"position\":[1e999,0]");
+    assert_bad(&riskshare(&["step", "-"], &text), "json");
+    let mut s = snapshot();
+    s["agents"][0]["colour"] = json!("red");
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "colour");
+    assert_bad(
+        &riskshare(&["step", "/nonexistent.json"], ""),
+        "/nonexistent.json",
+    );
+}
+
+#[test]
+fn run_prints_the_summary_contract() {
+    let out = riskshare(
+        &[
+            "run",
+            "scenarios/swap6.toml",
+            "--agents",
+            "3",
+            "--trials",
+            "2",
+            "--seed",
+            "5",
+        ],
+        "",
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["scenario"], "swap6");
+    assert_eq!(v["controller"], "risk");
+    let trials = v["trials"].as_array().expect("trials");
+    assert_eq!(trials.len(), 2);
+    assert_eq!(trials[0]["seed"], 5);
+    assert_eq!(trials[1]["seed"], 6);
+    for key in [
+        "steps",
+        "completion_time_s",
+        "min_distance_m",
+        "min_margin_m",
+        "violations",
+        "mean_deviation",
+        "max_deviation",
+        "intervention_s",
+        "relaxed_steps",
+    ] {
+        assert!(trials[0].get(key).is_some(), "missing {key}");
+    }
+}
+
+#[test]
+fn run_rejects_a_bad_scenario_with_exit_status_2() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, "name = \"x\"\ndt = 0.1\nduration_s = 1.0\nbogus = 1\n").expect("write");
+    assert_bad(&riskshare(&["run", p.to_str().expect("path")], ""), "bogus");
+    assert_bad(
+        &riskshare(&["run", "scenarios/ramp_merge.toml", "--agents", "4"], ""),
+        "swap",
+    );
+}

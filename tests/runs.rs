@@ -1,0 +1,100 @@
+//! In-process runs: the shipped scenarios are safe, runs are reproducible from their
+//! seed, and the noise has the specified distribution.
+
+use riskshare::metrics::TrialSummary;
+use riskshare::model::Vec2;
+use riskshare::runner::{ControllerKind, NullSink, run_trial};
+use riskshare::scenario::Scenario;
+use riskshare::world::World;
+use std::path::Path;
+
+fn load(name: &str) -> Scenario {
+    Scenario::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenarios")
+            .join(name),
+    )
+    .expect("scenario")
+}
+
+fn run(s: &Scenario, kind: ControllerKind, seed: u64) -> TrialSummary {
+    run_trial(s, kind, seed, &mut NullSink).expect("run")
+}
+
+#[test]
+fn swap6_completes_without_violations_for_every_controller() {
+    let s = load("swap6.toml");
+    for kind in [
+        ControllerKind::Risk,
+        ControllerKind::Equal,
+        ControllerKind::Centralized,
+    ] {
+        let t = run(&s, kind, 1);
+        assert_eq!(t.violations, 0, "{kind:?}: {t:?}");
+        assert!(t.min_margin_m > 0.0, "{kind:?}: {t:?}");
+        assert!(
+            t.completion_time_s.is_some(),
+            "{kind:?} did not complete: {t:?}"
+        );
+    }
+}
+
+#[test]
+fn ramp_merge_has_no_violation_in_fifty_trials_at_confidence_0_999() {
+    let s = load("ramp_merge.toml");
+    assert_eq!(s.method.alpha, 0.999);
+    for seed in 1..=50 {
+        let t = run(&s, ControllerKind::Risk, seed);
+        assert_eq!(t.violations, 0, "seed {seed}: {t:?}");
+        assert!(t.min_distance_m > 5.0, "seed {seed}: {t:?}");
+        assert!(t.completion_time_s.is_some(), "seed {seed}: {t:?}");
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run_and_another_seed_another() {
+    let s = load("swap6.toml");
+    assert_eq!(
+        run(&s, ControllerKind::Risk, 3),
+        run(&s, ControllerKind::Risk, 3)
+    );
+    assert_ne!(
+        run(&s, ControllerKind::Risk, 3),
+        run(&s, ControllerKind::Risk, 4)
+    );
+}
+
+#[test]
+fn velocity_noise_has_the_scenario_mean_and_covariance() {
+    let text = "name = \"n\"\ndt = 0.1\nduration_s = 1e5\n[defaults]\nnoise_mean = [0.1, -0.2]\nnoise_cov = [[0.04, 0.01], [0.01, 0.09]]\n[[agents]]\nname = \"a\"\nstart = [0, 0]\ngoal = [100, 0]\n";
+    let s = Scenario::from_toml_str(text, "inline").expect("scenario");
+    let mut w = World::new(&s, 11);
+    let n = 40_000;
+    let mut samples = Vec::with_capacity(n);
+    for _ in 0..n {
+        w.integrate(&[Vec2::new(0.5, 0.5)]);
+        samples.push(w.states()[0].velocity - Vec2::new(0.5, 0.5));
+    }
+    let mean = samples.iter().sum::<Vec2>() / n as f64;
+    let cov = samples
+        .iter()
+        .map(|e| (e - mean) * (e - mean).transpose())
+        .sum::<riskshare::model::Mat2>()
+        / (n - 1) as f64;
+    assert!((mean - Vec2::new(0.1, -0.2)).norm() < 0.005, "{mean:?}");
+    assert!(
+        (cov[(0, 0)] - 0.04).abs() < 0.002
+            && (cov[(1, 1)] - 0.09).abs() < 0.004
+            && (cov[(0, 1)] - 0.01).abs() < 0.002,
+        "{cov:?}"
+    );
+}
+
+#[test]
+fn a_run_stops_at_the_step_limit_without_completion() {
+    let text = "name = \"slow\"\ndt = 0.1\nduration_s = 1.0\n[[agents]]\nname = \"a\"\nstart = [0, 0]\ngoal = [100, 0]\n";
+    let s = Scenario::from_toml_str(text, "inline").expect("scenario");
+    let t = run(&s, ControllerKind::Risk, 1);
+    assert_eq!(t.steps, 10);
+    assert_eq!(t.completion_time_s, None);
+}

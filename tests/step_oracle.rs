@@ -1,0 +1,345 @@
+//! `riskshare step` against an independent reference of method.md on random snapshots
+//! of 2-10 heterogeneous agents: risks and shares to 1e-6 relative, commands to 1e-5,
+//! statuses equal.
+//!
+//! The reference here shares no code with the product: it computes `k_alpha` by
+//! bisection on a numerically integrated normal CDF, the pairwise terms with plain
+//! arrays, and the QP by enumerating every candidate active set of the 2-D problem.
+//! Relaxed decisions are compared with a relaxation built directly on Clarabel's API.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use serde_json::{Value, json};
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn pdf(z: f64) -> f64 {
+    (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt()
+}
+
+/// Phi(z) by composite Simpson integration of the pdf from -12.
+fn cdf(z: f64) -> f64 {
+    let (a, n) = (-12.0, 20_000);
+    let h = (z - a) / n as f64;
+    let mut s = pdf(a) + pdf(z);
+    for k in 1..n {
+        s += pdf(a + k as f64 * h) * if k % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    s * h / 3.0
+}
+
+fn k_alpha(alpha: f64) -> f64 {
+    let (mut lo, mut hi) = (-10.0, 10.0);
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if cdf(mid) < alpha { lo = mid } else { hi = mid }
+    }
+    pdf(0.5 * (lo + hi)) / (1.0 - alpha)
+}
+
+#[derive(Clone, Debug)]
+struct A {
+    x: [f64; 2],
+    v: [f64; 2],
+    nom: [f64; 2],
+    rho: f64,
+    gamma: f64,
+    umax: f64,
+    mu: [f64; 2],
+    s: [[f64; 2]; 2],
+}
+
+/// (loss, bound) of the pair (i, j), written from method.md.
+fn pair(i: &A, j: &A, ka: f64, c: f64) -> (f64, f64) {
+    let d = [i.x[0] - j.x[0], i.x[1] - j.x[1]];
+    let r = i.rho + j.rho;
+    let g = i.gamma.min(j.gamma);
+    let h = d[0] * d[0] + d[1] * d[1] - r * r;
+    let m = d[0] * (i.mu[0] - j.mu[0]) + d[1] * (i.mu[1] - j.mu[1]);
+    let mut s2 = 0.0;
+    for a in 0..2 {
+        for b in 0..2 {
+            s2 += d[a] * (i.s[a][b] + j.s[a][b]) * d[b];
+        }
+    }
+    let cvar = -m + s2.max(0.0).sqrt() * ka;
+    let dv = d[0] * (i.v[0] - j.v[0]) + d[1] * (i.v[1] - j.v[1]);
+    let loss = (-2.0 * dv + 2.0 * cvar - g * h + c).max(0.0);
+    (loss, g * h - 2.0 * cvar)
+}
+
+/// min |u - t|^2 over { a.u <= b } by enumerating candidate active sets; None if empty.
+fn brute_qp(t: [f64; 2], rows: &[([f64; 2], f64)]) -> Option<[f64; 2]> {
+    let feas = |u: [f64; 2]| {
+        rows.iter().all(|(a, b)| {
+            let n = (a[0] * a[0] + a[1] * a[1]).sqrt();
+            n == 0.0 && *b >= -1e-9 || n > 0.0 && (a[0] * u[0] + a[1] * u[1] - b) / n <= 1e-9
+        })
+    };
+    let mut cands = vec![t];
+    for (a, b) in rows {
+        let nn = a[0] * a[0] + a[1] * a[1];
+        if nn > 0.0 {
+            let k = (a[0] * t[0] + a[1] * t[1] - b) / nn;
+            cands.push([t[0] - k * a[0], t[1] - k * a[1]]);
+        }
+    }
+    for p in 0..rows.len() {
+        for q in p + 1..rows.len() {
+            let ((a1, b1), (a2, b2)) = (rows[p], rows[q]);
+            let det = a1[0] * a2[1] - a1[1] * a2[0];
+            if det.abs() > 1e-12 {
+                cands.push([
+                    (b1 * a2[1] - b2 * a1[1]) / det,
+                    (a1[0] * b2 - a2[0] * b1) / det,
+                ]);
+            }
+        }
+    }
+    cands.into_iter().filter(|&u| feas(u)).min_by(|u, w| {
+        let f = |z: &[f64; 2]| (z[0] - t[0]).powi(2) + (z[1] - t[1]).powi(2);
+        f(u).total_cmp(&f(w))
+    })
+}
+
+/// The relaxation of method.md on Clarabel directly: box hard, one slack per CBF row
+/// with linear cost 1e4 and weight 1e-6.
+fn clarabel_relaxed(t: [f64; 2], rows: &[([f64; 2], f64)], umax: f64) -> [f64; 2] {
+    let m = rows.len();
+    let n = 2 + m;
+    let mut pd = vec![2.0, 2.0];
+    pd.extend(std::iter::repeat_n(2e-6, m));
+    let p = CscMatrix::new_from_triplets(n, n, (0..n).collect(), (0..n).collect(), pd);
+    let mut q = vec![-2.0 * t[0], -2.0 * t[1]];
+    q.extend(std::iter::repeat_n(1e4, m));
+    let (mut ri, mut ci, mut vi, mut rhs) = (vec![], vec![], vec![], vec![]);
+    let mut row = 0;
+    for (k, (a, b)) in rows.iter().enumerate() {
+        let nn = (a[0] * a[0] + a[1] * a[1]).sqrt();
+        for (col, val) in [(0, a[0] / nn), (1, a[1] / nn), (2 + k, -1.0)] {
+            ri.push(row);
+            ci.push(col);
+            vi.push(val);
+        }
+        rhs.push(b / nn);
+        row += 1;
+    }
+    for col in 0..2 {
+        for sign in [1.0, -1.0] {
+            ri.push(row);
+            ci.push(col);
+            vi.push(sign);
+            rhs.push(umax);
+            row += 1;
+        }
+    }
+    for k in 0..m {
+        ri.push(row);
+        ci.push(2 + k);
+        vi.push(-1.0);
+        rhs.push(0.0);
+        row += 1;
+    }
+    let a = CscMatrix::new_from_triplets(row, n, ri, ci, vi);
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-11)
+        .tol_gap_rel(1e-11)
+        .tol_feas(1e-11)
+        .max_iter(400)
+        .presolve_enable(false)
+        .build()
+        .expect("settings");
+    let mut s =
+        DefaultSolver::new(&p, &q, &a, &rhs, &[NonnegativeConeT(row)], settings).expect("solver");
+    s.solve();
+    [s.solution.x[0], s.solution.x[1]]
+}
+
+fn random_snapshot(rng: &mut StdRng) -> (Value, Vec<A>, f64, f64, bool) {
+    let n = rng.random_range(2..=10);
+    let alpha = rng.random_range(0.5..0.999);
+    let c = rng.random_range(0.0..3.0);
+    let equal = rng.random_bool(0.3);
+    let (rho0, g0, u0, s0) = (0.3, 1.0, 1.0, 0.01);
+    let spread = rng.random_range(1.0..6.0);
+    let mut agents = vec![];
+    let mut js = vec![];
+    for k in 0..n {
+        let mut a = A {
+            x: [
+                rng.random_range(-spread..spread),
+                rng.random_range(-spread..spread),
+            ],
+            v: [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)],
+            nom: [rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5)],
+            rho: rho0,
+            gamma: g0,
+            umax: u0,
+            mu: [0.0, 0.0],
+            s: [[s0, 0.0], [0.0, s0]],
+        };
+        let mut j =
+            json!({"id": format!("a{k}"), "position": a.x, "velocity": a.v, "nominal": a.nom});
+        if rng.random_bool(0.6) {
+            a.rho = rng.random_range(0.1..0.6);
+            j["radius"] = json!(a.rho);
+        }
+        if rng.random_bool(0.6) {
+            a.gamma = rng.random_range(0.2..3.0);
+            j["gamma"] = json!(a.gamma);
+        }
+        if rng.random_bool(0.6) {
+            a.umax = rng.random_range(0.3..2.0);
+            j["u_max"] = json!(a.umax);
+        }
+        if rng.random_bool(0.4) {
+            a.mu = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
+            j["noise_mean"] = json!(a.mu);
+        }
+        if rng.random_bool(0.5) {
+            let (sx, sy, r) = (
+                rng.random_range(0.001..0.1),
+                rng.random_range(0.001..0.1),
+                rng.random_range(-0.9..0.9),
+            );
+            let xy = r * (sx * sy).sqrt();
+            a.s = [[sx, xy], [xy, sy]];
+            j["noise_cov"] = json!(a.s);
+        }
+        agents.push(a);
+        js.push(j);
+    }
+    let doc = json!({
+        "params": {"gamma": g0, "radius": rho0, "alpha": alpha, "c": c,
+                   "noise_mean": [0.0, 0.0], "noise_cov": [[s0, 0.0], [0.0, s0]],
+                   "u_max": u0, "allocation": if equal {"equal"} else {"risk"}},
+        "agents": js,
+    });
+    (doc, agents, alpha, c, equal)
+}
+
+fn run_step(doc: &Value) -> Value {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_riskshare"))
+        .args(["step", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn riskshare");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(doc.to_string().as_bytes())
+        .expect("write");
+    let out = child.wait_with_output().expect("wait");
+    assert!(
+        out.status.success(),
+        "riskshare step failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("json output")
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1.0)
+}
+
+#[test]
+fn step_agrees_with_an_independent_reference_on_random_heterogeneous_snapshots() {
+    let mut rng = StdRng::seed_from_u64(7);
+    let (mut optimal, mut relaxed) = (0, 0);
+    // Several snapshots per process call would be faster, but one call per snapshot
+    // exercises the command-line contract exactly as a user drives it.
+    for case in 0..150 {
+        let (doc, agents, alpha, c, equal) = random_snapshot(&mut rng);
+        let out = run_step(&doc);
+        let ka = k_alpha(alpha);
+        let n = agents.len();
+        let mut risk = vec![0.0; n];
+        let mut loss = vec![vec![0.0; n]; n];
+        let mut bound = vec![vec![0.0; n]; n];
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    let (l, b) = pair(&agents[i], &agents[j], ka, c);
+                    loss[i][j] = l;
+                    bound[i][j] = b;
+                    risk[i] += l;
+                }
+            }
+        }
+        let answers = out["agents"].as_array().expect("agents array");
+        assert_eq!(answers.len(), n);
+        for (i, ans) in answers.iter().enumerate() {
+            assert_eq!(ans["id"], format!("a{i}"), "case {case}: output order");
+            let r = ans["risk"].as_f64().expect("risk");
+            assert!(
+                close(r, risk[i], 1e-6),
+                "case {case} agent {i}: risk {r} vs {}",
+                risk[i]
+            );
+            let mut rows = vec![];
+            for j in 0..n {
+                if j == i {
+                    continue;
+                }
+                let w = if equal || risk[i] + risk[j] == 0.0 {
+                    0.5
+                } else {
+                    risk[j] / (risk[i] + risk[j])
+                };
+                let got = ans["shares"][format!("a{j}")].as_f64().expect("share");
+                assert!(
+                    close(got, w, 1e-6),
+                    "case {case}: share {i}->{j} {got} vs {w}"
+                );
+                let d = [
+                    agents[i].x[0] - agents[j].x[0],
+                    agents[i].x[1] - agents[j].x[1],
+                ];
+                rows.push(([-2.0 * d[0], -2.0 * d[1]], w * bound[i][j]));
+            }
+            let um = agents[i].umax;
+            for (a, b) in [
+                ([1.0, 0.0], um),
+                ([-1.0, 0.0], um),
+                ([0.0, 1.0], um),
+                ([0.0, -1.0], um),
+            ] {
+                rows.push((a, b));
+            }
+            let cmd = [
+                ans["command"][0].as_f64().expect("cmd"),
+                ans["command"][1].as_f64().expect("cmd"),
+            ];
+            match brute_qp(agents[i].nom, &rows) {
+                Some(u) => {
+                    assert_eq!(ans["status"], "optimal", "case {case} agent {i}");
+                    assert!(
+                        (cmd[0] - u[0]).abs() <= 1e-5 && (cmd[1] - u[1]).abs() <= 1e-5,
+                        "case {case} agent {i}: command {cmd:?} vs {u:?}"
+                    );
+                    optimal += 1;
+                }
+                None => {
+                    assert_eq!(ans["status"], "relaxed", "case {case} agent {i}");
+                    let cbf = &rows[..rows.len() - 4];
+                    let u = clarabel_relaxed(agents[i].nom, cbf, um);
+                    assert!(
+                        (cmd[0] - u[0]).abs() <= 1e-5 && (cmd[1] - u[1]).abs() <= 1e-5,
+                        "case {case} agent {i}: relaxed command {cmd:?} vs {u:?}"
+                    );
+                    relaxed += 1;
+                }
+            }
+        }
+    }
+    assert!(
+        optimal > 300 && relaxed > 10,
+        "optimal {optimal}, relaxed {relaxed}: the sample must exercise both"
+    );
+}
