@@ -200,7 +200,7 @@ fn random_snapshot(rng: &mut StdRng) -> (Value, Vec<A>, f64, f64, bool) {
             j["noise_mean"] = json!(a.mu);
         }
         if rng.random_bool(0.5) {
-            let (sx, sy, r) = (
+            let (sx, sy, r): (f64, f64, f64) = (
                 rng.random_range(0.001..0.1),
                 rng.random_range(0.001..0.1),
                 rng.random_range(-0.9..0.9),
