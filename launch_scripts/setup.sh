@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Installs what riskshare needs beyond a Rust toolchain, once: Debian packages (when run
+# as root on a machine with apt-get and something is missing) and, with --python, the
+# Python virtual environment of the interop tests under target/pyenv.
+# Sourced or run by launch_scripts/demo.sh, tests/run.sh and .ci/run.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+need_pkgs=()
+command -v pkg-config >/dev/null 2>&1 || need_pkgs+=(pkg-config)
+pkg-config --exists fontconfig 2>/dev/null || need_pkgs+=(libfontconfig1-dev)
+pkg-config --exists freetype2 2>/dev/null || need_pkgs+=(libfreetype-dev)
+fc-list 2>/dev/null | grep -qi dejavu || need_pkgs+=(fonts-dejavu-core)
+command -v ip >/dev/null 2>&1 || need_pkgs+=(iproute2)
+command -v unshare >/dev/null 2>&1 || need_pkgs+=(util-linux)
+command -v openssl >/dev/null 2>&1 || need_pkgs+=(openssl)
+if [ ${#need_pkgs[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: installing ${need_pkgs[*]}" >&2
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq --no-install-recommends "${need_pkgs[@]}" >/dev/null
+  else
+    echo "setup: please install: ${need_pkgs[*]}" >&2
+  fi
+fi
+
+if [ "${1:-}" = "--python" ] && [ -f tests/interop/requirements.txt ]; then
+  venv=target/pyenv
+  if [ ! -x "$venv/bin/python" ] || ! cmp -s tests/interop/requirements.txt "$venv/.requirements"; then
+    echo "setup: creating $venv" >&2
+    rm -rf "$venv"
+    python3 -m venv "$venv" || {
+      echo "setup: python3 -m venv failed; installing python3-venv" >&2
+      apt-get install -y -qq python3-venv >/dev/null && python3 -m venv "$venv"
+    }
+    "$venv/bin/pip" install --quiet --disable-pip-version-check -r tests/interop/requirements.txt
+    cp tests/interop/requirements.txt "$venv/.requirements"
+  fi
+fi

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The whole test suite, as the README gives it: formatting, lints, unit, property,
+# integration and DDS tests (the DDS ones run their processes inside private network
+# namespaces with only loopback), and the Python interoperability checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+launch_scripts/setup.sh --python
+if [ -x target/pyenv/bin/python ]; then
+  export RISKSHARE_PYTHON="$PWD/target/pyenv/bin/python"
+fi
+
+cargo fmt --check
+cargo clippy --release --all-targets --locked -- -D warnings
+cargo build --release --locked --bins
+cargo test --release --locked
