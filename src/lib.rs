@@ -11,6 +11,7 @@ pub mod metrics;
 pub mod model;
 pub mod msgs;
 pub mod nominal;
+pub mod orca;
 pub mod qp;
 pub mod risk;
 pub mod runner;

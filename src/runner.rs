@@ -5,6 +5,7 @@
 use crate::controller::{self, Workspace};
 use crate::metrics::{MetricsAccumulator, TrialSummary};
 use crate::model::{Allocation, Decision, Vec2};
+use crate::orca::{OrcaParams, orca_decide};
 use crate::scenario::Scenario;
 use crate::world::{AgentState, World};
 
@@ -20,6 +21,8 @@ pub enum ControllerKind {
     Equal,
     /// One centralized QP over all agents.
     Centralized,
+    /// ORCA (RVO2's reciprocal collision avoidance, via dodgy_2d) on the same nominals.
+    Orca,
 }
 
 impl ControllerKind {
@@ -29,6 +32,7 @@ impl ControllerKind {
             ControllerKind::Risk => "risk",
             ControllerKind::Equal => "equal",
             ControllerKind::Centralized => "centralized",
+            ControllerKind::Orca => "orca",
         }
     }
 }
@@ -91,6 +95,15 @@ pub fn run_trial(
             Vec::new()
         } else if kind == ControllerKind::Centralized {
             controller::centralized(&scn, &params, &obs)
+        } else if kind == ControllerKind::Orca {
+            let orca = OrcaParams {
+                time_horizon_s: scn.orca_time_horizon_s,
+                dt: scn.dt,
+                sensing_range: params.sensing_range,
+            };
+            (0..obs.len())
+                .map(|i| orca_decide(&obs, i, crate::nominal::nominal(&scn, &obs, i), &orca))
+                .collect()
         } else {
             (0..obs.len())
                 .map(|i| controller::act_with(&scn, &params, &obs, i, &mut ws))

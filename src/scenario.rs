@@ -201,6 +201,8 @@ pub struct Scenario {
     pub nominal: NominalParams,
     /// Deviation (m/s) above which a step counts as an intervention.
     pub intervention_threshold: f64,
+    /// ORCA's time horizon (s), for the ORCA comparison controller.
+    pub orca_time_horizon_s: f64,
     /// Lanes (for lane-following agents).
     pub lanes: Vec<Lane>,
     /// The agents, in index order.
@@ -224,6 +226,8 @@ struct RawScenario {
     seed: u64,
     #[serde(default = "default_threshold")]
     intervention_threshold: f64,
+    #[serde(default = "default_orca_horizon")]
+    orca_time_horizon_s: f64,
     #[serde(default)]
     method: RawMethod,
     #[serde(default)]
@@ -243,6 +247,9 @@ fn default_seed() -> u64 {
 }
 fn default_threshold() -> f64 {
     1e-3
+}
+fn default_orca_horizon() -> f64 {
+    2.0
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -375,6 +382,10 @@ impl Default for RawNominal {
 struct RawSwap {
     agents: usize,
     circle_radius: f64,
+    /// Smallest arc between neighbours on the circle (m): for large N the circle grows
+    /// so that the agents start this far apart.
+    #[serde(default)]
+    min_spacing: Option<f64>,
     #[serde(default)]
     center: [f64; 2],
     #[serde(default = "d_prefix")]
@@ -529,6 +540,7 @@ fn build(
         return Err(err("duration_s", "must give between 1 and 1e8 steps of dt"));
     }
     let threshold = positive(raw.intervention_threshold, "intervention_threshold")?;
+    let orca_time_horizon_s = positive(raw.orca_time_horizon_s, "orca_time_horizon_s")?;
     let mut method = MethodParams::new(raw.method.alpha, raw.method.c, raw.method.allocation)
         .map_err(|e| {
             let field = if e.starts_with("alpha") {
@@ -616,7 +628,11 @@ fn build(
         if swap.agents == 0 || swap.agents > 10_000 {
             return Err(err("swap.agents", "must be between 1 and 10000"));
         }
-        let radius = positive(swap.circle_radius, "swap.circle_radius")?;
+        let mut radius = positive(swap.circle_radius, "swap.circle_radius")?;
+        if let Some(sp) = swap.min_spacing {
+            let sp = positive(sp, "swap.min_spacing")?;
+            radius = radius.max(sp * swap.agents as f64 / (2.0 * std::f64::consts::PI));
+        }
         let (spec, tol) = make_spec(&RawSpec::default(), "defaults")?;
         let c = Vec2::new(swap.center[0], swap.center[1]);
         for k in 0..swap.agents {
@@ -739,6 +755,7 @@ fn build(
         method,
         nominal,
         intervention_threshold: threshold,
+        orca_time_horizon_s,
         lanes,
         agents,
         source: String::new(),
