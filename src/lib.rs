@@ -2,6 +2,7 @@
 //! responsibility allocation.
 #![warn(missing_docs)]
 
+pub mod bag;
 pub mod model;
 pub mod msgs;
 pub mod risk;

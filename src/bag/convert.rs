@@ -1,0 +1,270 @@
+//! Conversions between the method's data ([`crate::model`]) and the ROS 2 messages a bag
+//! holds ([`crate::msgs`]). The writer, the reader and the nodes use these, so that a
+//! value means the same on the wire, in a bag and in the core.
+//!
+//! Conventions: the frame of positions and commands is `world`; an odometry's
+//! `child_frame_id` is the agent's name; z components are 0; the orientation is the
+//! identity (a single integrator has no heading); covariances are zero.
+
+use crate::model::{AgentSpec, Decision, Mat2, NeighbourShare, QpStatus, Vec2};
+use crate::msgs::{
+    AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance, RiskStateMsg, Time,
+    Twist, TwistStamped, TwistWithCovariance, Vector3,
+};
+
+/// The fixed frame every position and velocity is expressed in.
+pub const WORLD_FRAME: &str = "world";
+
+fn header(stamp_nanos: u64) -> Header {
+    Header {
+        stamp: Time::from_nanos(stamp_nanos),
+        frame_id: WORLD_FRAME.to_string(),
+    }
+}
+
+fn vector3(v: Vec2) -> Vector3 {
+    Vector3 {
+        x: v.x,
+        y: v.y,
+        z: 0.0,
+    }
+}
+
+fn vec2(v: &Vector3) -> Vec2 {
+    Vec2::new(v.x, v.y)
+}
+
+/// One agent's state as `nav_msgs/Odometry`.
+pub fn odometry(agent: &str, stamp_nanos: u64, position: Vec2, velocity: Vec2) -> Odometry {
+    Odometry {
+        header: header(stamp_nanos),
+        child_frame_id: agent.to_string(),
+        pose: PoseWithCovariance {
+            pose: Pose {
+                position: Point {
+                    x: position.x,
+                    y: position.y,
+                    z: 0.0,
+                },
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+        twist: TwistWithCovariance {
+            twist: Twist {
+                linear: vector3(velocity),
+                angular: Vector3::default(),
+            },
+            ..Default::default()
+        },
+    }
+}
+
+/// Position and velocity (m, m/s) of an odometry message.
+pub fn odometry_state(odom: &Odometry) -> (Vec2, Vec2) {
+    let p = &odom.pose.pose.position;
+    (Vec2::new(p.x, p.y), vec2(&odom.twist.twist.linear))
+}
+
+/// A velocity command as `geometry_msgs/TwistStamped`.
+pub fn command(stamp_nanos: u64, command: Vec2) -> TwistStamped {
+    TwistStamped {
+        header: header(stamp_nanos),
+        twist: Twist {
+            linear: vector3(command),
+            angular: Vector3::default(),
+        },
+    }
+}
+
+/// The commanded planar velocity of a `TwistStamped`.
+pub fn command_velocity(cmd: &TwistStamped) -> Vec2 {
+    vec2(&cmd.twist.linear)
+}
+
+/// An agent's specification as `riskshare_msgs/AgentSpec`.
+pub fn spec_msg(agent: &str, stamp_nanos: u64, spec: &AgentSpec) -> AgentSpecMsg {
+    let s = &spec.noise_cov;
+    AgentSpecMsg {
+        header: header(stamp_nanos),
+        name: agent.to_string(),
+        radius: spec.radius,
+        gamma: spec.gamma,
+        u_max: spec.u_max,
+        noise_mean: F64Array([spec.noise_mean.x, spec.noise_mean.y]),
+        noise_cov: F64Array([s[(0, 0)], s[(0, 1)], s[(1, 0)], s[(1, 1)]]),
+    }
+}
+
+/// The specification an `AgentSpec` message carries (validated).
+pub fn spec_from_msg(msg: &AgentSpecMsg) -> Result<AgentSpec, String> {
+    let c = msg.noise_cov.0;
+    let spec = AgentSpec {
+        radius: msg.radius,
+        gamma: msg.gamma,
+        u_max: msg.u_max,
+        noise_mean: Vec2::new(msg.noise_mean.0[0], msg.noise_mean.0[1]),
+        noise_cov: Mat2::new(c[0], c[1], c[2], c[3]),
+    };
+    spec.validate()
+        .map_err(|e| format!("spec of {}: {e}", msg.name))?;
+    Ok(spec)
+}
+
+/// One decision as `riskshare_msgs/RiskState`; `names[k]` is the name of scenario agent
+/// `k`. `solve_time_us` is the decision's wall time (0 where the bag must be
+/// deterministic, e.g. the in-process runner).
+pub fn risk_state(
+    agent: &str,
+    stamp_nanos: u64,
+    decision: &Decision,
+    names: &[String],
+    solve_time_us: f64,
+) -> RiskStateMsg {
+    let name_of = |id: usize| names.get(id).cloned().unwrap_or_else(|| format!("#{id}"));
+    RiskStateMsg {
+        header: header(stamp_nanos),
+        name: agent.to_string(),
+        risk: decision.risk,
+        neighbour_ids: decision.neighbours.iter().map(|n| name_of(n.id)).collect(),
+        neighbour_risks: decision.neighbours.iter().map(|n| n.risk).collect(),
+        neighbour_shares: decision.neighbours.iter().map(|n| n.share).collect(),
+        nominal: vector3(decision.nominal),
+        command: vector3(decision.command),
+        status: decision.status.code(),
+        solve_time_us,
+    }
+}
+
+/// The decision a `RiskState` describes; `index_of` maps an agent name to its scenario
+/// index.
+pub fn decision_from_risk_state(
+    msg: &RiskStateMsg,
+    index_of: impl Fn(&str) -> Option<usize>,
+) -> Result<Decision, String> {
+    let n = msg.neighbour_ids.len();
+    if msg.neighbour_risks.len() != n || msg.neighbour_shares.len() != n {
+        return Err(format!(
+            "RiskState of {}: {} neighbour ids but {} risks and {} shares",
+            msg.name,
+            n,
+            msg.neighbour_risks.len(),
+            msg.neighbour_shares.len()
+        ));
+    }
+    let status = QpStatus::from_code(msg.status)
+        .ok_or_else(|| format!("RiskState of {}: unknown status {}", msg.name, msg.status))?;
+    let neighbours = msg
+        .neighbour_ids
+        .iter()
+        .zip(&msg.neighbour_risks)
+        .zip(&msg.neighbour_shares)
+        .map(|((id, &risk), &share)| {
+            index_of(id)
+                .map(|id| NeighbourShare { id, risk, share })
+                .ok_or_else(|| format!("RiskState of {}: unknown neighbour {id:?}", msg.name))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Decision {
+        command: vec2(&msg.command),
+        nominal: vec2(&msg.nominal),
+        risk: msg.risk,
+        neighbours,
+        status,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decision_survives_risk_state_with_names_mapped_to_indices() {
+        let names: Vec<String> = ["a", "b", "c"].iter().map(|s| s.to_string()).collect();
+        let d = Decision {
+            command: Vec2::new(0.3, -0.1),
+            nominal: Vec2::new(1.0, 0.0),
+            risk: 12.5,
+            neighbours: vec![
+                NeighbourShare {
+                    id: 0,
+                    risk: 3.0,
+                    share: 0.2,
+                },
+                NeighbourShare {
+                    id: 2,
+                    risk: 0.0,
+                    share: 0.5,
+                },
+            ],
+            status: QpStatus::Relaxed,
+        };
+        let msg = risk_state("b", 7, &d, &names, 0.0);
+        assert_eq!(msg.neighbour_ids, vec!["a", "c"]);
+        let back =
+            decision_from_risk_state(&msg, |n| names.iter().position(|m| m == n)).expect("ok");
+        assert_eq!(back, d);
+    }
+
+    #[test]
+    fn risk_state_with_unknown_neighbour_or_ragged_arrays_is_rejected() {
+        let mut msg = RiskStateMsg {
+            name: "a".into(),
+            neighbour_ids: vec!["zz".into()],
+            neighbour_risks: vec![1.0],
+            neighbour_shares: vec![0.5],
+            ..Default::default()
+        };
+        let err = decision_from_risk_state(&msg, |_| None).expect_err("unknown");
+        assert!(err.contains("zz"), "{err}");
+        msg.neighbour_shares.clear();
+        let err = decision_from_risk_state(&msg, |_| Some(0)).expect_err("ragged");
+        assert!(err.contains("0 shares"), "{err}");
+    }
+
+    #[test]
+    fn odometry_and_spec_round_trip() {
+        let odom = odometry(
+            "a",
+            1_500_000_000,
+            Vec2::new(1.0, -2.0),
+            Vec2::new(0.5, 0.25),
+        );
+        assert_eq!(
+            odom.header.stamp,
+            Time {
+                sec: 1,
+                nanosec: 500_000_000
+            }
+        );
+        assert_eq!(
+            odometry_state(&odom),
+            (Vec2::new(1.0, -2.0), Vec2::new(0.5, 0.25))
+        );
+        let spec = AgentSpec {
+            radius: 0.4,
+            gamma: 2.0,
+            u_max: 1.5,
+            noise_mean: Vec2::new(0.01, 0.0),
+            noise_cov: Mat2::new(1e-4, 2e-5, 2e-5, 3e-4),
+        };
+        assert_eq!(spec_from_msg(&spec_msg("a", 0, &spec)), Ok(spec));
+        let mut bad = spec_msg(
+            "a",
+            0,
+            &AgentSpec {
+                radius: 0.4,
+                gamma: 2.0,
+                u_max: 1.5,
+                noise_mean: Vec2::zeros(),
+                noise_cov: Mat2::zeros(),
+            },
+        );
+        bad.radius = -1.0;
+        assert!(
+            spec_from_msg(&bad)
+                .expect_err("negative radius")
+                .contains("radius")
+        );
+    }
+}

@@ -1,0 +1,252 @@
+//! ROS 2 message definitions in rosbag2's `ros2msg` schema format.
+//!
+//! An MCAP schema of encoding `ros2msg` holds the type's own `.msg` text followed, for
+//! every type it depends on (directly or not), by a separator line of 80 `=`, a line
+//! `MSG: pkg/Type` and that type's `.msg` text. Readers (`ros2 bag`, Foxglove,
+//! `mcap-ros2-support`, `rosbags`) parse the fields from this text and decode the CDR
+//! bytes by it, so the field lists must match the canonical definitions exactly. Comments
+//! of the standard types are left out (they carry no meaning for decoding); the field
+//! lines, including the constants and default values, are the canonical ones from
+//! `ros2/common_interfaces` and `ros2/rcl_interfaces`. riskshare's own types are read
+//! from `msgs/msg/*.msg` at compile time, so the bag always carries the package's text.
+
+/// The separator rosbag2 writes between two definitions (80 `=`).
+pub const SEPARATOR: &str =
+    "================================================================================";
+
+const TIME: &str = "int32 sec\nuint32 nanosec\n";
+const HEADER: &str = "builtin_interfaces/Time stamp\nstring frame_id\n";
+const POINT: &str = "float64 x\nfloat64 y\nfloat64 z\n";
+const QUATERNION: &str = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
+const POSE: &str = "Point position\nQuaternion orientation\n";
+const POSE_WITH_COVARIANCE: &str = "Pose pose\nfloat64[36] covariance\n";
+const VECTOR3: &str = "float64 x\nfloat64 y\nfloat64 z\n";
+const TWIST: &str = "Vector3  linear\nVector3  angular\n";
+const TWIST_WITH_COVARIANCE: &str = "Twist twist\nfloat64[36] covariance\n";
+const TWIST_STAMPED: &str = "std_msgs/Header header\nTwist twist\n";
+const ODOMETRY: &str = "std_msgs/Header header\nstring child_frame_id\n\
+geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n";
+const CLOCK: &str = "builtin_interfaces/Time clock\n";
+const AGENT_SPEC: &str = include_str!("../../msgs/msg/AgentSpec.msg");
+const RISK_STATE: &str = include_str!("../../msgs/msg/RiskState.msg");
+
+/// One message type riskshare records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum MsgType {
+    /// `nav_msgs/msg/Odometry` (`/<agent>/odom`).
+    Odometry,
+    /// `geometry_msgs/msg/TwistStamped` (`/<agent>/cmd_vel`).
+    TwistStamped,
+    /// `rosgraph_msgs/msg/Clock` (`/clock`).
+    Clock,
+    /// `riskshare_msgs/msg/AgentSpec` (`/<agent>/spec`).
+    AgentSpec,
+    /// `riskshare_msgs/msg/RiskState` (`/<agent>/risk`).
+    RiskState,
+}
+
+impl MsgType {
+    /// Every type, in the order the writer registers their schemas.
+    pub const ALL: [MsgType; 5] = [
+        MsgType::Clock,
+        MsgType::AgentSpec,
+        MsgType::Odometry,
+        MsgType::TwistStamped,
+        MsgType::RiskState,
+    ];
+
+    /// The full ROS 2 type name, as rosbag2 writes it in the schema name.
+    pub fn name(self) -> &'static str {
+        match self {
+            MsgType::Odometry => "nav_msgs/msg/Odometry",
+            MsgType::TwistStamped => "geometry_msgs/msg/TwistStamped",
+            MsgType::Clock => "rosgraph_msgs/msg/Clock",
+            MsgType::AgentSpec => "riskshare_msgs/msg/AgentSpec",
+            MsgType::RiskState => "riskshare_msgs/msg/RiskState",
+        }
+    }
+
+    /// The type of a schema name, if riskshare knows it.
+    pub fn from_name(name: &str) -> Option<MsgType> {
+        MsgType::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// The complete `ros2msg` schema text: own definition, then every dependency.
+    pub fn schema_text(self) -> String {
+        let (own, deps): (&str, &[(&str, &str)]) = match self {
+            MsgType::Odometry => (
+                ODOMETRY,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("geometry_msgs/PoseWithCovariance", POSE_WITH_COVARIANCE),
+                    ("geometry_msgs/Pose", POSE),
+                    ("geometry_msgs/Point", POINT),
+                    ("geometry_msgs/Quaternion", QUATERNION),
+                    ("geometry_msgs/TwistWithCovariance", TWIST_WITH_COVARIANCE),
+                    ("geometry_msgs/Twist", TWIST),
+                    ("geometry_msgs/Vector3", VECTOR3),
+                ],
+            ),
+            MsgType::TwistStamped => (
+                TWIST_STAMPED,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("geometry_msgs/Twist", TWIST),
+                    ("geometry_msgs/Vector3", VECTOR3),
+                ],
+            ),
+            MsgType::Clock => (CLOCK, &[("builtin_interfaces/Time", TIME)]),
+            MsgType::AgentSpec => (
+                AGENT_SPEC,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                ],
+            ),
+            MsgType::RiskState => (
+                RISK_STATE,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("geometry_msgs/Vector3", VECTOR3),
+                ],
+            ),
+        };
+        let mut text = String::from(own);
+        for (name, body) in deps {
+            if !text.ends_with('\n') {
+                text.push('\n');
+            }
+            text.push_str(SEPARATOR);
+            text.push_str("\nMSG: ");
+            text.push_str(name);
+            text.push('\n');
+            text.push_str(body);
+        }
+        text
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Splits a schema text into (type name, field lines without comments or blanks).
+    fn sections(text: &str) -> Vec<(String, Vec<String>)> {
+        let mut out = vec![(String::new(), Vec::new())];
+        for line in text.lines() {
+            if line == SEPARATOR {
+                out.push((String::new(), Vec::new()));
+                continue;
+            }
+            let last = out.last_mut().expect("at least one section");
+            if let Some(name) = line.strip_prefix("MSG: ") {
+                last.0 = name.to_string();
+                continue;
+            }
+            let field = line.split('#').next().unwrap_or("").trim();
+            if !field.is_empty() {
+                last.1
+                    .push(field.split_whitespace().collect::<Vec<_>>().join(" "));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_referenced_type_has_exactly_one_definition_section() {
+        for t in MsgType::ALL {
+            let text = t.schema_text();
+            let secs = sections(&text);
+            let defined: Vec<&str> = secs[1..].iter().map(|s| s.0.as_str()).collect();
+            let mut dedup = defined.clone();
+            dedup.sort();
+            dedup.dedup();
+            assert_eq!(
+                dedup.len(),
+                defined.len(),
+                "{}: duplicate section",
+                t.name()
+            );
+            // Every non-builtin field type must resolve to a section.
+            let pkg_of = |sec: &str, own: &str| -> String {
+                let n = if sec.is_empty() { own } else { sec };
+                n.split('/').next().unwrap_or("").to_string()
+            };
+            for (sec, fields) in &secs {
+                for f in fields {
+                    let ty = f.split(' ').next().unwrap_or("");
+                    if f.contains('=') && !ty.contains('/') {
+                        continue; // a constant of a builtin type
+                    }
+                    let base = ty.split('[').next().unwrap_or("");
+                    let builtin = [
+                        "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
+                        "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring",
+                    ];
+                    if builtin.contains(&base) {
+                        continue;
+                    }
+                    let full = if base.contains('/') {
+                        base.to_string()
+                    } else {
+                        format!("{}/{}", pkg_of(sec, t.name()), base)
+                    };
+                    assert!(
+                        defined.contains(&full.as_str()),
+                        "{}: field type {full} has no MSG section",
+                        t.name()
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn odometry_fields_are_the_canonical_ones() {
+        let secs = sections(&MsgType::Odometry.schema_text());
+        assert_eq!(
+            secs[0].1,
+            vec![
+                "std_msgs/Header header",
+                "string child_frame_id",
+                "geometry_msgs/PoseWithCovariance pose",
+                "geometry_msgs/TwistWithCovariance twist"
+            ]
+        );
+        let quat = secs.iter().find(|s| s.0 == "geometry_msgs/Quaternion");
+        assert_eq!(
+            quat.map(|s| s.1.clone()),
+            Some(vec![
+                "float64 x 0".to_string(),
+                "float64 y 0".into(),
+                "float64 z 0".into(),
+                "float64 w 1".into()
+            ])
+        );
+    }
+
+    #[test]
+    fn own_types_embed_the_package_msg_files() {
+        assert!(
+            MsgType::RiskState
+                .schema_text()
+                .starts_with(include_str!("../../msgs/msg/RiskState.msg"))
+        );
+        assert!(
+            MsgType::AgentSpec
+                .schema_text()
+                .contains("float64[4] noise_cov")
+        );
+    }
+
+    #[test]
+    fn type_names_round_trip_and_unknown_names_are_rejected() {
+        for t in MsgType::ALL {
+            assert_eq!(MsgType::from_name(t.name()), Some(t));
+        }
+        assert_eq!(MsgType::from_name("std_msgs/msg/String"), None);
+    }
+}

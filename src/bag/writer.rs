@@ -1,0 +1,619 @@
+//! [`BagWriter`]: records a run as an MCAP bag in rosbag2's format (see [`crate::bag`]).
+
+use super::convert;
+use super::schemas::MsgType;
+use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, agent_topic, cdr};
+use crate::model::{AgentSpec, Decision, Vec2};
+use crate::msgs::{Clock, Time};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// What a bag records about the run besides its messages: enough to recompute the
+/// run's metrics from the bag alone. Stored in the `riskshare` metadata record.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunInfo {
+    /// The scenario's name.
+    pub scenario: String,
+    /// The scenario file's full TOML text.
+    pub scenario_toml: String,
+    /// The `--agents N` override applied to the scenario, if any.
+    pub agents_override: Option<usize>,
+    /// The trial's seed.
+    pub seed: u64,
+    /// The controller (`risk`, `equal` or `centralized`).
+    pub controller: String,
+}
+
+impl RunInfo {
+    /// The key/value map of the `riskshare` metadata record.
+    pub fn to_metadata(&self, agents: &[String]) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("format".into(), "1".into());
+        m.insert("riskshare_version".into(), env!("CARGO_PKG_VERSION").into());
+        m.insert("scenario".into(), self.scenario.clone());
+        m.insert("scenario_toml".into(), self.scenario_toml.clone());
+        m.insert(
+            "agents_override".into(),
+            self.agents_override
+                .map(|n| n.to_string())
+                .unwrap_or_default(),
+        );
+        m.insert("seed".into(), self.seed.to_string());
+        m.insert("controller".into(), self.controller.clone());
+        m.insert("agents".into(), agents.join(","));
+        m
+    }
+
+    /// Reads the `riskshare` metadata record back: the run and the agent names.
+    pub fn from_metadata(m: &BTreeMap<String, String>) -> Result<(RunInfo, Vec<String>), String> {
+        let get = |k: &str| {
+            m.get(k)
+                .ok_or_else(|| format!("riskshare metadata has no key {k:?}"))
+        };
+        let format = get("format")?;
+        if format != "1" {
+            return Err(format!(
+                "riskshare metadata format {format:?} is not supported (1 is)"
+            ));
+        }
+        let seed = get("seed")?;
+        let seed = seed
+            .parse()
+            .map_err(|e| format!("riskshare metadata seed {seed:?}: {e}"))?;
+        let over = get("agents_override")?;
+        let agents_override = if over.is_empty() {
+            None
+        } else {
+            Some(
+                over.parse()
+                    .map_err(|e| format!("riskshare metadata agents_override {over:?}: {e}"))?,
+            )
+        };
+        let agents = get("agents")?;
+        let agents = if agents.is_empty() {
+            Vec::new()
+        } else {
+            agents.split(',').map(str::to_string).collect()
+        };
+        Ok((
+            RunInfo {
+                scenario: get("scenario")?.clone(),
+                scenario_toml: get("scenario_toml")?.clone(),
+                agents_override,
+                seed,
+                controller: get("controller")?.clone(),
+            },
+            agents,
+        ))
+    }
+}
+
+/// How the bag is chunked and compressed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BagOptions {
+    /// Close a chunk (and flush it to the OS) at the end of the first step after this
+    /// many bytes of message data. Bounds memory and what a SIGKILL can lose.
+    pub chunk_bytes: usize,
+    /// Compress chunks with zstd (single-threaded, so deterministic). Every reader we
+    /// target (rosbag2, Foxglove, mcap, rosbags) reads zstd chunks.
+    pub zstd: bool,
+}
+
+impl Default for BagOptions {
+    fn default() -> Self {
+        Self {
+            chunk_bytes: 256 * 1024,
+            zstd: true,
+        }
+    }
+}
+
+/// rosbag2's `offered_qos_profiles` YAML for one publisher (rmw enum values as integers,
+/// as rosbag2 up to metadata version 8 writes them; durations infinite, as DDS offers).
+fn qos_yaml(transient_local: bool, depth: u32) -> String {
+    const INF: &str = "\n    sec: 9223372036\n    nsec: 854775807";
+    format!(
+        "- history: 1\n  depth: {depth}\n  reliability: 1\n  durability: {}\n  \
+         deadline:{INF}\n  lifespan:{INF}\n  liveliness: 1\n  \
+         liveliness_lease_duration:{INF}\n  avoid_ros_namespace_conventions: false",
+        if transient_local { 1 } else { 2 }
+    )
+}
+
+#[derive(Clone, Copy, Debug)]
+struct AgentChannels {
+    odom: u16,
+    cmd_vel: u16,
+    spec: u16,
+    risk: u16,
+}
+
+struct ChannelInfo {
+    topic: String,
+    ty: MsgType,
+    qos: String,
+    sequence: u32,
+    count: u64,
+}
+
+/// Records one run as an MCAP bag in rosbag2's format.
+///
+/// Construction writes the header, the schemas, the channels, the `riskshare` metadata
+/// record and every agent's spec at stamp 0. Then the caller writes steps (or single
+/// messages), and [`BagWriter::finish`] writes the `rosbag2` metadata record, the
+/// summary and the footer. Dropping an unfinished writer finishes it (errors are then
+/// only logged). Nothing in the file depends on the wall clock or the file name, so the
+/// same run gives the same bytes.
+pub struct BagWriter {
+    path: PathBuf,
+    inner: Option<mcap::Writer<BufWriter<File>>>,
+    names: Vec<String>,
+    agents: Vec<AgentChannels>,
+    clock: u16,
+    channels: BTreeMap<u16, ChannelInfo>,
+    options: BagOptions,
+    bytes_since_flush: usize,
+    time_bounds: Option<(u64, u64)>,
+    finished: bool,
+}
+
+impl BagWriter {
+    /// Creates (truncates) the bag at `path` for the agents `(name, spec)` in scenario
+    /// order, and writes everything that precedes the first step.
+    pub fn create(
+        path: &Path,
+        run: &RunInfo,
+        agents: &[(String, AgentSpec)],
+        options: BagOptions,
+    ) -> Result<Self, BagError> {
+        let mut names: Vec<String> = Vec::with_capacity(agents.len());
+        for (name, _) in agents {
+            let valid = !name.is_empty()
+                && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+                && !name.starts_with(|c: char| c.is_ascii_digit());
+            if !valid {
+                return Err(BagError::Usage(format!(
+                    "agent name {name:?} is not a valid ROS 2 name token \
+                     (letters, digits, '_', not starting with a digit)"
+                )));
+            }
+            if names.contains(name) {
+                return Err(BagError::Usage(format!("duplicate agent name {name:?}")));
+            }
+            names.push(name.clone());
+        }
+        let io = |source| BagError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = File::create(path).map_err(io)?;
+        let write_options = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("riskshare-", env!("CARGO_PKG_VERSION")))
+            .compression(if options.zstd {
+                Some(mcap::Compression::Zstd)
+            } else {
+                None
+            })
+            .compression_threads(0)
+            // Chunks are closed by `end_step`, never in the middle of a step.
+            .chunk_size(None)
+            // Build each chunk in memory and write it whole: a seeking writer would leave
+            // a placeholder chunk header on disk that a killed recorder never patches.
+            .disable_seeking(true);
+        let mut writer = BagWriter {
+            path: path.to_path_buf(),
+            inner: None,
+            names,
+            agents: Vec::new(),
+            clock: 0,
+            channels: BTreeMap::new(),
+            options,
+            bytes_since_flush: 0,
+            time_bounds: None,
+            finished: false,
+        };
+        let mut mcap = write_options
+            .create(BufWriter::new(file))
+            .map_err(|e| writer.mcap_err(e))?;
+        let mut schema_ids = BTreeMap::new();
+        for ty in MsgType::ALL {
+            let id = mcap
+                .add_schema(ty.name(), "ros2msg", ty.schema_text().as_bytes())
+                .map_err(|e| writer.mcap_err(e))?;
+            schema_ids.insert(ty, id);
+        }
+        let add = |w: &mut BagWriter,
+                   mcap: &mut mcap::Writer<BufWriter<File>>,
+                   topic: String,
+                   ty: MsgType,
+                   latched: bool|
+         -> Result<u16, BagError> {
+            let qos = qos_yaml(latched, if latched { 1 } else { 10 });
+            let mut meta = BTreeMap::new();
+            meta.insert("offered_qos_profiles".to_string(), qos.clone());
+            let id = mcap
+                .add_channel(schema_ids[&ty], &topic, "cdr", &meta)
+                .map_err(|e| w.mcap_err(e))?;
+            w.channels.insert(
+                id,
+                ChannelInfo {
+                    topic,
+                    ty,
+                    qos,
+                    sequence: 0,
+                    count: 0,
+                },
+            );
+            Ok(id)
+        };
+        writer.clock = add(
+            &mut writer,
+            &mut mcap,
+            "/clock".into(),
+            MsgType::Clock,
+            false,
+        )?;
+        for name in writer.names.clone() {
+            let spec = add(
+                &mut writer,
+                &mut mcap,
+                agent_topic(&name, "spec"),
+                MsgType::AgentSpec,
+                true,
+            )?;
+            let odom = add(
+                &mut writer,
+                &mut mcap,
+                agent_topic(&name, "odom"),
+                MsgType::Odometry,
+                false,
+            )?;
+            let cmd_vel = add(
+                &mut writer,
+                &mut mcap,
+                agent_topic(&name, "cmd_vel"),
+                MsgType::TwistStamped,
+                false,
+            )?;
+            let risk = add(
+                &mut writer,
+                &mut mcap,
+                agent_topic(&name, "risk"),
+                MsgType::RiskState,
+                false,
+            )?;
+            writer.agents.push(AgentChannels {
+                odom,
+                cmd_vel,
+                spec,
+                risk,
+            });
+        }
+        mcap.write_metadata(&mcap::records::Metadata {
+            name: RISKSHARE_METADATA.into(),
+            metadata: run.to_metadata(&writer.names),
+        })
+        .map_err(|e| writer.mcap_err(e))?;
+        writer.inner = Some(mcap);
+        for (k, (name, spec)) in agents.iter().enumerate() {
+            let msg = convert::spec_msg(name, 0, spec);
+            let ch = writer.agents[k].spec;
+            writer.write_on(ch, 0, &msg)?;
+        }
+        Ok(writer)
+    }
+
+    fn mcap_err(&self, source: mcap::McapError) -> BagError {
+        match source {
+            mcap::McapError::Io(source) => BagError::Io {
+                path: self.path.clone(),
+                source,
+            },
+            source => BagError::Mcap {
+                path: self.path.clone(),
+                source,
+            },
+        }
+    }
+
+    /// The bag's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The agent names, in scenario order.
+    pub fn agent_names(&self) -> &[String] {
+        &self.names
+    }
+
+    fn agent(&self, agent: usize) -> Result<AgentChannels, BagError> {
+        self.agents.get(agent).copied().ok_or_else(|| {
+            BagError::Usage(format!(
+                "agent index {agent} out of range ({} agents)",
+                self.agents.len()
+            ))
+        })
+    }
+
+    /// Serializes `msg` and writes it on channel `channel` at `stamp_nanos`.
+    fn write_on<T: Serialize>(
+        &mut self,
+        channel: u16,
+        stamp_nanos: u64,
+        msg: &T,
+    ) -> Result<(), BagError> {
+        let data = cdr::encode(msg).map_err(|e| BagError::Usage(e.to_string()))?;
+        self.write_raw(channel, stamp_nanos, &data)
+    }
+
+    fn write_raw(&mut self, channel: u16, stamp_nanos: u64, data: &[u8]) -> Result<(), BagError> {
+        if self.finished {
+            return Err(BagError::Usage(format!(
+                "{}: write after finish",
+                self.path.display()
+            )));
+        }
+        let info = self
+            .channels
+            .get_mut(&channel)
+            .ok_or_else(|| BagError::Usage(format!("unknown channel {channel}")))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: info.sequence,
+            log_time: stamp_nanos,
+            publish_time: stamp_nanos,
+        };
+        info.sequence = info.sequence.wrapping_add(1);
+        info.count += 1;
+        self.time_bounds = Some(match self.time_bounds {
+            None => (stamp_nanos, stamp_nanos),
+            Some((a, b)) => (a.min(stamp_nanos), b.max(stamp_nanos)),
+        });
+        self.bytes_since_flush += data.len();
+        let result = match self.inner.as_mut() {
+            Some(w) => w.write_to_known_channel(&header, data),
+            None => return Err(BagError::Usage("bag writer is not open".into())),
+        };
+        result.map_err(|e| self.mcap_err(e))
+    }
+
+    /// Writes `/clock` at `stamp_nanos`.
+    pub fn write_clock(&mut self, stamp_nanos: u64) -> Result<(), BagError> {
+        let msg = Clock {
+            clock: Time::from_nanos(stamp_nanos),
+        };
+        self.write_on(self.clock, stamp_nanos, &msg)
+    }
+
+    /// Writes agent `agent`'s odometry (position m, velocity m/s) at `stamp_nanos`.
+    pub fn write_odometry(
+        &mut self,
+        agent: usize,
+        stamp_nanos: u64,
+        position: Vec2,
+        velocity: Vec2,
+    ) -> Result<(), BagError> {
+        let ch = self.agent(agent)?;
+        let msg = convert::odometry(&self.names[agent], stamp_nanos, position, velocity);
+        self.write_on(ch.odom, stamp_nanos, &msg)
+    }
+
+    /// Writes agent `agent`'s decision answering the observation stamped `stamp_nanos`:
+    /// its `cmd_vel` and its `risk` state (`solve_time_us` as measured; 0 in-process).
+    pub fn write_decision(
+        &mut self,
+        agent: usize,
+        stamp_nanos: u64,
+        decision: &Decision,
+        solve_time_us: f64,
+    ) -> Result<(), BagError> {
+        let ch = self.agent(agent)?;
+        let cmd = convert::command(stamp_nanos, decision.command);
+        self.write_on(ch.cmd_vel, stamp_nanos, &cmd)?;
+        let risk = convert::risk_state(
+            &self.names[agent],
+            stamp_nanos,
+            decision,
+            &self.names,
+            solve_time_us,
+        );
+        self.write_on(ch.risk, stamp_nanos, &risk)
+    }
+
+    /// Writes a message received from elsewhere (e.g. an agent node's `RiskState` over
+    /// DDS) on agent `agent`'s topic of type `ty`, already CDR-encoded.
+    pub fn write_agent_cdr(
+        &mut self,
+        agent: usize,
+        ty: MsgType,
+        stamp_nanos: u64,
+        cdr_bytes: &[u8],
+    ) -> Result<(), BagError> {
+        let ch = self.agent(agent)?;
+        let channel = match ty {
+            MsgType::Odometry => ch.odom,
+            MsgType::TwistStamped => ch.cmd_vel,
+            MsgType::AgentSpec => ch.spec,
+            MsgType::RiskState => ch.risk,
+            MsgType::Clock => self.clock,
+        };
+        self.write_raw(channel, stamp_nanos, cdr_bytes)
+    }
+
+    /// Writes one whole step: `/clock`, every agent's odometry, then (unless
+    /// `decisions` is empty, as on the final record) every agent's command and risk,
+    /// all stamped `stamp_nanos`; then ends the step (see [`BagWriter::end_step`]).
+    pub fn write_step(
+        &mut self,
+        stamp_nanos: u64,
+        states: impl IntoIterator<Item = (Vec2, Vec2)>,
+        decisions: &[Decision],
+    ) -> Result<(), BagError> {
+        self.write_clock(stamp_nanos)?;
+        let mut count = 0;
+        for (k, (p, v)) in states.into_iter().enumerate() {
+            self.write_odometry(k, stamp_nanos, p, v)?;
+            count += 1;
+        }
+        if count != self.names.len() {
+            return Err(BagError::Usage(format!(
+                "step at {stamp_nanos} ns has {count} states for {} agents",
+                self.names.len()
+            )));
+        }
+        if !decisions.is_empty() {
+            if decisions.len() != self.names.len() {
+                return Err(BagError::Usage(format!(
+                    "step at {stamp_nanos} ns has {} decisions for {} agents",
+                    decisions.len(),
+                    self.names.len()
+                )));
+            }
+            for (k, d) in decisions.iter().enumerate() {
+                self.write_decision(k, stamp_nanos, d, 0.0)?;
+            }
+        }
+        self.end_step()
+    }
+
+    /// Marks a step boundary: once enough data has accumulated, closes the chunk and
+    /// flushes it to the OS, so that a killed recorder leaves whole, readable chunks.
+    pub fn end_step(&mut self) -> Result<(), BagError> {
+        if self.bytes_since_flush >= self.options.chunk_bytes {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes everything written so far to the OS.
+    pub fn flush(&mut self) -> Result<(), BagError> {
+        self.bytes_since_flush = 0;
+        let result = match self.inner.as_mut() {
+            Some(w) => w.flush(),
+            None => return Ok(()),
+        };
+        result.map_err(|e| self.mcap_err(e))
+    }
+
+    /// rosbag2's bag metadata (version 8) as YAML, for the `rosbag2` metadata record.
+    fn rosbag2_metadata_yaml(&self) -> String {
+        let (start, end) = self.time_bounds.unwrap_or((0, 0));
+        let total: u64 = self.channels.values().map(|c| c.count).sum();
+        let mut y = String::new();
+        y.push_str("version: 8\nstorage_identifier: mcap\n");
+        y.push_str(&format!("duration:\n  nanoseconds: {}\n", end - start));
+        y.push_str(&format!(
+            "starting_time:\n  nanoseconds_since_epoch: {start}\n"
+        ));
+        y.push_str(&format!(
+            "message_count: {total}\ntopics_with_message_count:\n"
+        ));
+        for c in self.channels.values() {
+            // serde_json's string quoting is valid YAML double-quoted scalar syntax.
+            let qos = serde_json::to_string(&c.qos).unwrap_or_default();
+            y.push_str(&format!(
+                "  - topic_metadata:\n      name: {}\n      type: {}\n      \
+                 serialization_format: cdr\n      offered_qos_profiles: {qos}\n      \
+                 type_description_hash: \"\"\n    message_count: {}\n",
+                c.topic,
+                c.ty.name(),
+                c.count
+            ));
+        }
+        y.push_str(
+            "compression_format: \"\"\ncompression_mode: \"\"\nrelative_file_paths: []\n\
+             files: []\ncustom_data: {}\nros_distro: jazzy\n",
+        );
+        y
+    }
+
+    /// Finishes the bag: the `rosbag2` metadata record, the summary (schemas, channels,
+    /// statistics, chunk and metadata indexes, summary offsets), the footer, then flushes
+    /// and syncs the file. Safe to call more than once (later calls do nothing), and what
+    /// a SIGINT/SIGTERM handler should make the recording loop call.
+    pub fn finish(&mut self) -> Result<(), BagError> {
+        if self.finished {
+            return Ok(());
+        }
+        self.finished = true;
+        let yaml = self.rosbag2_metadata_yaml();
+        let Some(mut w) = self.inner.take() else {
+            return Ok(());
+        };
+        let mut meta = BTreeMap::new();
+        meta.insert("serialized_metadata".to_string(), yaml);
+        meta.insert("ROS_DISTRO".to_string(), "jazzy".to_string());
+        w.write_metadata(&mcap::records::Metadata {
+            name: ROSBAG2_METADATA.into(),
+            metadata: meta,
+        })
+        .map_err(|e| self.mcap_err(e))?;
+        w.finish().map_err(|e| self.mcap_err(e))?;
+        let buf = w.into_inner();
+        let file = buf.into_inner().map_err(|e| BagError::Io {
+            path: self.path.clone(),
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| BagError::Io {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}
+
+impl Drop for BagWriter {
+    fn drop(&mut self) {
+        if let Err(e) = self.finish() {
+            tracing::error!("could not finish bag: {e}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn qos_yaml_has_all_nine_rosbag2_keys() {
+        let y = qos_yaml(true, 1);
+        for key in [
+            "history:",
+            "depth:",
+            "reliability:",
+            "durability: 1",
+            "deadline:",
+            "lifespan:",
+            "liveliness:",
+            "liveliness_lease_duration:",
+            "avoid_ros_namespace_conventions:",
+        ] {
+            assert!(y.contains(key), "missing {key} in\n{y}");
+        }
+        assert!(qos_yaml(false, 10).contains("durability: 2"));
+    }
+
+    #[test]
+    fn run_info_round_trips_through_metadata() {
+        let run = RunInfo {
+            scenario: "swap6".into(),
+            scenario_toml: "name = \"swap6\"\n".into(),
+            agents_override: Some(4),
+            seed: 42,
+            controller: "risk".into(),
+        };
+        let names = vec!["a".to_string(), "b".to_string()];
+        let m = run.to_metadata(&names);
+        assert_eq!(RunInfo::from_metadata(&m), Ok((run, names)));
+        let mut bad = m.clone();
+        bad.insert("seed".into(), "x".into());
+        assert!(
+            RunInfo::from_metadata(&bad)
+                .expect_err("bad seed")
+                .contains("seed")
+        );
+    }
+}
