@@ -31,8 +31,9 @@ pub mod writer;
 
 pub use reader::{BagMessage, BagReader, BagRecord};
 
+pub use replay::{RecoveredTrial, Trace, read_trace, trial_from_bag};
 pub use schemas::MsgType;
-pub use writer::{BagOptions, BagWriter, RunInfo};
+pub use writer::{BagOptions, BagWriter, RunInfo, record_trial, trial_bag_path};
 
 use std::path::PathBuf;
 

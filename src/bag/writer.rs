@@ -5,6 +5,8 @@ use super::schemas::MsgType;
 use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, agent_topic, cdr};
 use crate::model::{AgentSpec, Decision, Vec2};
 use crate::msgs::{Clock, Time};
+use crate::runner::{ControllerKind, StepRecord, StepSink};
+use crate::scenario::Scenario;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -28,6 +30,29 @@ pub struct RunInfo {
 }
 
 impl RunInfo {
+    /// The run of trial `seed` of `scn` (the scenario as loaded, `--agents` applied, not
+    /// yet randomised for the trial) with controller `kind`.
+    pub fn for_trial(scn: &Scenario, kind: ControllerKind, seed: u64) -> RunInfo {
+        RunInfo {
+            scenario: scn.name.clone(),
+            scenario_toml: scn.source.clone(),
+            agents_override: scn.is_generated().then_some(scn.agents.len()),
+            seed,
+            controller: kind.name().to_string(),
+        }
+    }
+
+    /// Rebuilds the trial's scenario (randomisation resolved) from the recorded text.
+    pub fn trial_scenario(&self) -> Result<Scenario, String> {
+        let base = Scenario::from_toml_str(&self.scenario_toml, "the bag's scenario")
+            .map_err(|e| e.to_string())?;
+        let base = match self.agents_override {
+            Some(n) => base.with_agents(n).map_err(|e| e.to_string())?,
+            None => base,
+        };
+        Ok(base.for_trial(self.seed))
+    }
+
     /// The key/value map of the `riskshare` metadata record.
     pub fn to_metadata(&self, agents: &[String]) -> BTreeMap<String, String> {
         let mut m = BTreeMap::new();
@@ -307,6 +332,24 @@ impl BagWriter {
         Ok(writer)
     }
 
+    /// Creates the bag of trial `seed` of `scn` (as loaded, `--agents` applied) run with
+    /// `kind`: the agents and their specs are those of the randomised trial.
+    pub fn for_trial(
+        path: &Path,
+        scn: &Scenario,
+        kind: ControllerKind,
+        seed: u64,
+        options: BagOptions,
+    ) -> Result<Self, BagError> {
+        let trial = scn.for_trial(seed);
+        let agents: Vec<(String, AgentSpec)> = trial
+            .agents
+            .iter()
+            .map(|a| (a.name.clone(), a.spec.clone()))
+            .collect();
+        Self::create(path, &RunInfo::for_trial(scn, kind, seed), &agents, options)
+    }
+
     fn mcap_err(&self, source: mcap::McapError) -> BagError {
         match source {
             mcap::McapError::Io(source) => BagError::Io {
@@ -562,6 +605,50 @@ impl BagWriter {
             path: self.path.clone(),
             source,
         })
+    }
+}
+
+impl StepSink for BagWriter {
+    /// Records one step of the in-process runner (see [`BagWriter::write_step`]).
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        self.write_step(
+            rec.stamp_nanos,
+            rec.states.iter().map(|s| (s.position, s.velocity)),
+            rec.decisions,
+        )?;
+        Ok(())
+    }
+}
+
+/// Runs trial `seed` of `scn` in-process with `kind`, recording it to the bag `path`;
+/// returns the live summary. This is `riskshare run ... --out BAG.mcap`.
+pub fn record_trial(
+    path: &Path,
+    scn: &Scenario,
+    kind: ControllerKind,
+    seed: u64,
+    options: BagOptions,
+) -> anyhow::Result<crate::metrics::TrialSummary> {
+    let mut bag = BagWriter::for_trial(path, scn, kind, seed, options)?;
+    let summary = crate::runner::run_trial(scn, kind, seed, &mut bag)?;
+    bag.finish()?;
+    Ok(summary)
+}
+
+/// Where `riskshare run --out OUT --trials K` puts the bag of seed `seed`: `OUT` itself
+/// for one trial; for several, `OUT` is a directory and the bag is
+/// `OUT/<scenario>_<controller>_seed<seed>.mcap`.
+pub fn trial_bag_path(
+    out: &Path,
+    trials: u64,
+    scenario: &str,
+    kind: ControllerKind,
+    seed: u64,
+) -> PathBuf {
+    if trials <= 1 {
+        out.to_path_buf()
+    } else {
+        out.join(format!("{scenario}_{}_seed{seed}.mcap", kind.name()))
     }
 }
 
