@@ -194,16 +194,14 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
             }
             _ => continue,
         };
-        if pending.as_ref().is_some_and(|p| p.stamp != rec.log_time) {
-            if let Some(p) = pending.take() {
-                if rec.log_time < p.stamp {
-                    return Err(content(format!(
-                        "{} at {} ns is older than the step at {} ns",
-                        rec.topic, rec.log_time, p.stamp
-                    )));
-                }
-                close(p, &mut steps)?;
+        if let Some(p) = pending.take_if(|p| p.stamp != rec.log_time) {
+            if rec.log_time < p.stamp {
+                return Err(content(format!(
+                    "{} at {} ns is older than the step at {} ns",
+                    rec.topic, rec.log_time, p.stamp
+                )));
             }
+            close(p, &mut steps)?;
         }
         let p = pending.get_or_insert_with(|| Pending {
             stamp: rec.log_time,
