@@ -18,3 +18,4 @@ pub mod runner;
 pub mod scenario;
 pub mod snapshot;
 pub mod world;
+pub mod report;
