@@ -4,7 +4,7 @@
 //!
 //! Conventions: the frame of positions and commands is `world`; an odometry's
 //! `child_frame_id` is the agent's name; z components are 0; the orientation is the
-//! identity (a single integrator has no heading); covariances are zero.
+//! heading of the velocity (identity at rest); covariances are zero.
 
 use crate::model::{AgentSpec, Decision, Mat2, NeighbourShare, QpStatus, Vec2};
 use crate::msgs::{
@@ -34,6 +34,16 @@ fn vec2(v: &Vector3) -> Vec2 {
     Vec2::new(v.x, v.y)
 }
 
+/// The orientation an odometry carries: the heading of the velocity (identity at rest),
+/// the same convention as the simulator node's odometry on the wire.
+fn heading(velocity: Vec2) -> crate::msgs::Quaternion {
+    if velocity.norm() > 0.0 {
+        crate::msgs::Quaternion::from_yaw(velocity.y.atan2(velocity.x))
+    } else {
+        crate::msgs::Quaternion::default()
+    }
+}
+
 /// One agent's state as `nav_msgs/Odometry`.
 pub fn odometry(agent: &str, stamp_nanos: u64, position: Vec2, velocity: Vec2) -> Odometry {
     Odometry {
@@ -46,7 +56,7 @@ pub fn odometry(agent: &str, stamp_nanos: u64, position: Vec2, velocity: Vec2) -
                     y: position.y,
                     z: 0.0,
                 },
-                ..Default::default()
+                orientation: heading(velocity),
             },
             ..Default::default()
         },

@@ -138,12 +138,15 @@ impl Default for BagOptions {
 
 /// rosbag2's `offered_qos_profiles` YAML for one publisher (rmw enum values as integers,
 /// as rosbag2 up to metadata version 8 writes them; durations infinite, as DDS offers).
-fn qos_yaml(transient_local: bool, depth: u32) -> String {
+/// The policies are those the nodes offer (see `crate::ros`): keep last 1, reliable
+/// (best effort for `/clock`, as rclcpp), transient local for the specs.
+fn qos_yaml(transient_local: bool, best_effort: bool) -> String {
     const INF: &str = "\n    sec: 9223372036\n    nsec: 854775807";
     format!(
-        "- history: 1\n  depth: {depth}\n  reliability: 1\n  durability: {}\n  \
+        "- history: 1\n  depth: 1\n  reliability: {}\n  durability: {}\n  \
          deadline:{INF}\n  lifespan:{INF}\n  liveliness: 1\n  \
          liveliness_lease_duration:{INF}\n  avoid_ros_namespace_conventions: false",
+        if best_effort { 2 } else { 1 },
         if transient_local { 1 } else { 2 }
     )
 }
@@ -257,7 +260,7 @@ impl BagWriter {
                    ty: MsgType,
                    latched: bool|
          -> Result<u16, BagError> {
-            let qos = qos_yaml(latched, if latched { 1 } else { 10 });
+            let qos = qos_yaml(latched, ty == MsgType::Clock);
             let mut meta = BTreeMap::new();
             meta.insert("offered_qos_profiles".to_string(), qos.clone());
             let id = mcap
@@ -666,7 +669,7 @@ mod tests {
 
     #[test]
     fn qos_yaml_has_all_nine_rosbag2_keys() {
-        let y = qos_yaml(true, 1);
+        let y = qos_yaml(true, false);
         for key in [
             "history:",
             "depth:",
@@ -680,7 +683,8 @@ mod tests {
         ] {
             assert!(y.contains(key), "missing {key} in\n{y}");
         }
-        assert!(qos_yaml(false, 10).contains("durability: 2"));
+        assert!(qos_yaml(false, false).contains("durability: 2"));
+        assert!(qos_yaml(false, true).contains("reliability: 2"));
     }
 
     #[test]
