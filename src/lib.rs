@@ -6,6 +6,7 @@
 //! observes; everything that touches the outside world (DDS, files, clocks) calls into it.
 #![warn(missing_docs)]
 
+pub mod bag;
 pub mod controller;
 pub mod metrics;
 pub mod model;
@@ -18,3 +19,4 @@ pub mod runner;
 pub mod scenario;
 pub mod snapshot;
 pub mod world;
+pub mod report;
