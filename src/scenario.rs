@@ -182,6 +182,20 @@ pub struct AgentConfig {
     pub start_velocity: Vec2,
     /// Its task.
     pub task: Task,
+    /// What [`Scenario::for_trial`] re-draws for this agent (lane agents with ranges).
+    pub draws: Option<LaneDraw>,
+}
+
+/// The per-trial draws of a lane agent: its desired speed and, when placed by distance,
+/// its distance before the merge point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LaneDraw {
+    /// Desired speed (m/s).
+    pub speed: Draw,
+    /// Distance before the lane's merge point (m), if the start is drawn.
+    pub merge_distance_m: Option<Draw>,
+    /// Whether the start velocity was given in the file (else: along the lane at speed).
+    pub explicit_velocity: bool,
 }
 
 /// A scenario, validated and with its randomisation resolved for one trial.
@@ -443,7 +457,7 @@ impl Scenario {
                     .map(|s| format!(" (at line {})", line_of(text, s.start)))
                     .unwrap_or_default(),
         })?;
-        let mut scn = build(raw, origin, None, 0)?;
+        let mut scn = build(raw, origin)?;
         scn.source = text.to_string();
         Ok(scn)
     }
@@ -461,24 +475,33 @@ impl Scenario {
                 });
             }
         }
-        let mut scn = build(raw, &self.name, None, 0)?;
+        let mut scn = build(raw, &self.name)?;
         scn.source = self.source.clone();
         Ok(scn)
     }
 
     /// The scenario with its `[lo, hi]` ranges drawn from `seed` (trial randomisation).
     /// Without ranges it is the scenario itself.
+    ///
+    /// Only the drawn quantities change: any other field set on `self` after loading
+    /// (gains, noise, parameters) is kept.
     pub fn for_trial(&self, seed: u64) -> Scenario {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_7121_a1a1_0001);
-        // Validation already passed on the same raw data, so this cannot fail; keep
-        // the unrandomised scenario if it somehow does.
-        match build(self.raw.clone(), &self.name, Some(&mut rng), 0) {
-            Ok(mut s) => {
-                s.source = self.source.clone();
-                s
+        let mut out = self.clone();
+        for agent in out.agents.iter_mut() {
+            let (Some(draws), Task::Lane { lane, speed }) = (agent.draws, &mut agent.task) else {
+                continue;
+            };
+            let lane = &self.lanes[*lane];
+            *speed = draws.speed.resolve(Some(&mut rng));
+            if let Some(md) = draws.merge_distance_m {
+                agent.start = lane.at(lane.merge_s - md.resolve(Some(&mut rng))).0;
             }
-            Err(_) => self.clone(),
+            if !draws.explicit_velocity {
+                agent.start_velocity = lane.project(agent.start).2 * *speed;
+            }
         }
+        out
     }
 
     /// The index of the agent called `name`.
@@ -512,12 +535,7 @@ fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
-fn build(
-    raw: RawScenario,
-    origin: &str,
-    mut rng: Option<&mut StdRng>,
-    _depth: u8,
-) -> Result<Scenario, ScenarioError> {
+fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
     let err = |field: &str, reason: &str| ScenarioError {
         origin: origin.into(),
         field: field.into(),
@@ -647,6 +665,7 @@ fn build(
                     goal: c - p,
                     tolerance: tol,
                 },
+                draws: None,
             });
         }
     }
@@ -654,6 +673,7 @@ fn build(
         let field = format!("agents[{k}]");
         let (spec, tol) = make_spec(&a.spec, &field)?;
         let v0 = a.start_velocity.map(|v| Vec2::new(v[0], v[1]));
+        let mut draws = None;
         let (start, start_velocity, task) = match (&a.goal, &a.lane) {
             (Some(g), None) => {
                 let s = a
@@ -681,20 +701,24 @@ fn build(
                 speed_draw
                     .check(&format!("{field}.speed"))
                     .map_err(|(f, r)| err(&f, &r))?;
-                let speed = speed_draw.resolve(rng.as_deref_mut());
-                if !(speed > 0.0 && speed <= spec.u_max) {
+                let (lo, hi) = match speed_draw {
+                    Draw::Fixed(v) => (v, v),
+                    Draw::Range([lo, hi]) => (lo, hi),
+                };
+                if !(lo > 0.0 && hi <= spec.u_max) {
                     return Err(err(
                         &format!("{field}.speed"),
                         "must be > 0 and at most u_max",
                     ));
                 }
+                let speed = speed_draw.resolve(None);
                 let lane = &lanes[li];
                 let start = match (&a.start, &a.merge_distance_m) {
                     (Some(s), None) => Vec2::new(s[0], s[1]),
                     (None, Some(md)) => {
                         md.check(&format!("{field}.merge_distance_m"))
                             .map_err(|(f, r)| err(&f, &r))?;
-                        lane.at(lane.merge_s - md.resolve(rng.as_deref_mut())).0
+                        lane.at(lane.merge_s - md.resolve(None)).0
                     }
                     _ => {
                         return Err(err(
@@ -704,6 +728,15 @@ fn build(
                     }
                 };
                 let tangent = lane.project(start).2;
+                draws = Some(LaneDraw {
+                    speed: speed_draw,
+                    merge_distance_m: if a.start.is_some() {
+                        None
+                    } else {
+                        a.merge_distance_m
+                    },
+                    explicit_velocity: v0.is_some(),
+                });
                 (
                     start,
                     v0.unwrap_or(tangent * speed),
@@ -721,6 +754,7 @@ fn build(
             start,
             start_velocity,
             task,
+            draws,
         });
     }
     if agents.is_empty() {

@@ -42,8 +42,13 @@ fn agents_override_makes_the_same_swap_for_any_n() {
     let s = load("swap6.toml").with_agents(24).expect("generated");
     assert_eq!(s.agents.len(), 24);
     assert_eq!(s.agents[23].name, "agent_23");
+    // 24 agents 2 m of arc apart need a circle of radius 24 * 2 / (2 pi) > 5 m.
+    let radius = 24.0 * 2.0 / (2.0 * std::f64::consts::PI);
+    assert!((s.agents[0].start.norm() - radius).abs() < 1e-9);
     let gap = (s.agents[0].start - s.agents[1].start).norm();
-    assert!((gap - 2.0 * 5.0 * (std::f64::consts::PI / 24.0).sin()).abs() < 1e-9);
+    assert!((gap - 2.0 * radius * (std::f64::consts::PI / 24.0).sin()).abs() < 1e-9);
+    // Six agents keep the 5 m circle.
+    assert!((load("swap6.toml").agents[0].start.norm() - 5.0).abs() < 1e-12);
 }
 
 #[test]
@@ -53,6 +58,16 @@ fn agents_override_is_refused_for_a_listed_scenario() {
         .expect_err("not generated")
         .to_string();
     assert!(e.contains("swap"), "{e}");
+}
+
+#[test]
+fn for_trial_keeps_fields_set_after_loading() {
+    let mut s = load("ramp_merge.toml");
+    s.agents[1].spec.gamma = 7.0;
+    s.dt = 0.01;
+    let t = s.for_trial(3);
+    assert_eq!(t.agents[1].spec.gamma, 7.0);
+    assert_eq!(t.dt, 0.01);
 }
 
 #[test]
