@@ -149,13 +149,17 @@ impl Snapshot {
     pub fn resolve(&self) -> Result<Resolved, SnapshotError> {
         let p = &self.params;
         let mut params = MethodParams::new(p.alpha, p.c, p.allocation).map_err(|e| {
-            let key = if e.starts_with("alpha") { "params.alpha" } else { "params.c" };
+            let key = if e.starts_with("alpha") {
+                "params.alpha"
+            } else {
+                "params.c"
+            };
             err(key, e)
         })?;
-        if let Some(r) = p.sensing_range {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(err("params.sensing_range", "must be finite and > 0"));
-            }
+        if let Some(r) = p.sensing_range
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(err("params.sensing_range", "must be finite and > 0"));
         }
         params = params.with_sensing_range(p.sensing_range);
         if self.agents.is_empty() {
