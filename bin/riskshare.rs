@@ -3,8 +3,9 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use riskshare::bag::{self, BagOptions};
 use riskshare::metrics::RunSummary;
-use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink};
+use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink, Tee};
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
 use std::io::{IsTerminal, Read};
@@ -57,7 +58,15 @@ enum Command {
         /// Write every step of the first trial as JSON lines to this file.
         #[arg(long, value_name = "FILE")]
         trace: Option<PathBuf>,
+        /// Record an MCAP bag in rosbag2's format: this file for one trial, or a
+        /// directory holding one `<scenario>_<controller>_seed<S>.mcap` per trial.
+        #[arg(long, value_name = "BAG")]
+        out: Option<PathBuf>,
     },
+    /// Metrics (the `run` summary JSON) and figures (PNG + report.md) from bags alone.
+    Report(riskshare::report::ReportArgs),
+    /// The CBF-inspired risk map of a snapshot or of a bag at a time (PNG).
+    Riskmap(riskshare::report::RiskmapArgs),
 }
 
 /// Bad input: the message is printed as one line and the exit status is 2.
@@ -105,7 +114,20 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             trials,
             agents,
             trace,
-        } => cmd_run(&scenario, controller, seed, trials, agents, trace.as_ref()),
+            out,
+        } => cmd_run(
+            &scenario,
+            RunOutputs {
+                kind: controller,
+                seed,
+                trials,
+                agents,
+                trace,
+                out,
+            },
+        ),
+        Command::Report(args) => riskshare::report::cli_report(&args),
+        Command::Riskmap(args) => riskshare::report::cli_riskmap(&args),
     }
 }
 
@@ -135,16 +157,30 @@ fn load_scenario(path: &Path, agents: Option<usize>) -> anyhow::Result<Scenario>
     }
 }
 
-fn cmd_run(
-    path: &Path,
+/// What `riskshare run` runs and where it writes.
+struct RunOutputs {
     kind: ControllerKind,
     seed: Option<u64>,
     trials: u64,
     agents: Option<usize>,
-    trace: Option<&PathBuf>,
-) -> anyhow::Result<()> {
+    trace: Option<PathBuf>,
+    out: Option<PathBuf>,
+}
+
+fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
+    let RunOutputs {
+        kind,
+        seed,
+        trials,
+        agents,
+        trace,
+        out,
+    } = o;
     let scn = load_scenario(path, agents)?;
-    let mut trace_sink = match trace {
+    if let Some(dir) = out.as_ref().filter(|_| trials > 1) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut trace_sink = match trace.as_ref() {
         Some(p) => Some(JsonLinesSink::new(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
         ))),
@@ -178,8 +214,22 @@ fn cmd_run(
             (Some(t), 0) => t,
             _ => &mut NullSink,
         };
-        let trial = runner::run_trial(&scn, kind, s, sink)
-            .with_context(|| format!("trial with seed {s}"))?;
+        let trial = match &out {
+            Some(out) => {
+                let bag = bag::trial_bag_path(out, trials, &scn.name, kind, s);
+                let mut writer =
+                    bag::BagWriter::for_trial(&bag, &scn, kind, s, BagOptions::default())
+                        .with_context(|| format!("creating {}", bag.display()))?;
+                let mut both = Tee(&mut writer, sink);
+                let t = runner::run_trial(&scn, kind, s, &mut both);
+                writer
+                    .finish()
+                    .with_context(|| format!("finishing {}", bag.display()))?;
+                t
+            }
+            None => runner::run_trial(&scn, kind, s, sink),
+        }
+        .with_context(|| format!("trial with seed {s}"))?;
         summary.trials.push(trial);
         if let Some(b) = &bar {
             b.inc(1);

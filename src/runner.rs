@@ -69,6 +69,16 @@ impl StepSink for NullSink {
     }
 }
 
+/// Feeds every record to two sinks, in order.
+pub struct Tee<'a>(pub &'a mut dyn StepSink, pub &'a mut dyn StepSink);
+
+impl StepSink for Tee<'_> {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        self.0.on_step(rec)?;
+        self.1.on_step(rec)
+    }
+}
+
 /// Runs one trial of `scn` (randomised by `seed`) with `kind`, feeding every record to
 /// `sink`, and returns its summary.
 pub fn run_trial(
