@@ -67,6 +67,8 @@ enum Command {
     Report(riskshare::report::ReportArgs),
     /// The CBF-inspired risk map of a snapshot or of a bag at a time (PNG).
     Riskmap(riskshare::report::RiskmapArgs),
+    /// The paper's experiments and the studies past them: tables and figures in a directory.
+    Experiment(riskshare::experiment::ExperimentArgs),
 }
 
 /// Bad input: the message is printed as one line and the exit status is 2.
@@ -128,6 +130,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         ),
         Command::Report(args) => riskshare::report::cli_report(&args),
         Command::Riskmap(args) => riskshare::report::cli_riskmap(&args),
+        Command::Experiment(args) => riskshare::experiment::cli_experiment(&args),
     }
 }
 

@@ -8,6 +8,7 @@
 
 pub mod bag;
 pub mod controller;
+pub mod experiment;
 pub mod metrics;
 pub mod model;
 pub mod msgs;
