@@ -58,6 +58,10 @@ enum Command {
         /// Write every step of the first trial as JSON lines to this file.
         #[arg(long, value_name = "FILE")]
         trace: Option<PathBuf>,
+        /// Probability that each agent loses each observation at a step (message-loss
+        /// model: it then decides from the last observation it received).
+        #[arg(long, value_name = "P", default_value_t = 0.0)]
+        observation_loss: f64,
         /// Record an MCAP bag in rosbag2's format: this file for one trial, or a
         /// directory holding one `<scenario>_<controller>_seed<S>.mcap` per trial.
         #[arg(long, value_name = "BAG")]
@@ -117,6 +121,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             agents,
             trace,
             out,
+            observation_loss,
         } => cmd_run(
             &scenario,
             RunOutputs {
@@ -126,6 +131,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 agents,
                 trace,
                 out,
+                options: runner::RunOptions { observation_loss },
             },
         ),
         Command::Report(args) => riskshare::report::cli_report(&args),
@@ -168,6 +174,7 @@ struct RunOutputs {
     agents: Option<usize>,
     trace: Option<PathBuf>,
     out: Option<PathBuf>,
+    options: runner::RunOptions,
 }
 
 fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
@@ -178,8 +185,15 @@ fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
         agents,
         trace,
         out,
+        options,
     } = o;
     let scn = load_scenario(path, agents)?;
+    if !(0.0..1.0).contains(&options.observation_loss) {
+        return Err(bad(format!(
+            "--observation-loss must lie in [0, 1), got {}",
+            options.observation_loss
+        )));
+    }
     if let Some(dir) = out.as_ref().filter(|_| trials > 1) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -224,13 +238,13 @@ fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
                     bag::BagWriter::for_trial(&bag, &scn, kind, s, BagOptions::default())
                         .with_context(|| format!("creating {}", bag.display()))?;
                 let mut both = Tee(&mut writer, sink);
-                let t = runner::run_trial(&scn, kind, s, &mut both);
+                let t = runner::run_trial_with(&scn, kind, s, options, &mut both);
                 writer
                     .finish()
                     .with_context(|| format!("finishing {}", bag.display()))?;
                 t
             }
-            None => runner::run_trial(&scn, kind, s, sink),
+            None => runner::run_trial_with(&scn, kind, s, options, sink),
         }
         .with_context(|| format!("trial with seed {s}"))?;
         summary.trials.push(trial);

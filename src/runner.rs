@@ -4,10 +4,12 @@
 
 use crate::controller::{self, Workspace};
 use crate::metrics::{MetricsAccumulator, TrialSummary};
-use crate::model::{Allocation, Decision, Vec2};
+use crate::model::{AgentObs, Allocation, Decision, Vec2};
 use crate::orca::{OrcaParams, orca_decide};
 use crate::scenario::Scenario;
 use crate::world::{AgentState, World};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
 
 /// Which controller a run uses.
 #[derive(
@@ -79,6 +81,17 @@ impl StepSink for Tee<'_> {
     }
 }
 
+/// Options of the in-process runner beyond the scenario.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunOptions {
+    /// Probability in [0, 1) that one agent's observation of one agent (itself included)
+    /// is lost at a step; the agent then decides from the last one it received, as an
+    /// agent node does when an odometry message is lost. Per-agent controllers only (the
+    /// centralized QP sees everything). Drawn from its own seeded stream, so the noise of
+    /// the world is the same as without loss.
+    pub observation_loss: f64,
+}
+
 /// Runs one trial of `scn` (randomised by `seed`) with `kind`, feeding every record to
 /// `sink`, and returns its summary.
 pub fn run_trial(
@@ -87,7 +100,27 @@ pub fn run_trial(
     seed: u64,
     sink: &mut dyn StepSink,
 ) -> anyhow::Result<TrialSummary> {
+    run_trial_with(scn, kind, seed, RunOptions::default(), sink)
+}
+
+/// [`run_trial`] with [`RunOptions`].
+pub fn run_trial_with(
+    scn: &Scenario,
+    kind: ControllerKind,
+    seed: u64,
+    options: RunOptions,
+    sink: &mut dyn StepSink,
+) -> anyhow::Result<TrialSummary> {
+    if !(0.0..1.0).contains(&options.observation_loss) {
+        anyhow::bail!(
+            "observation loss must lie in [0, 1), got {}",
+            options.observation_loss
+        );
+    }
     let scn = scn.for_trial(seed);
+    let mut loss_rng = StdRng::seed_from_u64(seed ^ 0x1055_0b5e_7a71_0000);
+    // views[i][j]: what agent i last received of agent j.
+    let mut views: Vec<Vec<AgentObs>> = Vec::new();
     let mut world = World::new(&scn, seed);
     let mut metrics = MetricsAccumulator::new(&scn);
     let params = controller::params_for(
@@ -100,6 +133,21 @@ pub fn run_trial(
     let mut ws = Workspace::default();
     loop {
         let obs = world.observation();
+        if views.is_empty() {
+            views = vec![obs.clone(); obs.len()];
+        } else if options.observation_loss > 0.0 {
+            for view in views.iter_mut() {
+                for (seen, fresh) in view.iter_mut().zip(&obs) {
+                    if loss_rng.random::<f64>() >= options.observation_loss {
+                        seen.clone_from(fresh);
+                    }
+                }
+            }
+        } else {
+            for view in views.iter_mut() {
+                view.clone_from(&obs);
+            }
+        }
         let done = world.done();
         let decisions: Vec<Decision> = if done {
             Vec::new()
@@ -112,11 +160,14 @@ pub fn run_trial(
                 sensing_range: params.sensing_range,
             };
             (0..obs.len())
-                .map(|i| orca_decide(&obs, i, crate::nominal::nominal(&scn, &obs, i), &orca))
+                .map(|i| {
+                    let v = &views[i];
+                    orca_decide(v, i, crate::nominal::nominal(&scn, v, i), &orca)
+                })
                 .collect()
         } else {
             (0..obs.len())
-                .map(|i| controller::act_with(&scn, &params, &obs, i, &mut ws))
+                .map(|i| controller::act_with(&scn, &params, &views[i], i, &mut ws))
                 .collect()
         };
         let rec = StepRecord {

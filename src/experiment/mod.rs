@@ -14,12 +14,13 @@
 
 pub mod calibration;
 pub mod charts;
+pub mod loss;
 pub mod paper;
 pub mod scale;
 pub mod sensitivity;
 
 use crate::metrics::TrialSummary;
-use crate::runner::{ControllerKind, NullSink, run_trial};
+use crate::runner::{ControllerKind, NullSink, RunOptions, run_trial_with};
 use crate::scenario::Scenario;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -38,7 +39,9 @@ pub enum Study {
     Calibration,
     /// Completion and intervention against c, gamma and the right-hand rule.
     Sensitivity,
-    /// All four, in that order.
+    /// Violations and completion against the observation-loss probability.
+    Loss,
+    /// All five, in that order.
     All,
 }
 
@@ -132,6 +135,8 @@ pub struct Job {
     pub kind: ControllerKind,
     /// The seed.
     pub seed: u64,
+    /// Runner options (message loss).
+    pub options: RunOptions,
 }
 
 /// A finished job: its summary and wall time (s).
@@ -156,10 +161,14 @@ pub fn run_jobs(jobs: Vec<Job>, what: &str) -> Result<Vec<JobResult>> {
         .into_par_iter()
         .map(|job| {
             let start = std::time::Instant::now();
-            let summary = run_trial(&job.scenario, job.kind, job.seed, &mut NullSink)
-                .with_context(|| {
-                    format!("{} / {} / seed {}", job.label, job.kind.name(), job.seed)
-                })?;
+            let summary = run_trial_with(
+                &job.scenario,
+                job.kind,
+                job.seed,
+                job.options,
+                &mut NullSink,
+            )
+            .with_context(|| format!("{} / {} / seed {}", job.label, job.kind.name(), job.seed))?;
             bar.inc(1);
             Ok(JobResult {
                 label: job.label,
@@ -208,11 +217,13 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
             Study::Scale,
             Study::Calibration,
             Study::Sensitivity,
+            Study::Loss,
         ],
         Study::Paper => &[Study::Paper],
         Study::Scale => &[Study::Scale],
         Study::Calibration => &[Study::Calibration],
         Study::Sensitivity => &[Study::Sensitivity],
+        Study::Loss => &[Study::Loss],
     };
     for study in studies {
         let t = std::time::Instant::now();
@@ -221,6 +232,7 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
             Study::Scale => scale::run(&ctx)?,
             Study::Calibration => calibration::run(&ctx)?,
             Study::Sensitivity => sensitivity::run(&ctx)?,
+            Study::Loss => loss::run(&ctx)?,
             Study::All => {}
         }
         eprintln!(
@@ -248,6 +260,7 @@ fn write_index(ctx: &Ctx, elapsed_s: f64) -> Result<()> {
             "tight-constraint failure rate against alpha",
         ),
         ("sensitivity.md", "c, gamma and the right-hand rule"),
+        ("loss.md", "violations and completion under message loss"),
     ] {
         if ctx.out.join(file).exists() {
             md.push_str(&format!("- [{file}]({file}): {what}\n"));

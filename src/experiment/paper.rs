@@ -236,6 +236,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             scenario: ramp.clone(),
             kind,
             seed,
+            options: Default::default(),
         })
         .collect();
     let results = run_jobs(jobs, "ramp merge (others)")?;
@@ -345,6 +346,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             scenario: swap.clone(),
             kind,
             seed: s,
+            options: Default::default(),
         })
         .collect();
     let stats = run_jobs(jobs, "swap6 (seeds)")?;

@@ -82,6 +82,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
                     scenario: s.clone(),
                     kind,
                     seed,
+                    options: Default::default(),
                 });
             }
         }

@@ -116,6 +116,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
                         scenario: s.clone(),
                         kind,
                         seed,
+                        options: Default::default(),
                     });
                 }
             }
@@ -151,6 +152,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
                     scenario: s.clone(),
                     kind,
                     seed,
+                    options: Default::default(),
                 });
             }
         }
