@@ -1,9 +1,11 @@
 //! One agent's whole decision (every pairwise risk, the shares, the QP) among N agents,
-//! with the exact solver and with Clarabel on the same inputs.
+//! with the exact solver and with Clarabel on the same inputs; ORCA's per-agent step
+//! (dodgy_2d) on the same inputs beside it; and both with a sensing range.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use riskshare::controller::{Solver, Workspace, decide_with};
 use riskshare::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, Vec2};
+use riskshare::orca::{OrcaParams, orca_decide};
 use std::hint::black_box;
 
 /// N agents on a jittered grid, moving towards the centre: a crowded, deterministic scene.
@@ -31,6 +33,9 @@ fn scene(n: usize) -> Vec<AgentObs> {
         })
         .collect()
 }
+
+/// The sensing range of the `*_range` ids (m): the same as the scale study's.
+const RANGE_M: f64 = riskshare::experiment::scale::SENSING_RANGE_M;
 
 fn bench_decide(c: &mut Criterion) {
     let mut group = c.benchmark_group("decide");
@@ -66,6 +71,34 @@ fn bench_decide(c: &mut Criterion) {
                     &mut ws,
                 )
             })
+        });
+        let orca = OrcaParams {
+            time_horizon_s: 2.0,
+            dt: 0.1,
+            sensing_range: None,
+        };
+        group.bench_with_input(BenchmarkId::new("orca", n), &n, |b, _| {
+            b.iter(|| orca_decide(black_box(&agents), me, nominal, &orca))
+        });
+        let ranged = params.clone().with_sensing_range(Some(RANGE_M));
+        group.bench_with_input(BenchmarkId::new("exact_range", n), &n, |b, _| {
+            b.iter(|| {
+                decide_with(
+                    black_box(&agents),
+                    me,
+                    nominal,
+                    &ranged,
+                    Solver::Exact,
+                    &mut ws,
+                )
+            })
+        });
+        let orca_ranged = OrcaParams {
+            sensing_range: Some(RANGE_M),
+            ..orca
+        };
+        group.bench_with_input(BenchmarkId::new("orca_range", n), &n, |b, _| {
+            b.iter(|| orca_decide(black_box(&agents), me, nominal, &orca_ranged))
         });
     }
     group.finish();

@@ -40,6 +40,9 @@ impl Workspace {
     }
 }
 
+/// Up to this many visible agents, the all-pairs loop is the plain double loop.
+const SMALL: usize = 12;
+
 /// The visible agents as flat arrays, so that the all-pairs loop streams through memory.
 #[derive(Clone, Debug, Default)]
 struct Flat {
@@ -58,42 +61,51 @@ struct Flat {
 
 impl Flat {
     fn load(&mut self, agents: &[AgentObs], visible: &[usize]) {
-        let fields = [
-            &mut self.px,
-            &mut self.py,
-            &mut self.vx,
-            &mut self.vy,
-            &mut self.mx,
-            &mut self.my,
-            &mut self.sxx,
-            &mut self.sxy,
-            &mut self.syy,
-            &mut self.rho,
-            &mut self.gamma,
-        ];
-        for f in fields {
-            f.clear();
+        fn fill(v: &mut Vec<f64>, agents: &[AgentObs], visible: &[usize], f: fn(&AgentObs) -> f64) {
+            v.clear();
+            v.extend(visible.iter().map(|&k| f(&agents[k])));
         }
-        for &k in visible {
-            let a = &agents[k];
-            self.px.push(a.position.x);
-            self.py.push(a.position.y);
-            self.vx.push(a.velocity.x);
-            self.vy.push(a.velocity.y);
-            self.mx.push(a.spec.noise_mean.x);
-            self.my.push(a.spec.noise_mean.y);
-            self.sxx.push(a.spec.noise_cov[(0, 0)]);
-            self.sxy.push(a.spec.noise_cov[(0, 1)]);
-            self.syy.push(a.spec.noise_cov[(1, 1)]);
-            self.rho.push(a.spec.radius);
-            self.gamma.push(a.spec.gamma);
-        }
+        fill(&mut self.px, agents, visible, |a| a.position.x);
+        fill(&mut self.py, agents, visible, |a| a.position.y);
+        fill(&mut self.vx, agents, visible, |a| a.velocity.x);
+        fill(&mut self.vy, agents, visible, |a| a.velocity.y);
+        fill(&mut self.mx, agents, visible, |a| a.spec.noise_mean.x);
+        fill(&mut self.my, agents, visible, |a| a.spec.noise_mean.y);
+        fill(&mut self.sxx, agents, visible, |a| a.spec.noise_cov[(0, 0)]);
+        fill(&mut self.sxy, agents, visible, |a| a.spec.noise_cov[(0, 1)]);
+        fill(&mut self.syy, agents, visible, |a| a.spec.noise_cov[(1, 1)]);
+        fill(&mut self.rho, agents, visible, |a| a.spec.radius);
+        fill(&mut self.gamma, agents, visible, |a| a.spec.gamma);
     }
 
     /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b`: the quadratic
     /// part of a decision, written so that the compiler can keep it branch-free.
-    fn accumulate_losses(&self, k_alpha: f64, c: f64, risks: &mut [f64], row: &mut Vec<f64>) {
+    ///
+    /// Also sets `bounds[k]` to `b_{me,k}` for every `k != me`.
+    fn accumulate_losses(
+        &self,
+        (k_alpha, c): (f64, f64),
+        me: usize,
+        (risks, bounds): (&mut [f64], &mut [f64]),
+        row: &mut Vec<f64>,
+    ) {
         let n = self.px.len();
+        if n <= SMALL {
+            // Few pairs: the plain double loop beats setting up the streaming one.
+            for a in 0..n {
+                for b in a + 1..n {
+                    let (_, _, bound, loss) = pair_scalars(self.pair(a, b), k_alpha, c);
+                    risks[a] += loss;
+                    risks[b] += loss;
+                    if a == me {
+                        bounds[b] = bound;
+                    } else if b == me {
+                        bounds[a] = bound;
+                    }
+                }
+            }
+            return;
+        }
         row.clear();
         row.resize(n, 0.0);
         for a in 0..n {
@@ -144,6 +156,11 @@ impl Flat {
                 }
             }
             risks[a] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+        }
+        for (k, bound) in bounds.iter_mut().enumerate().take(n) {
+            if k != me {
+                *bound = pair_scalars(self.pair(me, k), k_alpha, c).2;
+            }
         }
     }
 
@@ -247,14 +264,13 @@ pub fn constraints(
     ws.bounds.resize(n, 0.0);
     ws.flat.load(agents, &ws.visible);
     let (k_alpha, c) = (params.k_alpha(), params.c);
-    // Every unordered pair once (L_ab = L_ba), then the bounds of the pairs with `me`.
-    ws.flat
-        .accumulate_losses(k_alpha, c, &mut ws.risks, &mut ws.row);
-    for k in 0..n {
-        if k != me_v {
-            ws.bounds[k] = pair_scalars(ws.flat.pair(me_v, k), k_alpha, c).2;
-        }
-    }
+    // Every unordered pair once (L_ab = L_ba), and the bounds of the pairs with `me`.
+    ws.flat.accumulate_losses(
+        (k_alpha, c),
+        me_v,
+        (&mut ws.risks, &mut ws.bounds),
+        &mut ws.row,
+    );
     let risk_me = ws.risks[me_v];
     let mut neighbours = Vec::with_capacity(n.saturating_sub(1));
     ws.rows.clear();

@@ -46,18 +46,45 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2>
     {
         return None;
     }
+    // Normalize every row once (on the stack for the usual sizes); a zero row keeps a = 0.
+    const STACK: usize = 64;
+    let zero = HalfPlane {
+        a: Vec2::zeros(),
+        b: 0.0,
+    };
+    let mut stack = [zero; STACK];
+    let mut heap = Vec::new();
+    let unit: &mut [HalfPlane] = if rows.len() <= STACK {
+        &mut stack[..rows.len()]
+    } else {
+        heap.resize(rows.len(), zero);
+        &mut heap
+    };
+    for (dst, r) in unit.iter_mut().zip(rows) {
+        let norm = r.a.norm();
+        *dst = if norm < TINY {
+            HalfPlane {
+                a: Vec2::zeros(),
+                b: r.b,
+            }
+        } else {
+            HalfPlane {
+                a: r.a / norm,
+                b: r.b / norm,
+            }
+        };
+    }
+    let unit = &*unit;
     let mut u = clamp_box(target, u_max);
-    for (i, row) in rows.iter().enumerate() {
-        let norm = row.a.norm();
-        if norm < TINY {
+    for (i, row) in unit.iter().enumerate() {
+        if row.a == Vec2::zeros() {
             // 0 . u <= b: either always true or never.
             if row.b < -FEAS_TOL {
                 return None;
             }
             continue;
         }
-        let n = row.a / norm;
-        let beta = row.b / norm;
+        let (n, beta) = (row.a, row.b);
         if n.dot(&u) <= beta + FEAS_TOL {
             continue;
         }
@@ -77,14 +104,12 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2>
                 hi = hi.min(t1.max(t2));
             }
         }
-        for prev in &rows[..i] {
-            let pn = prev.a.norm();
-            if pn < TINY {
+        for prev in &unit[..i] {
+            if prev.a == Vec2::zeros() {
                 continue;
             }
-            let a = prev.a / pn;
-            let slack = prev.b / pn - a.dot(&p);
-            let rate = a.dot(&dir);
+            let slack = prev.b - prev.a.dot(&p);
+            let rate = prev.a.dot(&dir);
             if rate.abs() < TINY {
                 if slack < -FEAS_TOL {
                     return None;
