@@ -24,6 +24,10 @@ fn python() -> Option<PathBuf> {
         );
         return None;
     }
+    // tests/run.sh prepares one venv for every Python check and names it here.
+    if let Ok(py) = std::env::var("RISKSHARE_PYTHON") {
+        return Some(PathBuf::from(py));
+    }
     let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("interop-venv");
     let py = venv.join("bin").join("python");
     let requirements = Path::new(MANIFEST).join("tests/interop/requirements.txt");
