@@ -112,12 +112,12 @@ fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
             .read_to_string(&mut text)
             .map_err(|e| bad(format!("stdin: {e}")))?;
     } else {
-        text = std::fs::read_to_string(path)
-            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+        text =
+            std::fs::read_to_string(path).map_err(|e| bad(format!("{}: {e}", path.display())))?;
     }
     let snap = Snapshot::from_json(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
-    let out = snapshot::step(&snap, centralized)
-        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    let out =
+        snapshot::step(&snap, centralized).map_err(|e| bad(format!("{}: {e}", path.display())))?;
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
 }
@@ -146,8 +146,10 @@ fn cmd_run(
     let bar = if trials > 1 && std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(trials);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} trials, {eta} left")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} trials, {eta} left",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b.set_message(format!("{} / {}", scn.name, kind.name()));
         Some(b)

@@ -61,18 +61,16 @@ pub fn decide_with(
     match params.sensing_range {
         Some(range) => {
             let r2 = range * range;
-            ws.visible.extend((0..agents.len()).filter(|&k| {
-                k == me || (agents[k].position - this.position).norm_squared() <= r2
-            }));
+            ws.visible.extend(
+                (0..agents.len()).filter(|&k| {
+                    k == me || (agents[k].position - this.position).norm_squared() <= r2
+                }),
+            );
         }
         None => ws.visible.extend(0..agents.len()),
     }
     let n = ws.visible.len();
-    let me_v = ws
-        .visible
-        .iter()
-        .position(|&k| k == me)
-        .unwrap_or_default();
+    let me_v = ws.visible.iter().position(|&k| k == me).unwrap_or_default();
     ws.risks.clear();
     ws.risks.resize(n, 0.0);
     ws.bounds.clear();
@@ -116,7 +114,8 @@ pub fn decide_with(
         Solver::Exact => qp::solve_exact(nominal, &ws.rows, u_max),
         Solver::Clarabel => {
             let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, u_max));
-            (outcome == ClarabelOutcome::Solved).then(|| qp::clamp_box(Vec2::new(x[0], x[1]), u_max))
+            (outcome == ClarabelOutcome::Solved)
+                .then(|| qp::clamp_box(Vec2::new(x[0], x[1]), u_max))
         }
     };
     let (command, status) = match exact {

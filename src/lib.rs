@@ -13,6 +13,7 @@ pub mod msgs;
 pub mod nominal;
 pub mod qp;
 pub mod risk;
+pub mod ros;
 pub mod runner;
 pub mod scenario;
 pub mod snapshot;

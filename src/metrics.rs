@@ -109,7 +109,9 @@ impl MetricsAccumulator {
         self.violations += u64::from(violated);
         if self.completion.is_none()
             && s.len() == self.n
-            && s.iter().enumerate().all(|(i, st)| self.scenario.arrived(i, st.position))
+            && s.iter()
+                .enumerate()
+                .all(|(i, st)| self.scenario.arrived(i, st.position))
         {
             self.completion = Some(rec.time_s);
         }

@@ -29,7 +29,10 @@ impl AgentSpec {
     /// Checks that every number is finite and in its range; names the field otherwise.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.radius.is_finite() && self.radius > 0.0) {
-            return Err(format!("radius must be finite and > 0, got {}", self.radius));
+            return Err(format!(
+                "radius must be finite and > 0, got {}",
+                self.radius
+            ));
         }
         if !(self.gamma.is_finite() && self.gamma > 0.0) {
             return Err(format!("gamma must be finite and > 0, got {}", self.gamma));

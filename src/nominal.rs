@@ -14,7 +14,11 @@ use crate::scenario::{RightHand, Scenario, Task};
 /// Clips the norm of `v` to `limit`.
 pub fn clip_norm(v: Vec2, limit: f64) -> Vec2 {
     let n = v.norm();
-    if n > limit && n > 0.0 { v * (limit / n) } else { v }
+    if n > limit && n > 0.0 {
+        v * (limit / n)
+    } else {
+        v
+    }
 }
 
 /// The right-hand normal of `v` (`v` rotated by -90 degrees).
@@ -53,7 +57,10 @@ pub fn nominal(scn: &Scenario, agents: &[AgentObs], me: usize) -> Vec2 {
                 }),
             };
             if biased {
-                clip_norm(base + right_of(heading) * (p.right_hand_bias * speed), u_max)
+                clip_norm(
+                    base + right_of(heading) * (p.right_hand_bias * speed),
+                    u_max,
+                )
             } else {
                 base
             }

@@ -70,11 +70,7 @@ pub fn share(risk_i: f64, risk_j: f64, allocation: Allocation) -> f64 {
         Allocation::Equal => 0.5,
         Allocation::Risk => {
             let total = risk_i + risk_j;
-            if total > 0.0 {
-                risk_j / total
-            } else {
-                0.5
-            }
+            if total > 0.0 { risk_j / total } else { 0.5 }
         }
     }
 }

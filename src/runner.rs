@@ -9,7 +9,9 @@ use crate::scenario::Scenario;
 use crate::world::{AgentState, World};
 
 /// Which controller a run uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerKind {
     /// Risk-aware decentralized shares (the paper's method).

@@ -57,7 +57,10 @@ impl Draw {
         if ok {
             Ok(())
         } else {
-            Err((field.into(), "must be a finite number or a range [lo, hi] with lo <= hi".into()))
+            Err((
+                field.into(),
+                "must be a finite number or a range [lo, hi] with lo <= hi".into(),
+            ))
         }
     }
 }
@@ -528,7 +531,11 @@ fn build(
     let threshold = positive(raw.intervention_threshold, "intervention_threshold")?;
     let mut method = MethodParams::new(raw.method.alpha, raw.method.c, raw.method.allocation)
         .map_err(|e| {
-            let field = if e.starts_with("alpha") { "method.alpha" } else { "method.c" };
+            let field = if e.starts_with("alpha") {
+                "method.alpha"
+            } else {
+                "method.c"
+            };
             err(field, &e)
         })?;
     if let Some(r) = raw.method.sensing_range {
@@ -571,7 +578,10 @@ fn build(
             let key = e.split_whitespace().next().unwrap_or("spec");
             err(&format!("{field}.{key}"), &e)
         })?;
-        let tol = positive(pick(s.goal_tolerance, defaults.goal_tolerance), &format!("{field}.goal_tolerance"))?;
+        let tol = positive(
+            pick(s.goal_tolerance, defaults.goal_tolerance),
+            &format!("{field}.goal_tolerance"),
+        )?;
         Ok((spec, tol))
     };
     make_spec(&RawSpec::default(), "defaults")?;
@@ -592,7 +602,10 @@ fn build(
             merge_s: l.merge_s,
         };
         if !(l.merge_s.is_finite() && l.merge_s >= 0.0 && l.merge_s <= lane.length()) {
-            return Err(err(&format!("{field}.merge_s"), "must lie between 0 and the lane's length"));
+            return Err(err(
+                &format!("{field}.merge_s"),
+                "must lie between 0 and the lane's length",
+            ));
         }
         lane_index.insert(name.clone(), lanes.len());
         lanes.push(lane);
@@ -627,31 +640,60 @@ fn build(
         let v0 = a.start_velocity.map(|v| Vec2::new(v[0], v[1]));
         let (start, start_velocity, task) = match (&a.goal, &a.lane) {
             (Some(g), None) => {
-                let s = a.start.ok_or_else(|| err(&format!("{field}.start"), "a goal agent needs a start"))?;
-                (Vec2::new(s[0], s[1]), v0.unwrap_or_else(Vec2::zeros), Task::Goal { goal: Vec2::new(g[0], g[1]), tolerance: tol })
+                let s = a
+                    .start
+                    .ok_or_else(|| err(&format!("{field}.start"), "a goal agent needs a start"))?;
+                (
+                    Vec2::new(s[0], s[1]),
+                    v0.unwrap_or_else(Vec2::zeros),
+                    Task::Goal {
+                        goal: Vec2::new(g[0], g[1]),
+                        tolerance: tol,
+                    },
+                )
             }
             (None, Some(lane_name)) => {
                 let li = *lane_index.get(lane_name).ok_or_else(|| {
-                    err(&format!("{field}.lane"), &format!("no lane called `{lane_name}`"))
+                    err(
+                        &format!("{field}.lane"),
+                        &format!("no lane called `{lane_name}`"),
+                    )
                 })?;
-                let speed_draw = a.speed.ok_or_else(|| err(&format!("{field}.speed"), "a lane agent needs a speed"))?;
-                speed_draw.check(&format!("{field}.speed")).map_err(|(f, r)| err(&f, &r))?;
+                let speed_draw = a
+                    .speed
+                    .ok_or_else(|| err(&format!("{field}.speed"), "a lane agent needs a speed"))?;
+                speed_draw
+                    .check(&format!("{field}.speed"))
+                    .map_err(|(f, r)| err(&f, &r))?;
                 let speed = speed_draw.resolve(rng.as_deref_mut());
                 if !(speed > 0.0 && speed <= spec.u_max) {
-                    return Err(err(&format!("{field}.speed"), "must be > 0 and at most u_max"));
+                    return Err(err(
+                        &format!("{field}.speed"),
+                        "must be > 0 and at most u_max",
+                    ));
                 }
                 let lane = &lanes[li];
                 let start = match (&a.start, &a.merge_time_s) {
                     (Some(s), None) => Vec2::new(s[0], s[1]),
                     (None, Some(mt)) => {
-                        mt.check(&format!("{field}.merge_time_s")).map_err(|(f, r)| err(&f, &r))?;
+                        mt.check(&format!("{field}.merge_time_s"))
+                            .map_err(|(f, r)| err(&f, &r))?;
                         let t = mt.resolve(rng.as_deref_mut());
                         lane.at(lane.merge_s - speed * t).0
                     }
-                    _ => return Err(err(&field, "a lane agent needs exactly one of start, merge_time_s")),
+                    _ => {
+                        return Err(err(
+                            &field,
+                            "a lane agent needs exactly one of start, merge_time_s",
+                        ));
+                    }
                 };
                 let tangent = lane.project(start).2;
-                (start, v0.unwrap_or(tangent * speed), Task::Lane { lane: li, speed })
+                (
+                    start,
+                    v0.unwrap_or(tangent * speed),
+                    Task::Lane { lane: li, speed },
+                )
             }
             _ => return Err(err(&field, "needs exactly one of goal, lane")),
         };
@@ -667,15 +709,27 @@ fn build(
         });
     }
     if agents.is_empty() {
-        return Err(err("agents", "a scenario needs at least one agent ([[agents]] or [swap])"));
+        return Err(err(
+            "agents",
+            "a scenario needs at least one agent ([[agents]] or [swap])",
+        ));
     }
     let mut seen = std::collections::HashSet::new();
     for a in &agents {
         if !valid_name(&a.name) {
-            return Err(err("agents.name", &format!("`{}` is not a valid ROS 2 name (letters, digits, _; not starting with a digit)", a.name)));
+            return Err(err(
+                "agents.name",
+                &format!(
+                    "`{}` is not a valid ROS 2 name (letters, digits, _; not starting with a digit)",
+                    a.name
+                ),
+            ));
         }
         if !seen.insert(a.name.clone()) {
-            return Err(err("agents.name", &format!("duplicate agent name `{}`", a.name)));
+            return Err(err(
+                "agents.name",
+                &format!("duplicate agent name `{}`", a.name),
+            ));
         }
     }
     Ok(Scenario {

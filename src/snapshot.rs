@@ -149,7 +149,11 @@ impl Snapshot {
     pub fn resolve(&self) -> Result<Resolved, SnapshotError> {
         let p = &self.params;
         let mut params = MethodParams::new(p.alpha, p.c, p.allocation).map_err(|e| {
-            let key = if e.starts_with("alpha") { "params.alpha" } else { "params.c" };
+            let key = if e.starts_with("alpha") {
+                "params.alpha"
+            } else {
+                "params.c"
+            };
             err(key, e)
         })?;
         if let Some(r) = p.sensing_range {

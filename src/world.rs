@@ -49,7 +49,11 @@ impl World {
                     velocity: a.start_velocity,
                 })
                 .collect(),
-            noise_factor: scn.agents.iter().map(|a| noise_factor(&a.spec.noise_cov)).collect(),
+            noise_factor: scn
+                .agents
+                .iter()
+                .map(|a| noise_factor(&a.spec.noise_cov))
+                .collect(),
             scenario: scn.clone(),
             step: 0,
             rng: StdRng::seed_from_u64(seed),

@@ -1,0 +1,36 @@
+//! `riskshare-agent`: one agent of a scenario as a ROS 2 node (see `riskshare::ros::agent`).
+
+use clap::Parser;
+use std::process::ExitCode;
+
+/// One riskshare agent as a ROS 2 node: subscribes to every agent's odometry and
+/// specification, publishes its own velocity command, risk state and specification.
+#[derive(Parser, Debug)]
+#[command(name = "riskshare-agent", version)]
+struct Cli {
+    #[command(flatten)]
+    args: riskshare::ros::agent::AgentArgs,
+}
+
+fn main() -> ExitCode {
+    riskshare::ros::init_tracing();
+    let cli = Cli::parse();
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("riskshare-agent: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(riskshare::ros::agent::run_agent(cli.args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("riskshare-agent: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

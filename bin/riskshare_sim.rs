@@ -1,0 +1,58 @@
+//! `riskshare-sim`: the simulator node (see `riskshare::ros::sim`).
+
+use clap::Parser;
+use riskshare::ros::sim::{SimArgs, run_sim};
+use std::process::ExitCode;
+
+/// The riskshare simulator as a ROS 2 node: integrates the dynamics, publishes every
+/// agent's odometry and /clock, applies the agents' commands; prints the run's JSON
+/// summary on stdout.
+#[derive(Parser, Debug)]
+#[command(name = "riskshare-sim", version)]
+struct Cli {
+    #[command(flatten)]
+    args: SimArgs,
+}
+
+fn list_agents(args: &SimArgs) -> anyhow::Result<()> {
+    let (scn, _) = riskshare::ros::agent::load_scenario(&args.scenario, args.agents, args.seed)?;
+    for a in &scn.agents {
+        println!("{}", a.name);
+    }
+    Ok(())
+}
+
+fn run(args: SimArgs) -> anyhow::Result<()> {
+    if args.list_agents {
+        return list_agents(&args);
+    }
+    // The bag writer plugs in here (riskshare::bag, another branch): until it is
+    // merged, recording is refused rather than silently skipped.
+    let sink: Option<Box<dyn riskshare::runner::StepSink>> = match &args.out {
+        Some(p) => anyhow::bail!(
+            "--out {}: bag recording is not available in this build yet",
+            p.display()
+        ),
+        None => None,
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
+    let summary = runtime.block_on(run_sim(args, sink))?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    riskshare::ros::init_tracing();
+    let cli = Cli::parse();
+    match run(cli.args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("riskshare-sim: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,98 @@
+#!/usr/bin/env bash
+# Starts riskshare-sim and one riskshare-agent process per agent of a scenario, over
+# ROS 2 (DDS), waits for the simulator to finish, and cleans up every process it started.
+#
+#   launch_scripts/launch.sh SCENARIO [--mode lockstep|realtime] [--out BAG] [--seed S]
+#                            [--controller risk|equal] [--agents N] [--rate HZ]
+#                            [-- EXTRA SIM ARGS...]
+#
+# The simulator's JSON summary is the only stdout; every log goes to stderr. Exits
+# non-zero if any process failed. Uses the release binaries: run `cargo build --release`
+# first (or set RISKSHARE_BIN to their directory). DDS discovery stays on this host by
+# default (see README, "Network"); this script does not create a network namespace.
+set -u
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+bin="${RISKSHARE_BIN:-$here/../target/release}"
+sim="$bin/riskshare-sim"
+agent="$bin/riskshare-agent"
+
+usage() { sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; }
+
+if [[ $# -lt 1 || "$1" == "-h" || "$1" == "--help" ]]; then usage; exit 2; fi
+scenario="$1"; shift
+mode=lockstep; controller=risk; seed=""; out=""; agents=""; rate=""; extra=()
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --mode) mode="${2:?--mode needs a value}"; shift 2 ;;
+    --controller) controller="${2:?--controller needs a value}"; shift 2 ;;
+    --seed) seed="${2:?--seed needs a value}"; shift 2 ;;
+    --out) out="${2:?--out needs a value}"; shift 2 ;;
+    --agents) agents="${2:?--agents needs a value}"; shift 2 ;;
+    --rate) rate="${2:?--rate needs a value}"; shift 2 ;;
+    --) shift; extra=("$@"); break ;;
+    *) echo "launch.sh: unknown option $1" >&2; usage; exit 2 ;;
+  esac
+done
+for b in "$sim" "$agent"; do
+  if [[ ! -x "$b" ]]; then
+    echo "launch.sh: $b not found; run 'cargo build --release' first" >&2; exit 2
+  fi
+done
+if [[ ! -f "$scenario" ]]; then echo "launch.sh: no scenario file $scenario" >&2; exit 2; fi
+
+common=(--scenario "$scenario")
+[[ -n "$agents" ]] && common+=(--agents "$agents")
+[[ -n "$seed" ]] && common+=(--seed "$seed")
+
+names="$("$sim" "${common[@]}" --list-agents)" || { echo "launch.sh: cannot read the agents of $scenario" >&2; exit 2; }
+
+pids=()
+cleanup() {
+  local p
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
+  for p in "${pids[@]}"; do wait "$p" 2>/dev/null; done
+}
+on_signal() {
+  echo "launch.sh: interrupted; stopping ${#pids[@]} processes" >&2
+  # The simulator finishes cleanly on SIGINT/SIGTERM (summary, bag closed).
+  kill -INT "$sim_pid" 2>/dev/null
+  wait "$sim_pid" 2>/dev/null
+  cleanup
+  exit 130
+}
+trap on_signal INT TERM
+
+sim_args=("${common[@]}" --mode "$mode" --controller "$controller")
+[[ -n "$out" ]] && sim_args+=(--out "$out")
+[[ -n "$rate" ]] && sim_args+=(--rate "$rate")
+"$sim" "${sim_args[@]}" "${extra[@]}" &
+sim_pid=$!
+pids+=("$sim_pid")
+
+agent_pids=()
+while IFS= read -r name; do
+  [[ -z "$name" ]] && continue
+  "$agent" "${common[@]}" --name "$name" --mode "$mode" --allocation "$controller" >/dev/null &
+  agent_pids+=("$!")
+  pids+=("$!")
+done <<< "$names"
+
+wait "$sim_pid"
+sim_rc=$?
+failed=0
+[[ $sim_rc -ne 0 ]] && { echo "launch.sh: riskshare-sim exited with $sim_rc" >&2; failed=1; }
+# Agents that already died on their own are failures; the rest are stopped now.
+for p in "${agent_pids[@]}"; do
+  if ! kill -0 "$p" 2>/dev/null; then
+    wait "$p"; rc=$?
+    if [[ $rc -ne 0 ]]; then echo "launch.sh: agent process $p exited with $rc" >&2; failed=1; fi
+  fi
+done
+for p in "${agent_pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
+for p in "${agent_pids[@]}"; do
+  wait "$p"; rc=$?
+  # 143 = terminated by our SIGTERM before its handler ran; 0 = clean exit.
+  if [[ $rc -ne 0 && $rc -ne 143 ]]; then echo "launch.sh: agent process $p exited with $rc" >&2; failed=1; fi
+done
+exit $failed

@@ -1,0 +1,1100 @@
+//! The agent node: one process per agent (`riskshare-agent --scenario F --name agent_3`).
+//!
+//! It subscribes to every scenario agent's `odom` and `spec` (and, through the spinner,
+//! `/clock` and its parameter services), builds the observation the in-process runner
+//! would build (scenario order, ids = scenario index), calls
+//! [`crate::controller::act_with`], and publishes `cmd_vel` and `risk`. It never
+//! subscribes to another agent's `risk` or `cmd_vel`: the only things that pass between
+//! agents are what the method says everyone observes (states and specifications).
+//!
+//! # When it answers
+//! An odometry sample of step `k` (stamp `k dt`) of this agent opens step `k`. The agent
+//! answers it exactly once, as soon as
+//! - **lockstep**: every scenario agent's odometry of step `k` has arrived (the simulator
+//!   publishes them all), so that the observation equals the in-process one;
+//! - **realtime**: every *live* agent's odometry of step `k` has arrived (live: its
+//!   previous sample is not stale), or `gather_timeout` has passed since its own sample,
+//!   whichever comes first; then it decides with the newest sample of each agent.
+//!
+//! A newer own sample abandons an unanswered older step (the simulator gave up on it).
+//!
+//! # Specifications
+//! A neighbour's specification is the one it publishes on `/<name>/spec` (latched);
+//! until that arrives the scenario's is used, since the scenario is the knowledge every
+//! process shares. The agent's own published specification is the scenario's, with the
+//! `gamma` parameter applied.
+//!
+//! # Staleness
+//! - **Own odometry stale** (no sample for `stale_timeout` s of wall time): the agent
+//!   cannot know where it is, so it commands zero and reports `STATUS_STALE`, every
+//!   `stale_timeout` until odometry resumes.
+//! - **A neighbour's odometry stale** (its newest stamp older than ours by more than
+//!   `stale_timeout` s of sim time): it is kept, never dropped, at its last observed
+//!   position and velocity, and its noise covariance is raised by `u_max_j^2 I` (see
+//!   [`stale_view`]). Dropping it would let us drive into where it was last seen, and
+//!   extrapolating its last velocity would compound an unknown error. Raising its
+//!   covariance is the one handle the method has on "we do not know what it does": it
+//!   tightens the pair's bound through the CVaR term, and it raises the neighbour's
+//!   risk `R_j`, which raises our share `w_ij = R_j / (R_i + R_j)` towards 1, so that we
+//!   take nearly all of the pair's responsibility, as one must against a neighbour that
+//!   may not be reacting.
+//!
+//! # Duplicate names
+//! The agent listens on its own `spec` topic; a specification there from another writer
+//! with an earlier start stamp means another process already is this agent: this one
+//! exits with an error. (The older one logs a warning and carries on.)
+
+use crate::controller::{self, Workspace};
+use crate::model::{AgentObs, AgentSpec, Allocation, Decision, Mat2, MethodParams, Vec2};
+use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
+use crate::ros::convert::{self, OdomState};
+use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
+use crate::scenario::Scenario;
+use anyhow::{Context as _, bail};
+use futures::StreamExt;
+use ros2_client::{Gid, NodeOptions, ParameterValue, Publisher};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// How the agent synchronises with the simulator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AgentMode {
+    /// Answer step `k` once every scenario agent's odometry of step `k` is in.
+    Lockstep,
+    /// Answer once every live agent's odometry is in, or after `gather_timeout`.
+    Realtime,
+}
+
+/// Command line of `riskshare-agent`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct AgentArgs {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// This agent's name in the scenario (e.g. agent_3).
+    #[arg(long)]
+    pub name: String,
+    /// Number of agents of a generated scenario (as `riskshare-sim --agents`).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Trial seed (as `riskshare-sim --seed`; default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Synchronisation with the simulator.
+    #[arg(long, value_enum, default_value_t = AgentMode::Lockstep)]
+    pub mode: AgentMode,
+    /// Share rule (parameter `allocation`; default: the scenario's).
+    #[arg(long, value_enum)]
+    pub allocation: Option<AllocationArg>,
+    /// CVaR confidence level (parameter `alpha`; default: the scenario's).
+    #[arg(long)]
+    pub alpha: Option<f64>,
+    /// Loss offset c >= 0 (parameter `c`; default: the scenario's).
+    #[arg(long)]
+    pub c: Option<f64>,
+    /// Own CBF gain (parameter `gamma`; default: the scenario's).
+    #[arg(long)]
+    pub gamma: Option<f64>,
+    /// Sensing range in m, 0 = unlimited (parameter `sensing_range`).
+    #[arg(long)]
+    pub sensing_range: Option<f64>,
+    /// Seconds after which odometry is stale (parameter `stale_timeout`).
+    #[arg(long, default_value_t = 0.5)]
+    pub stale_timeout: f64,
+    /// Realtime: seconds to wait for the rest of a step (parameter `gather_timeout`).
+    #[arg(long, default_value_t = 0.005)]
+    pub gather_timeout: f64,
+    /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
+    #[arg(long, value_enum)]
+    pub discovery: Option<DiscoveryRange>,
+}
+
+/// `--allocation` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AllocationArg {
+    /// Risk-aware shares.
+    Risk,
+    /// Equal shares.
+    Equal,
+}
+
+impl From<AllocationArg> for Allocation {
+    fn from(a: AllocationArg) -> Self {
+        match a {
+            AllocationArg::Risk => Allocation::Risk,
+            AllocationArg::Equal => Allocation::Equal,
+        }
+    }
+}
+
+/// The agent's tunable settings: exactly its ROS 2 parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    /// CVaR confidence level, in (0, 1).
+    pub alpha: f64,
+    /// Loss offset, >= 0.
+    pub c: f64,
+    /// Share rule.
+    pub allocation: Allocation,
+    /// Sensing range (m); `None` = unlimited (parameter value 0).
+    pub sensing_range: Option<f64>,
+    /// Own CBF gain (1/s), > 0.
+    pub gamma: f64,
+    /// Odometry staleness limit (s), > 0.
+    pub stale_timeout_s: f64,
+    /// Realtime gathering window (s), >= 0.
+    pub gather_timeout_s: f64,
+}
+
+/// The parameter names, as `ros2 param list` shows them.
+pub const PARAMETERS: [&str; 7] = [
+    "alpha",
+    "c",
+    "allocation",
+    "sensing_range",
+    "gamma",
+    "stale_timeout",
+    "gather_timeout",
+];
+
+impl Settings {
+    /// The method parameters these settings give.
+    pub fn method(&self) -> anyhow::Result<MethodParams> {
+        Ok(MethodParams::new(self.alpha, self.c, self.allocation)
+            .map_err(|e| anyhow::anyhow!(e))?
+            .with_sensing_range(self.sensing_range))
+    }
+
+    /// The settings with parameter `name` set to `value`, or why not.
+    pub fn with(&self, name: &str, value: &ParameterValue) -> Result<Settings, String> {
+        let mut s = self.clone();
+        let num = |v: &ParameterValue| match v {
+            ParameterValue::Double(x) => Ok(*x),
+            ParameterValue::Integer(i) => Ok(*i as f64),
+            other => Err(format!("{name} must be a number, got {other:?}")),
+        };
+        match name {
+            "alpha" => s.alpha = num(value)?,
+            "c" => s.c = num(value)?,
+            "gamma" => s.gamma = num(value)?,
+            "stale_timeout" => s.stale_timeout_s = num(value)?,
+            "gather_timeout" => s.gather_timeout_s = num(value)?,
+            "sensing_range" => {
+                let r = num(value)?;
+                s.sensing_range = (r != 0.0).then_some(r);
+            }
+            "allocation" => {
+                s.allocation = match value {
+                    ParameterValue::String(t) if t == "risk" => Allocation::Risk,
+                    ParameterValue::String(t) if t == "equal" => Allocation::Equal,
+                    other => {
+                        return Err(format!(
+                            "allocation must be \"risk\" or \"equal\", got {other:?}"
+                        ));
+                    }
+                }
+            }
+            "use_sim_time" => {}
+            other => return Err(format!("unknown parameter {other:?}")),
+        }
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Checks every value's range; names the parameter otherwise.
+    pub fn validate(&self) -> Result<(), String> {
+        MethodParams::new(self.alpha, self.c, self.allocation)?;
+        if let Some(r) = self.sensing_range
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(format!(
+                "sensing_range must be > 0 (or 0 for unlimited), got {r}"
+            ));
+        }
+        if !(self.gamma.is_finite() && self.gamma > 0.0) {
+            return Err(format!("gamma must be finite and > 0, got {}", self.gamma));
+        }
+        if !(self.stale_timeout_s.is_finite() && self.stale_timeout_s > 0.0) {
+            return Err(format!(
+                "stale_timeout must be > 0 s, got {}",
+                self.stale_timeout_s
+            ));
+        }
+        if !(self.gather_timeout_s.is_finite() && self.gather_timeout_s >= 0.0) {
+            return Err(format!(
+                "gather_timeout must be >= 0 s, got {}",
+                self.gather_timeout_s
+            ));
+        }
+        Ok(())
+    }
+
+    /// The parameter declarations of these settings.
+    pub fn declarations(&self) -> Vec<(&'static str, ParameterValue)> {
+        vec![
+            ("alpha", ParameterValue::Double(self.alpha)),
+            ("c", ParameterValue::Double(self.c)),
+            (
+                "allocation",
+                ParameterValue::String(self.allocation.to_string()),
+            ),
+            (
+                "sensing_range",
+                ParameterValue::Double(self.sensing_range.unwrap_or(0.0)),
+            ),
+            ("gamma", ParameterValue::Double(self.gamma)),
+            (
+                "stale_timeout",
+                ParameterValue::Double(self.stale_timeout_s),
+            ),
+            (
+                "gather_timeout",
+                ParameterValue::Double(self.gather_timeout_s),
+            ),
+        ]
+    }
+}
+
+/// A stale neighbour as the agent observes it: last observed position and velocity,
+/// noise covariance raised by `u_max^2 I` (what an unobserved, bound-respecting velocity
+/// could add). See the module docs for why.
+pub fn stale_view(obs: &AgentObs) -> AgentObs {
+    let mut out = obs.clone();
+    let u2 = obs.spec.u_max * obs.spec.u_max;
+    out.spec.noise_cov = obs.spec.noise_cov + Mat2::identity() * u2;
+    out
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Sample {
+    state: OdomState,
+    received: Instant,
+}
+
+/// The agent's view of the world, and the decision rule, without any DDS: what the
+/// node does with each message, testable on its own.
+#[derive(Debug)]
+pub struct AgentCore {
+    scn: Scenario,
+    me: usize,
+    mode: AgentMode,
+    settings: Settings,
+    params: MethodParams,
+    specs: Vec<AgentSpec>,
+    latest: Vec<Option<Sample>>,
+    own_step_opened: Option<(u64, Instant)>,
+    answered: Option<u64>,
+    ws: Workspace,
+}
+
+/// What the agent answers for one step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Answer {
+    /// The stamp (ns) of the observation answered.
+    pub stamp_nanos: u64,
+    /// The decision.
+    pub decision: Decision,
+    /// Wall time spent in the decision (us).
+    pub solve_time_us: f64,
+}
+
+impl AgentCore {
+    /// The core of agent `name` of `scn` (already resolved for its trial).
+    pub fn new(
+        scn: Scenario,
+        name: &str,
+        mode: AgentMode,
+        settings: Settings,
+    ) -> anyhow::Result<Self> {
+        let me = scn.agent_index(name).with_context(|| {
+            let names: Vec<&str> = scn.agents.iter().map(|a| a.name.as_str()).collect();
+            format!(
+                "no agent {name:?} in scenario {:?} (agents: {})",
+                scn.name,
+                names.join(", ")
+            )
+        })?;
+        settings.validate().map_err(|e| anyhow::anyhow!(e))?;
+        let params = settings.method()?;
+        let mut specs: Vec<AgentSpec> = scn.agents.iter().map(|a| a.spec.clone()).collect();
+        specs[me].gamma = settings.gamma;
+        let n = scn.agents.len();
+        Ok(Self {
+            scn,
+            me,
+            mode,
+            settings,
+            params,
+            specs,
+            latest: vec![None; n],
+            own_step_opened: None,
+            answered: None,
+            ws: Workspace::default(),
+        })
+    }
+
+    /// This agent's scenario index.
+    pub fn index(&self) -> usize {
+        self.me
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scn
+    }
+
+    /// This agent's own specification (the scenario's, with the `gamma` setting).
+    pub fn own_spec(&self) -> &AgentSpec {
+        &self.specs[self.me]
+    }
+
+    /// The current settings.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// Applies new settings (from a parameter change).
+    pub fn set_settings(&mut self, settings: Settings) -> anyhow::Result<()> {
+        settings.validate().map_err(|e| anyhow::anyhow!(e))?;
+        self.params = settings.method()?;
+        self.specs[self.me].gamma = settings.gamma;
+        self.settings = settings;
+        Ok(())
+    }
+
+    /// A neighbour's published specification replaces the scenario's.
+    pub fn on_spec(&mut self, idx: usize, spec: AgentSpec) {
+        if idx != self.me && idx < self.specs.len() {
+            self.specs[idx] = spec;
+        }
+    }
+
+    /// Takes one odometry sample of agent `idx`; an older sample than the one held is
+    /// ignored (DDS may reorder across writers, never within one).
+    pub fn on_odom(&mut self, idx: usize, state: OdomState, now: Instant) {
+        let Some(slot) = self.latest.get_mut(idx) else {
+            return;
+        };
+        if slot.is_some_and(|s| s.state.stamp_nanos > state.stamp_nanos) {
+            return;
+        }
+        *slot = Some(Sample {
+            state,
+            received: now,
+        });
+        if idx == self.me && self.answered.is_none_or(|a| state.stamp_nanos > a) {
+            match self.own_step_opened {
+                Some((k, _)) if k == state.stamp_nanos => {}
+                _ => self.own_step_opened = Some((state.stamp_nanos, now)),
+            }
+        }
+    }
+
+    fn stale_after_nanos(&self) -> u64 {
+        (self.settings.stale_timeout_s * 1e9) as u64
+    }
+
+    /// Whether agent `j`'s newest sample is stale relative to stamp `k` (sim time).
+    fn is_stale(&self, j: usize, k: u64) -> bool {
+        match self.latest[j] {
+            Some(s) => k.saturating_sub(s.state.stamp_nanos) > self.stale_after_nanos(),
+            None => true,
+        }
+    }
+
+    /// The open step, if it can be answered now; `None` if nothing is open or it still
+    /// waits for samples.
+    pub fn ready(&self, now: Instant) -> Option<u64> {
+        let (k, opened) = self.own_step_opened?;
+        let all_in = |only_live: bool| {
+            (0..self.latest.len()).all(|j| match self.latest[j] {
+                Some(s) if s.state.stamp_nanos >= k => true,
+                _ => only_live && self.is_stale(j, k),
+            })
+        };
+        match self.mode {
+            AgentMode::Lockstep => all_in(false).then_some(k),
+            AgentMode::Realtime => {
+                let waited = now.duration_since(opened).as_secs_f64();
+                (all_in(true) || waited >= self.settings.gather_timeout_s).then_some(k)
+            }
+        }
+    }
+
+    /// When the open step must be answered regardless (realtime), if one is open.
+    pub fn deadline(&self) -> Option<Instant> {
+        match (self.mode, self.own_step_opened) {
+            (AgentMode::Realtime, Some((_, opened))) => {
+                Some(opened + Duration::from_secs_f64(self.settings.gather_timeout_s))
+            }
+            _ => None,
+        }
+    }
+
+    /// The observation of step `k`: everyone with a sample, scenario order, stale
+    /// neighbours through [`stale_view`]; and this agent's position in it.
+    pub fn observation(&self, k: u64) -> (Vec<AgentObs>, usize) {
+        let mut obs = Vec::with_capacity(self.latest.len());
+        let mut me = 0;
+        for (j, sample) in self.latest.iter().enumerate() {
+            let Some(s) = sample else { continue };
+            let o = AgentObs {
+                id: j,
+                position: s.state.position,
+                velocity: s.state.velocity,
+                spec: self.specs[j].clone(),
+            };
+            if j == self.me {
+                me = obs.len();
+                obs.push(o);
+            } else if self.is_stale(j, k) {
+                obs.push(stale_view(&o));
+            } else {
+                obs.push(o);
+            }
+        }
+        (obs, me)
+    }
+
+    /// Answers the open step if it is ready (at most once per step).
+    pub fn try_answer(&mut self, now: Instant) -> Option<Answer> {
+        let k = self.ready(now)?;
+        let (obs, me) = self.observation(k);
+        let t0 = Instant::now();
+        let decision = controller::act_with(&self.scn, &self.params, &obs, me, &mut self.ws);
+        let solve_time_us = t0.elapsed().as_secs_f64() * 1e6;
+        self.answered = Some(k);
+        self.own_step_opened = None;
+        Some(Answer {
+            stamp_nanos: k,
+            decision,
+            solve_time_us,
+        })
+    }
+
+    /// Whether this agent's own odometry is stale at wall time `now`: none yet for
+    /// `stale_timeout` since `since`, or the newest is older than that.
+    pub fn own_stale(&self, now: Instant, since: Instant) -> bool {
+        let limit = Duration::from_secs_f64(self.settings.stale_timeout_s);
+        match self.latest[self.me] {
+            Some(s) => now.duration_since(s.received) > limit,
+            None => now.duration_since(since) > limit,
+        }
+    }
+
+    /// The newest own stamp (ns), 0 before any.
+    pub fn own_stamp(&self) -> u64 {
+        self.latest[self.me].map_or(0, |s| s.state.stamp_nanos)
+    }
+}
+
+/// Settings from the scenario and the command line.
+pub fn initial_settings(scn: &Scenario, me: usize, args: &AgentArgs) -> Settings {
+    Settings {
+        alpha: args.alpha.unwrap_or(scn.method.alpha),
+        c: args.c.unwrap_or(scn.method.c),
+        allocation: args
+            .allocation
+            .map(Allocation::from)
+            .unwrap_or(scn.method.allocation),
+        sensing_range: match args.sensing_range {
+            Some(r) if r == 0.0 => None,
+            Some(r) => Some(r),
+            None => scn.method.sensing_range,
+        },
+        gamma: args.gamma.unwrap_or(scn.agents[me].spec.gamma),
+        stale_timeout_s: args.stale_timeout,
+        gather_timeout_s: args.gather_timeout,
+    }
+}
+
+/// Loads the scenario as the simulator does: file, `--agents`, trial resolution.
+pub fn load_scenario(
+    path: &std::path::Path,
+    agents: Option<usize>,
+    seed: Option<u64>,
+) -> anyhow::Result<(Scenario, u64)> {
+    let base = Scenario::from_file(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let base = match agents {
+        Some(n) => base.with_agents(n).map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => base,
+    };
+    let seed = seed.unwrap_or(base.seed);
+    Ok((base.for_trial(seed), seed))
+}
+
+enum Event {
+    Odom(usize, Odometry),
+    Spec(usize, AgentSpecMsg, Gid),
+    BadSample(String),
+}
+
+/// Forwards every sample of `sub` into `tx`, tagged by `tag`.
+fn forward<M, F>(sub: ros2_client::Subscription<M>, tx: mpsc::UnboundedSender<Event>, tag: F)
+where
+    M: serde::de::DeserializeOwned + Send + Sync + 'static,
+    F: Fn(M, Gid) -> Event + Send + 'static,
+{
+    tokio::spawn(async move {
+        let stream = sub.async_stream();
+        futures::pin_mut!(stream);
+        while let Some(item) = stream.next().await {
+            let ev = match item {
+                Ok((msg, info)) => tag(msg, info.publisher_gid()),
+                Err(e) => Event::BadSample(format!("{e:?}")),
+            };
+            if tx.send(ev).is_err() {
+                break;
+            }
+        }
+    });
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+fn wall_time() -> Time {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    Time::from_nanos(now.as_nanos() as u64)
+}
+
+/// Runs the agent node until SIGINT/SIGTERM (Ok) or a fatal error.
+pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
+    let (scn, _seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
+    let me = scn.agent_index(&args.name).with_context(|| {
+        let names: Vec<&str> = scn.agents.iter().map(|a| a.name.as_str()).collect();
+        format!(
+            "no agent {:?} in scenario {:?} (agents: {})",
+            args.name,
+            scn.name,
+            names.join(", ")
+        )
+    })?;
+    let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
+    for n in &names {
+        ros::topic_ros_name(n, TopicKind::Odom)?;
+    }
+    let settings = initial_settings(&scn, me, &args);
+    settings
+        .validate()
+        .map_err(|e| anyhow::anyhow!("bad option: {e}"))?;
+    let mut core = AgentCore::new(scn.clone(), &args.name, args.mode, settings.clone())?;
+
+    let cfg = RosContextConfig::from_env(args.discovery)?;
+    let context = ros::make_context(&cfg, names.len() + 1)?;
+
+    // Parameters: validated by `Settings::with`; accepted changes land in `pending`.
+    let shared = Arc::new(Mutex::new(settings.clone()));
+    let pending: Arc<Mutex<Option<Settings>>> = Arc::new(Mutex::new(None));
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true);
+    for (name, value) in settings.declarations() {
+        options = options.declare_parameter(name, value);
+    }
+    let validator_view = Arc::clone(&shared);
+    let action_view = Arc::clone(&shared);
+    let action_pending = Arc::clone(&pending);
+    options = options
+        .parameter_validator(Box::new(move |name, value| {
+            let cur = validator_view
+                .lock()
+                .map_err(|_| "settings lock poisoned".to_string())?;
+            cur.with(name, value).map(|_| ())
+        }))
+        .parameter_set_action(Box::new(move |name, value| {
+            let mut cur = action_view
+                .lock()
+                .map_err(|_| "settings lock poisoned".to_string())?;
+            let next = cur.with(name, value)?;
+            if next != *cur {
+                *cur = next.clone();
+                if let Ok(mut p) = action_pending.lock() {
+                    *p = Some(next);
+                }
+            }
+            Ok(())
+        }));
+    let mut node = context
+        .new_node(ros::node_name(&args.name)?, options)
+        .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
+    tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            tracing::error!("spinner stopped: {e:?}");
+        }
+    });
+
+    let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
+    for (j, n) in names.iter().enumerate() {
+        let t = node
+            .create_topic(
+                &ros::topic_ros_name(n, TopicKind::Odom)?,
+                TopicKind::Odom.type_name(),
+                &TopicKind::Odom.qos(),
+            )
+            .map_err(|e| anyhow::anyhow!("odom topic of {n}: {e:?}"))?;
+        let sub = node
+            .create_subscription::<Odometry>(&t, Some(TopicKind::Odom.qos()))
+            .map_err(|e| anyhow::anyhow!("odom subscription of {n}: {e:?}"))?;
+        forward(sub, tx.clone(), move |m, _| Event::Odom(j, m));
+        let t = node
+            .create_topic(
+                &ros::topic_ros_name(n, TopicKind::Spec)?,
+                TopicKind::Spec.type_name(),
+                &TopicKind::Spec.qos(),
+            )
+            .map_err(|e| anyhow::anyhow!("spec topic of {n}: {e:?}"))?;
+        let sub = node
+            .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
+            .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
+        forward(sub, tx.clone(), move |m, gid| Event::Spec(j, m, gid));
+    }
+    drop(tx);
+
+    let me_name = args.name.clone();
+    let mk_pub = |node: &mut ros2_client::Node,
+                  kind: TopicKind|
+     -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
+        node.create_topic(
+            &ros::topic_ros_name(&me_name, kind)?,
+            kind.type_name(),
+            &kind.qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("{} topic: {e:?}", kind.base_name()))
+    };
+    let spec_topic = mk_pub(&mut node, TopicKind::Spec)?;
+    let spec_pub: Publisher<AgentSpecMsg> = node
+        .create_publisher(&spec_topic, Some(TopicKind::Spec.qos()))
+        .map_err(|e| anyhow::anyhow!("spec publisher: {e:?}"))?;
+    let cmd_topic = mk_pub(&mut node, TopicKind::CmdVel)?;
+    let cmd_pub: Publisher<TwistStamped> = node
+        .create_publisher(&cmd_topic, Some(TopicKind::CmdVel.qos()))
+        .map_err(|e| anyhow::anyhow!("cmd_vel publisher: {e:?}"))?;
+    let risk_topic = mk_pub(&mut node, TopicKind::Risk)?;
+    let risk_pub: Publisher<RiskStateMsg> = node
+        .create_publisher(&risk_topic, Some(TopicKind::Risk.qos()))
+        .map_err(|e| anyhow::anyhow!("risk publisher: {e:?}"))?;
+
+    let started = wall_time();
+    let publish_spec = |core: &AgentCore| -> anyhow::Result<()> {
+        spec_pub
+            .publish(convert::spec_msg(&me_name, core.own_spec(), started))
+            .map_err(|e| anyhow::anyhow!("cannot publish spec: {e:?}"))
+    };
+    publish_spec(&core)?;
+    let own_spec_gid = spec_pub.gid();
+    ros2_client::rosout!(
+        node,
+        ros2_client::log::LogLevel::Info,
+        "agent {} (index {}) up in {:?} mode, {} agents, allocation {}",
+        me_name,
+        me,
+        args.mode,
+        names.len(),
+        core.settings().allocation
+    );
+    tracing::info!(agent = %me_name, index = me, mode = ?args.mode, "agent up");
+
+    let start = Instant::now();
+    let mut last_stale_report: Option<Instant> = None;
+    let shutdown = shutdown_signal();
+    tokio::pin!(shutdown);
+    let mut answers: u64 = 0;
+    loop {
+        let stale_every = Duration::from_secs_f64(core.settings().stale_timeout_s);
+        let now = Instant::now();
+        let tick = core
+            .deadline()
+            .unwrap_or(now + stale_every)
+            .min(now + stale_every);
+        tokio::select! {
+            _ = &mut shutdown => break,
+            ev = rx.recv() => match ev {
+                None => bail!("all subscriptions closed"),
+                Some(Event::Odom(j, msg)) => match convert::odom_state(&msg) {
+                    Ok(st) => core.on_odom(j, st, Instant::now()),
+                    Err(e) => tracing::warn!("odometry of {}: {e:#}", names[j]),
+                },
+                Some(Event::Spec(j, msg, gid)) => {
+                    if j == me {
+                        if gid != own_spec_gid {
+                            let theirs = msg.header.stamp.to_nanos();
+                            let mine = started.to_nanos();
+                            if theirs < mine || (theirs == mine && gid < own_spec_gid) {
+                                bail!(
+                                    "another process already runs agent {me_name:?} (its spec was \
+                                     published first); refusing to run a duplicate"
+                                );
+                            }
+                            tracing::warn!("a second process claims to be {me_name}; it started later and should exit");
+                        }
+                    } else if msg.name != names[j] {
+                        tracing::warn!("spec on {}'s topic names {:?}; ignored", names[j], msg.name);
+                    } else {
+                        match convert::spec_from_msg(&msg) {
+                            Ok(spec) => core.on_spec(j, spec),
+                            Err(e) => tracing::warn!("{e:#}"),
+                        }
+                    }
+                }
+                Some(Event::BadSample(e)) => tracing::warn!("undecodable sample: {e}"),
+            },
+            _ = tokio::time::sleep_until(tokio::time::Instant::from_std(tick)) => {}
+        }
+        let next = pending.lock().ok().and_then(|mut p| p.take());
+        if let Some(next) = next {
+            let gamma_changed = next.gamma != core.settings().gamma;
+            match core.set_settings(next) {
+                Ok(()) => {
+                    tracing::info!(settings = ?core.settings(), "parameters changed");
+                    if gamma_changed {
+                        publish_spec(&core)?;
+                    }
+                }
+                Err(e) => tracing::warn!("parameter change refused: {e:#}"),
+            }
+        }
+        let now = Instant::now();
+        if let Some(ans) = core.try_answer(now) {
+            let risk = convert::risk_msg(
+                &me_name,
+                ans.stamp_nanos,
+                &ans.decision,
+                &names,
+                ans.solve_time_us,
+            );
+            if let Err(e) = risk_pub.publish(risk) {
+                tracing::warn!("cannot publish risk: {e:?}");
+            }
+            if let Err(e) =
+                cmd_pub.publish(convert::command_msg(ans.decision.command, ans.stamp_nanos))
+            {
+                tracing::warn!("cannot publish cmd_vel: {e:?}");
+            }
+            answers += 1;
+            last_stale_report = None;
+        } else if core.own_stale(now, start)
+            && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
+        {
+            // Own odometry stale: stop, and say so.
+            let stamp = core.own_stamp();
+            let stop = Decision::stop(Vec2::zeros());
+            let _ = risk_pub.publish(convert::risk_msg(&me_name, stamp, &stop, &names, 0.0));
+            let _ = cmd_pub.publish(convert::command_msg(Vec2::zeros(), stamp));
+            if last_stale_report.is_none() && answers > 0 {
+                tracing::warn!("own odometry stale: commanding zero");
+            }
+            last_stale_report = Some(now);
+        }
+    }
+    tracing::info!(agent = %me_name, answers, "agent shutting down");
+    node.stop_spinner();
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::risk;
+
+    fn scn() -> Scenario {
+        let text = r#"
+name = "t3"
+dt = 0.1
+duration_s = 10.0
+[method]
+alpha = 0.95
+c = 1.0
+[defaults]
+radius = 0.4
+gamma = 1.0
+u_max = 1.0
+noise_mean = [0.0, 0.0]
+noise_cov = [[1e-4, 0.0], [0.0, 1e-4]]
+goal_tolerance = 0.05
+[swap]
+agents = 3
+circle_radius = 2.0
+"#;
+        Scenario::from_toml_str(text, "test").unwrap()
+    }
+
+    fn settings(s: &Scenario) -> Settings {
+        Settings {
+            alpha: s.method.alpha,
+            c: s.method.c,
+            allocation: s.method.allocation,
+            sensing_range: None,
+            gamma: 1.0,
+            stale_timeout_s: 0.5,
+            gather_timeout_s: 0.005,
+        }
+    }
+
+    fn st(k: u64, dt: f64, p: Vec2) -> OdomState {
+        OdomState {
+            stamp_nanos: crate::world::stamp_nanos(k, dt),
+            position: p,
+            velocity: Vec2::zeros(),
+        }
+    }
+
+    #[test]
+    fn lockstep_answers_once_all_agents_of_the_step_are_in_and_equals_the_in_process_decision() {
+        let s = scn();
+        let world = crate::world::World::new(&s, 1);
+        let obs = world.observation();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[1].name,
+            AgentMode::Lockstep,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        core.on_odom(1, st(0, s.dt, obs[1].position), t);
+        assert!(
+            core.try_answer(t).is_none(),
+            "answered before the others' odometry"
+        );
+        core.on_odom(0, st(0, s.dt, obs[0].position), t);
+        assert!(
+            core.try_answer(t + Duration::from_secs(5)).is_none(),
+            "lockstep must not time out"
+        );
+        core.on_odom(2, st(0, s.dt, obs[2].position), t);
+        let ans = core.try_answer(t).expect("all in");
+        let expected = controller::act(&s, &controller::params_for(&s, Allocation::Risk), &obs, 1);
+        assert_eq!(ans.decision, expected);
+        assert_eq!(ans.stamp_nanos, 0);
+        assert!(core.try_answer(t).is_none(), "a step is answered only once");
+    }
+
+    #[test]
+    fn a_newer_own_sample_abandons_the_unanswered_step() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Lockstep,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        core.on_odom(0, st(0, s.dt, Vec2::new(1.0, 0.0)), t);
+        core.on_odom(0, st(1, s.dt, Vec2::new(1.0, 0.0)), t);
+        core.on_odom(1, st(1, s.dt, Vec2::new(-1.0, 1.0)), t);
+        core.on_odom(2, st(1, s.dt, Vec2::new(-1.0, -1.0)), t);
+        let ans = core.try_answer(t).expect("step 1 complete");
+        assert_eq!(ans.stamp_nanos, crate::world::stamp_nanos(1, s.dt));
+    }
+
+    #[test]
+    fn realtime_answers_after_the_gather_timeout_without_a_missing_neighbour() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Realtime,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        for j in 0..3 {
+            core.on_odom(j, st(0, s.dt, Vec2::new(j as f64, 0.0)), t);
+        }
+        assert!(
+            core.try_answer(t).is_some(),
+            "all live agents in: answer at once"
+        );
+        core.on_odom(0, st(1, s.dt, Vec2::new(0.0, 0.0)), t);
+        core.on_odom(1, st(1, s.dt, Vec2::new(1.0, 0.0)), t);
+        assert!(
+            core.try_answer(t).is_none(),
+            "agent 2 is live and not yet in"
+        );
+        let ans = core
+            .try_answer(t + Duration::from_millis(10))
+            .expect("gather timeout passed");
+        assert_eq!(
+            ans.decision.neighbours.len(),
+            2,
+            "agent 2 kept with its last sample"
+        );
+    }
+
+    #[test]
+    fn own_odometry_goes_stale_after_the_timeout() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Realtime,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        assert!(!core.own_stale(t, t));
+        assert!(
+            core.own_stale(t + Duration::from_millis(600), t),
+            "never received"
+        );
+        core.on_odom(
+            0,
+            st(0, s.dt, Vec2::zeros()),
+            t + Duration::from_millis(600),
+        );
+        assert!(!core.own_stale(t + Duration::from_millis(700), t));
+        assert!(core.own_stale(t + Duration::from_millis(1200), t));
+    }
+
+    #[test]
+    fn a_stale_neighbour_is_kept_and_its_raised_risk_gives_us_the_larger_share() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Realtime,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        // agents 0 and 1 head-on and close; agent 2 far away.
+        let p0 = Vec2::new(0.0, 0.0);
+        let p1 = Vec2::new(1.0, 0.0);
+        core.on_odom(1, st(0, s.dt, p1), t);
+        core.on_odom(2, st(0, s.dt, Vec2::new(-10.0, 10.0)), t);
+        // 10 steps later (1 s > stale_timeout) only agents 0 and 2 are fresh.
+        core.on_odom(0, st(10, s.dt, p0), t);
+        core.on_odom(2, st(10, s.dt, Vec2::new(-10.0, 10.0)), t);
+        let k = crate::world::stamp_nanos(10, s.dt);
+        let (obs, me) = core.observation(k);
+        assert_eq!(obs.len(), 3, "the stale neighbour is not dropped");
+        assert_eq!(obs[1].position, p1, "kept at its last observed position");
+        assert!(obs[1].spec.noise_cov[(0, 0)] > 0.5, "covariance raised");
+        let params = core.settings().method().unwrap();
+        let fresh: Vec<AgentObs> = {
+            let mut o = obs.clone();
+            o[1].spec = s.agents[1].spec.clone();
+            o
+        };
+        let r_fresh = risk::aggregated_risks(&fresh, &params);
+        let r_stale = risk::aggregated_risks(&obs, &params);
+        let w_fresh = risk::share(r_fresh[me], r_fresh[1], params.allocation);
+        let w_stale = risk::share(r_stale[me], r_stale[1], params.allocation);
+        assert!(
+            w_stale > w_fresh,
+            "share towards the stale neighbour {w_stale} <= {w_fresh}"
+        );
+    }
+
+    #[test]
+    fn parameters_are_validated_by_name() {
+        let s = scn();
+        let base = settings(&s);
+        assert_eq!(
+            base.with("alpha", &ParameterValue::Double(0.99))
+                .unwrap()
+                .alpha,
+            0.99
+        );
+        assert!(base.with("alpha", &ParameterValue::Double(1.5)).is_err());
+        assert!(base.with("c", &ParameterValue::Double(-1.0)).is_err());
+        assert!(base.with("gamma", &ParameterValue::Double(0.0)).is_err());
+        assert!(
+            base.with("allocation", &ParameterValue::String("both".into()))
+                .is_err()
+        );
+        assert_eq!(
+            base.with("allocation", &ParameterValue::String("equal".into()))
+                .unwrap()
+                .allocation,
+            Allocation::Equal
+        );
+        assert_eq!(
+            base.with("sensing_range", &ParameterValue::Double(0.0))
+                .unwrap()
+                .sensing_range,
+            None
+        );
+        assert_eq!(
+            base.with("sensing_range", &ParameterValue::Integer(3))
+                .unwrap()
+                .sensing_range,
+            Some(3.0)
+        );
+        let err = base
+            .with("alpha", &ParameterValue::String("x".into()))
+            .unwrap_err();
+        assert!(err.contains("alpha"), "{err}");
+        assert!(base.with("nonsense", &ParameterValue::Double(1.0)).is_err());
+        let declared: Vec<&str> = base.declarations().iter().map(|(n, _)| *n).collect();
+        assert_eq!(declared, PARAMETERS.to_vec());
+    }
+
+    #[test]
+    fn the_gamma_parameter_changes_the_own_spec_only() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Lockstep,
+            settings(&s),
+        )
+        .unwrap();
+        let next = core
+            .settings()
+            .with("gamma", &ParameterValue::Double(2.0))
+            .unwrap();
+        core.set_settings(next).unwrap();
+        assert_eq!(core.own_spec().gamma, 2.0);
+        let (obs, _) = {
+            let t = Instant::now();
+            for j in 0..3 {
+                core.on_odom(j, st(0, s.dt, Vec2::new(j as f64, 0.0)), t);
+            }
+            core.observation(0)
+        };
+        assert_eq!(obs[0].spec.gamma, 2.0);
+        assert_eq!(obs[1].spec.gamma, 1.0);
+    }
+
+    #[test]
+    fn unknown_agent_name_is_refused_with_the_scenario_names() {
+        let s = scn();
+        let err =
+            AgentCore::new(s.clone(), "agent_9", AgentMode::Lockstep, settings(&s)).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("agent_9") && msg.contains(&s.agents[0].name),
+            "{msg}"
+        );
+    }
+}

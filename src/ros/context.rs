@@ -1,0 +1,219 @@
+//! Creating the ros2-client [`Context`]: the DDS domain and where discovery may go.
+//!
+//! # Discovery stays on this host by default
+//!
+//! ros2-client's own `ContextOptions` only sets the domain id, so we build the RustDDS
+//! `DomainParticipant` ourselves and hand it to [`Context::from_domain_participant`].
+//! In [`DiscoveryRange::Loopback`] (the default) the participant is built with
+//! `DomainParticipantBuilder::with_only_networks([127.0.0.1])`. What that does in
+//! RustDDS 0.15.1 (read from `network/util.rs`, `network/udp_sender.rs`,
+//! `network/udp_listener.rs`, `rtps/dp_event_loop.rs`):
+//!
+//! - multicast sender sockets are created only for interfaces whose address is in the
+//!   list *and* that carry the `MULTICAST` flag (`get_local_multicast_ip_addrs_filtered`).
+//!   Only `lo` has 127.0.0.1, so SPDP multicast (239.255.0.1) is sent, if at all, with
+//!   `IP_MULTICAST_IF = 127.0.0.1`, i.e. it never leaves the host. Linux's `lo` has no
+//!   `MULTICAST` flag by default, and then no multicast is sent at all;
+//! - multicast groups are joined only on those interfaces;
+//! - the unicast locators advertised in SPDP/SEDP are only 127.0.0.1, so peers (also
+//!   remote ones, if any could hear us) only ever address us on loopback;
+//! - discovery between participants on this host then runs over the "localhost SPDP
+//!   peers": every participant also unicasts SPDP to `127.0.0.1:7410 + 250 d + 2 p` for
+//!   participant ids `p` in `0..12` (`SPDP_LOCALHOST_PEER_COUNT`).
+//!
+//! The unicast sockets still bind `0.0.0.0` (RustDDS has no bind-address option), so a
+//! datagram from another host would still be *received*; nothing is *sent* off the host
+//! unless a remote peer first announced itself to us, which no remote can do without our
+//! locators. That caveat is why tests also run inside a private network namespace.
+//!
+//! **Limit:** with `lo` lacking the `MULTICAST` flag, two participants with ids >= 12
+//! only learn of each other through multicast, which is then absent: with more than 12
+//! processes per domain, enable multicast on loopback (`ip link set lo multicast on`,
+//! still host-local) or use `--discovery subnet`. [`make_context`] warns about it.
+//!
+//! [`DiscoveryRange::Subnet`] builds the participant with RustDDS defaults (all
+//! interfaces, multicast), like any ROS 2 node with
+//! `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`.
+
+use anyhow::{Context as _, bail};
+use ros2_client::Context;
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use std::net::{IpAddr, Ipv4Addr};
+
+/// Where DDS discovery may reach.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum DiscoveryRange {
+    /// Only this host: RustDDS advertises and multicasts on 127.0.0.1 only (default).
+    Loopback,
+    /// The local network: RustDDS defaults (every interface, SPDP multicast).
+    Subnet,
+}
+
+impl std::fmt::Display for DiscoveryRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DiscoveryRange::Loopback => "loopback",
+            DiscoveryRange::Subnet => "subnet",
+        })
+    }
+}
+
+/// The largest `ROS_DOMAIN_ID` whose RTPS ports fit in 16 bits (7400 + 250 d + ...).
+pub const MAX_DOMAIN_ID: u16 = 232;
+
+/// How to create the DDS side of a node.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RosContextConfig {
+    /// The DDS domain (`ROS_DOMAIN_ID`).
+    pub domain_id: u16,
+    /// Where discovery may reach.
+    pub discovery: DiscoveryRange,
+}
+
+impl RosContextConfig {
+    /// Reads `ROS_DOMAIN_ID` (default 0) and the discovery range from the command line
+    /// (`cli`, wins) or `ROS_AUTOMATIC_DISCOVERY_RANGE` / `ROS_LOCALHOST_ONLY`.
+    pub fn from_env(cli: Option<DiscoveryRange>) -> anyhow::Result<Self> {
+        let var = |name: &str| std::env::var(name).ok();
+        Self::from_vars(
+            cli,
+            var("ROS_DOMAIN_ID").as_deref(),
+            var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref(),
+            var("ROS_LOCALHOST_ONLY").as_deref(),
+        )
+    }
+
+    /// [`Self::from_env`] with the variables passed in (testable without the process
+    /// environment).
+    pub fn from_vars(
+        cli: Option<DiscoveryRange>,
+        domain_id: Option<&str>,
+        automatic_range: Option<&str>,
+        localhost_only: Option<&str>,
+    ) -> anyhow::Result<Self> {
+        let domain_id = match domain_id.map(str::trim) {
+            None | Some("") => 0,
+            Some(text) => {
+                let id: u16 = text.parse().with_context(|| {
+                    format!("ROS_DOMAIN_ID={text:?} is not an integer in 0..={MAX_DOMAIN_ID}")
+                })?;
+                if id > MAX_DOMAIN_ID {
+                    bail!("ROS_DOMAIN_ID={id} is out of range 0..={MAX_DOMAIN_ID}");
+                }
+                id
+            }
+        };
+        let discovery = match cli {
+            Some(range) => range,
+            None => match automatic_range.map(|s| s.trim().to_ascii_uppercase()) {
+                Some(ref s) if s == "SUBNET" || s == "SYSTEM_DEFAULT" => DiscoveryRange::Subnet,
+                Some(ref s) if s == "LOCALHOST" || s.is_empty() => DiscoveryRange::Loopback,
+                Some(ref s) if s == "OFF" => bail!(
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF (no discovery at all) is not supported: \
+                     riskshare's processes must discover each other; use LOCALHOST"
+                ),
+                Some(other) => bail!(
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE={other:?} is not one of SUBNET, LOCALHOST, \
+                     SYSTEM_DEFAULT"
+                ),
+                None => match localhost_only.map(str::trim) {
+                    Some("0") => DiscoveryRange::Subnet,
+                    _ => DiscoveryRange::Loopback,
+                },
+            },
+        };
+        Ok(Self {
+            domain_id,
+            discovery,
+        })
+    }
+}
+
+/// Whether the loopback interface carries the `MULTICAST` flag (Linux sysfs); `None`
+/// when that cannot be read.
+pub fn loopback_has_multicast() -> Option<bool> {
+    let text = std::fs::read_to_string("/sys/class/net/lo/flags").ok()?;
+    let flags = u32::from_str_radix(text.trim().trim_start_matches("0x"), 16).ok()?;
+    const IFF_MULTICAST: u32 = 0x1000;
+    Some(flags & IFF_MULTICAST != 0)
+}
+
+/// Creates the ros2-client context for `cfg`. `expected_participants` (the number of
+/// processes that will share the domain) only serves the warning about the
+/// localhost-peer limit (see the module docs).
+pub fn make_context(
+    cfg: &RosContextConfig,
+    expected_participants: usize,
+) -> anyhow::Result<Context> {
+    let builder = DomainParticipantBuilder::new(cfg.domain_id);
+    let builder = match cfg.discovery {
+        DiscoveryRange::Loopback => {
+            if expected_participants > 12 && loopback_has_multicast() == Some(false) {
+                tracing::warn!(
+                    "{expected_participants} DDS participants expected on loopback, but `lo` has \
+                     no MULTICAST flag: RustDDS probes only 12 localhost participant slots, so \
+                     some processes may not discover each other. Run \
+                     `ip link set lo multicast on` (host-local) or use --discovery subnet."
+                );
+            }
+            builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
+        }
+        DiscoveryRange::Subnet => builder,
+    };
+    let participant = builder.build().with_context(|| {
+        format!(
+            "cannot create the DDS participant (domain {}, discovery {})",
+            cfg.domain_id, cfg.discovery
+        )
+    })?;
+    tracing::info!(
+        domain = cfg.domain_id,
+        discovery = %cfg.discovery,
+        participant_id = participant.participant_id(),
+        "DDS participant created"
+    );
+    Context::from_domain_participant(participant).context("cannot create the ROS 2 context")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_domain_zero_and_loopback() {
+        let cfg = RosContextConfig::from_vars(None, None, None, None).unwrap();
+        assert_eq!(cfg.domain_id, 0);
+        assert_eq!(cfg.discovery, DiscoveryRange::Loopback);
+    }
+
+    #[test]
+    fn ros_domain_id_is_honoured_and_checked() {
+        let cfg = RosContextConfig::from_vars(None, Some("42"), None, None).unwrap();
+        assert_eq!(cfg.domain_id, 42);
+        let err = RosContextConfig::from_vars(None, Some("233"), None, None).unwrap_err();
+        assert!(err.to_string().contains("233"), "{err}");
+        let err = RosContextConfig::from_vars(None, Some("x"), None, None).unwrap_err();
+        assert!(err.to_string().contains("ROS_DOMAIN_ID"), "{err}");
+    }
+
+    #[test]
+    fn subnet_needs_an_explicit_opt_in() {
+        let by_env = RosContextConfig::from_vars(None, None, Some("SUBNET"), None).unwrap();
+        assert_eq!(by_env.discovery, DiscoveryRange::Subnet);
+        let localhost = RosContextConfig::from_vars(None, None, Some("LOCALHOST"), None).unwrap();
+        assert_eq!(localhost.discovery, DiscoveryRange::Loopback);
+        let cli_wins =
+            RosContextConfig::from_vars(Some(DiscoveryRange::Loopback), None, Some("SUBNET"), None)
+                .unwrap();
+        assert_eq!(cli_wins.discovery, DiscoveryRange::Loopback);
+        let legacy = RosContextConfig::from_vars(None, None, None, Some("0")).unwrap();
+        assert_eq!(legacy.discovery, DiscoveryRange::Subnet);
+    }
+
+    #[test]
+    fn unknown_or_off_discovery_range_is_refused() {
+        assert!(RosContextConfig::from_vars(None, None, Some("OFF"), None).is_err());
+        let err = RosContextConfig::from_vars(None, None, Some("lan"), None).unwrap_err();
+        assert!(err.to_string().contains("LAN"), "{err}");
+    }
+}

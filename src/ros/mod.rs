@@ -1,0 +1,231 @@
+//! The ROS 2 edge of riskshare: one `riskshare-agent` process per agent and one
+//! `riskshare-sim` simulator, over ros2-client (pure Rust, RustDDS).
+//!
+//! Everything that touches DDS lives here; the mathematics stays in the pure core and is
+//! called, never rewritten: the agent node calls [`crate::controller::act`], the
+//! simulator steps [`crate::world::World`].
+//!
+//! Topics (all absolute, `rt/` prefixed on the wire as ROS 2 does):
+//!
+//! | topic | type | who | QoS |
+//! | --- | --- | --- | --- |
+//! | `/<agent>/odom` | `nav_msgs/msg/Odometry` | sim -> all | reliable, volatile, keep last 1 |
+//! | `/<agent>/cmd_vel` | `geometry_msgs/msg/TwistStamped` | agent -> sim | reliable, volatile, keep last 1 |
+//! | `/<agent>/spec` | `riskshare_msgs/msg/AgentSpec` | agent -> all | reliable, transient local, keep last 1 |
+//! | `/<agent>/risk` | `riskshare_msgs/msg/RiskState` | agent -> sim, tools | reliable, volatile, keep last 1 |
+//! | `/clock` | `rosgraph_msgs/msg/Clock` | sim -> all | best effort, volatile, keep last 1 (as rclcpp) |
+//!
+//! No agent subscribes to another agent's `risk` or `cmd_vel`.
+
+pub mod agent;
+pub mod context;
+pub mod convert;
+pub mod sim;
+
+use ros2_client::{
+    MessageTypeName, Name,
+    qos::{Durability, History, QosProfile, Reliability, WhenFull},
+};
+use std::time::Duration;
+
+pub use context::{DiscoveryRange, RosContextConfig, make_context};
+
+/// The `world` frame every pose and twist is expressed in.
+pub const WORLD_FRAME: &str = "world";
+
+/// The five kinds of riskshare topics, with their ROS 2 type and QoS.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TopicKind {
+    /// `/<agent>/odom`, `nav_msgs/msg/Odometry`.
+    Odom,
+    /// `/<agent>/cmd_vel`, `geometry_msgs/msg/TwistStamped`.
+    CmdVel,
+    /// `/<agent>/spec`, `riskshare_msgs/msg/AgentSpec`.
+    Spec,
+    /// `/<agent>/risk`, `riskshare_msgs/msg/RiskState`.
+    Risk,
+    /// `/clock`, `rosgraph_msgs/msg/Clock`.
+    Clock,
+}
+
+impl TopicKind {
+    /// The base name of the topic (`odom`, `cmd_vel`, ...).
+    pub fn base_name(self) -> &'static str {
+        match self {
+            TopicKind::Odom => "odom",
+            TopicKind::CmdVel => "cmd_vel",
+            TopicKind::Spec => "spec",
+            TopicKind::Risk => "risk",
+            TopicKind::Clock => "clock",
+        }
+    }
+
+    /// The ROS 2 package and type name, e.g. `("nav_msgs", "Odometry")`.
+    pub fn ros_type(self) -> (&'static str, &'static str) {
+        match self {
+            TopicKind::Odom => ("nav_msgs", "Odometry"),
+            TopicKind::CmdVel => ("geometry_msgs", "TwistStamped"),
+            TopicKind::Spec => ("riskshare_msgs", "AgentSpec"),
+            TopicKind::Risk => ("riskshare_msgs", "RiskState"),
+            TopicKind::Clock => ("rosgraph_msgs", "Clock"),
+        }
+    }
+
+    /// The ros2-client type name (its DDS form is `pkg::msg::dds_::Type_`).
+    pub fn type_name(self) -> MessageTypeName {
+        let (pkg, ty) = self.ros_type();
+        MessageTypeName::new(pkg, ty)
+    }
+
+    /// The QoS profile both ends of this topic use.
+    pub fn qos(self) -> QosProfile {
+        match self {
+            TopicKind::Odom | TopicKind::CmdVel | TopicKind::Risk => reliable_qos(),
+            TopicKind::Spec => spec_qos(),
+            TopicKind::Clock => QosProfile::subscription_default(),
+        }
+    }
+}
+
+/// Reliable, volatile, keep-last-1: a late sample is superseded by the next one, so
+/// only the newest matters, but none may be lost in lockstep mode.
+pub fn reliable_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(100)),
+        })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 1 })
+}
+
+/// The latched specification: reliable, transient local, keep-last-1, so an agent that
+/// starts late still receives every neighbour's specification.
+pub fn spec_qos() -> QosProfile {
+    reliable_qos().durability(Durability::TransientLocal)
+}
+
+/// The ROS topic name of `kind` for `agent` (`/agent_0/odom`; `/clock` ignores `agent`).
+pub fn topic_name(agent: &str, kind: TopicKind) -> String {
+    match kind {
+        TopicKind::Clock => "/clock".to_string(),
+        _ => format!("/{agent}/{}", kind.base_name()),
+    }
+}
+
+/// The ros2-client [`Name`] of `kind` for `agent`; fails on an agent name that is not a
+/// valid ROS name token (letters, digits, single underscores, not starting with a digit).
+pub fn topic_ros_name(agent: &str, kind: TopicKind) -> anyhow::Result<Name> {
+    let name = match kind {
+        TopicKind::Clock => Name::new("/", "clock"),
+        _ => Name::new(&format!("/{agent}"), kind.base_name()),
+    };
+    name.map_err(|e| {
+        anyhow::anyhow!(
+            "agent name {agent:?} cannot be used in a ROS 2 topic name ({e:?}); \
+             use letters, digits and single underscores, not starting with a digit"
+        )
+    })
+}
+
+/// The DDS topic name on the wire (`rt/agent_0/odom`).
+pub fn dds_topic_name(agent: &str, kind: TopicKind) -> String {
+    format!("rt{}", topic_name(agent, kind))
+}
+
+/// A ROS 2 node name for an agent or the simulator: the agent name itself when it is a
+/// valid node name.
+pub fn node_name(base: &str) -> anyhow::Result<ros2_client::NodeName> {
+    ros2_client::NodeName::new("/", base)
+        .map_err(|e| anyhow::anyhow!("{base:?} is not a valid ROS 2 node name: {e:?}"))
+}
+
+/// Sets up `tracing` on stderr (human-readable; `RUST_LOG` filters, default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=warn")
+    });
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dds_type_names_are_the_ros2_ones() {
+        assert_eq!(
+            TopicKind::Odom.type_name().dds_msg_type(),
+            "nav_msgs::msg::dds_::Odometry_"
+        );
+        assert_eq!(
+            TopicKind::CmdVel.type_name().dds_msg_type(),
+            "geometry_msgs::msg::dds_::TwistStamped_"
+        );
+        assert_eq!(
+            TopicKind::Spec.type_name().dds_msg_type(),
+            "riskshare_msgs::msg::dds_::AgentSpec_"
+        );
+        assert_eq!(
+            TopicKind::Risk.type_name().dds_msg_type(),
+            "riskshare_msgs::msg::dds_::RiskState_"
+        );
+        assert_eq!(
+            TopicKind::Clock.type_name().dds_msg_type(),
+            "rosgraph_msgs::msg::dds_::Clock_"
+        );
+    }
+
+    #[test]
+    fn topic_names_are_absolute_and_rt_prefixed_on_the_wire() {
+        let node = ros2_client::NodeName::new("/", "someone").unwrap();
+        for kind in [
+            TopicKind::Odom,
+            TopicKind::CmdVel,
+            TopicKind::Spec,
+            TopicKind::Risk,
+        ] {
+            let name = topic_ros_name("agent_3", kind).unwrap();
+            assert_eq!(
+                name.to_dds_name("rt", &node, ""),
+                format!("rt/agent_3/{}", kind.base_name())
+            );
+            assert_eq!(
+                dds_topic_name("agent_3", kind),
+                name.to_dds_name("rt", &node, "")
+            );
+        }
+        let clock = topic_ros_name("ignored", TopicKind::Clock).unwrap();
+        assert_eq!(clock.to_dds_name("rt", &node, ""), "rt/clock");
+    }
+
+    #[test]
+    fn invalid_agent_names_are_refused_with_the_name_in_the_error() {
+        for bad in ["3agent", "a b", "a__b", ""] {
+            let err = topic_ros_name(bad, TopicKind::Odom);
+            assert!(err.is_err(), "{bad:?} accepted");
+        }
+        let msg = topic_ros_name("a b", TopicKind::Odom)
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("\"a b\""), "{msg}");
+    }
+
+    #[test]
+    fn spec_is_latched_and_reliable_and_state_topics_are_reliable() {
+        assert_eq!(TopicKind::Spec.qos().durability, Durability::TransientLocal);
+        assert!(matches!(
+            TopicKind::Spec.qos().reliability,
+            Reliability::Reliable { .. }
+        ));
+        for kind in [TopicKind::Odom, TopicKind::CmdVel, TopicKind::Risk] {
+            assert_eq!(kind.qos().durability, Durability::Volatile);
+            assert!(matches!(
+                kind.qos().reliability,
+                Reliability::Reliable { .. }
+            ));
+        }
+    }
+}

@@ -1,0 +1,752 @@
+//! The simulator node (`riskshare-sim`): steps [`crate::world::World`], publishes every
+//! agent's odometry and `/clock`, applies the agents' `cmd_vel`, and scores the run with
+//! the same [`MetricsAccumulator`] as the in-process runner.
+//!
+//! - **lockstep**: publish the state of step `k` (stamp `k dt`), wait for the `cmd_vel`
+//!   and `risk` stamped `k` from every live agent (timeout: zero command, a counted
+//!   miss; an agent that misses 3 steps in a row is not waited for until it answers
+//!   again), integrate, repeat until [`World::done`]. The states equal the in-process
+//!   run's at every step, because every agent decides from the same observation with the
+//!   same function, and f64 survive CDR unchanged.
+//! - **realtime**: one step per `1/rate` s of wall time; the newest command of each
+//!   agent is held, and zeroed once older than `cmd_timeout`.
+//!
+//! Before step 0 it waits until every required agent is discovered (its `spec`
+//! received, and its readers and writers matched), or fails with the missing names.
+//! At the end it prints the `RunSummary` JSON (as `riskshare run`) on stdout.
+
+use crate::metrics::{MetricsAccumulator, RunSummary};
+use crate::model::{Decision, NeighbourShare, QpStatus, Vec2};
+use crate::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
+use crate::ros::agent::{load_scenario, shutdown_signal};
+use crate::ros::convert;
+use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
+use crate::runner::{ControllerKind, StepRecord, StepSink};
+use crate::scenario::Scenario;
+use crate::world::World;
+use anyhow::{Context as _, bail};
+use futures::StreamExt;
+use ros2_client::{Gid, Node, NodeOptions, Publisher, Subscription};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// Stepping mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SimMode {
+    /// Wait for every live agent's command of each step.
+    Lockstep,
+    /// Step at a wall-clock rate.
+    Realtime,
+}
+
+/// Decentralized controllers the agents can run (the centralized one needs no nodes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimController {
+    /// Risk-aware shares.
+    Risk,
+    /// Equal shares.
+    Equal,
+}
+
+impl From<SimController> for ControllerKind {
+    fn from(c: SimController) -> Self {
+        match c {
+            SimController::Risk => ControllerKind::Risk,
+            SimController::Equal => ControllerKind::Equal,
+        }
+    }
+}
+
+/// Command line of `riskshare-sim`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct SimArgs {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Stepping mode.
+    #[arg(long, value_enum, default_value_t = SimMode::Lockstep)]
+    pub mode: SimMode,
+    /// Realtime steps per wall-clock second (default: 1/dt, i.e. real time).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Trial seed (default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The controller the agents run (labels the summary; pass the same to the agents).
+    #[arg(long, value_enum, default_value_t = SimController::Risk)]
+    pub controller: SimController,
+    /// Record a bag here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Number of agents of a generated scenario.
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Print the scenario's agent names, one a line, and exit (no DDS).
+    #[arg(long)]
+    pub list_agents: bool,
+    /// Override the scenario's step limit.
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Write every step's states as JSON lines (exact f64 bit patterns included).
+    #[arg(long)]
+    pub dump_states: Option<PathBuf>,
+    /// Write run statistics (steps/s, misses, latency) as JSON.
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+    /// Write, per agent, the topics its process subscribes to (as discovered) as JSON.
+    #[arg(long)]
+    pub graph_dump: Option<PathBuf>,
+    /// Lockstep: seconds to wait for a step's commands.
+    #[arg(long, default_value_t = 2.0)]
+    pub step_timeout: f64,
+    /// Realtime: seconds after which a held command is zeroed.
+    #[arg(long, default_value_t = 0.5)]
+    pub cmd_timeout: f64,
+    /// Seconds to wait for the agents before step 0.
+    #[arg(long, default_value_t = 30.0)]
+    pub discovery_timeout: f64,
+    /// Agents to wait for before step 0: `all`, `none`, or a comma-separated list.
+    #[arg(long, default_value = "all")]
+    pub wait_agents: String,
+    /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
+    #[arg(long, value_enum)]
+    pub discovery: Option<DiscoveryRange>,
+}
+
+/// Run statistics (`--stats`).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SimStats {
+    /// `lockstep` or `realtime`.
+    pub mode: String,
+    /// Number of agents.
+    pub agents: usize,
+    /// Steps integrated.
+    pub steps: u64,
+    /// Wall time from step 0 to the end (s).
+    pub wall_s: f64,
+    /// Steps per wall-clock second.
+    pub steps_per_s: f64,
+    /// Commands that did not arrive in time (agent-steps).
+    pub misses: u64,
+    /// State-to-command latency: odometry published -> command of that stamp received.
+    pub latency_us: LatencyStats,
+    /// Whether the run was cut short by a signal.
+    pub interrupted: bool,
+}
+
+/// Latency percentiles (microseconds).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LatencyStats {
+    /// Number of samples.
+    pub count: usize,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// Percentiles of `samples` (nearest rank).
+pub fn latency_stats(samples: &mut [f64]) -> LatencyStats {
+    if samples.is_empty() {
+        return LatencyStats::default();
+    }
+    samples.sort_by(f64::total_cmp);
+    let rank = |q: f64| {
+        let i = ((q * samples.len() as f64).ceil() as usize).clamp(1, samples.len()) - 1;
+        samples[i]
+    };
+    LatencyStats {
+        count: samples.len(),
+        p50: rank(0.5),
+        p99: rank(0.99),
+        max: samples[samples.len() - 1],
+    }
+}
+
+/// One line of `--dump-states`.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct StateLine {
+    /// Step index.
+    pub step: u64,
+    /// Stamp (ns).
+    pub stamp_nanos: u64,
+    /// Positions (m), scenario order.
+    pub positions: Vec<[f64; 2]>,
+    /// Velocities (m/s), scenario order.
+    pub velocities: Vec<[f64; 2]>,
+    /// `f64::to_bits` of x, y, vx, vy per agent: the exact values.
+    pub bits: Vec<[u64; 4]>,
+}
+
+impl StateLine {
+    /// The line of one record.
+    pub fn of(rec: &StepRecord<'_>) -> Self {
+        Self {
+            step: rec.step,
+            stamp_nanos: rec.stamp_nanos,
+            positions: rec
+                .states
+                .iter()
+                .map(|s| [s.position.x, s.position.y])
+                .collect(),
+            velocities: rec
+                .states
+                .iter()
+                .map(|s| [s.velocity.x, s.velocity.y])
+                .collect(),
+            bits: rec
+                .states
+                .iter()
+                .map(|s| {
+                    [
+                        s.position.x.to_bits(),
+                        s.position.y.to_bits(),
+                        s.velocity.x.to_bits(),
+                        s.velocity.y.to_bits(),
+                    ]
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The `--wait-agents` selection as scenario indices.
+pub fn wait_set(scn: &Scenario, spec: &str) -> anyhow::Result<Vec<usize>> {
+    match spec.trim() {
+        "all" => Ok((0..scn.agents.len()).collect()),
+        "none" | "" => Ok(Vec::new()),
+        list => list
+            .split(',')
+            .map(|n| {
+                let n = n.trim();
+                scn.agent_index(n).with_context(|| {
+                    format!("--wait-agents: no agent {n:?} in scenario {:?}", scn.name)
+                })
+            })
+            .collect(),
+    }
+}
+
+enum Event {
+    Cmd(usize, TwistStamped, Instant),
+    Risk(usize, RiskStateMsg),
+    Spec(usize, AgentSpecMsg, Gid),
+    Bad(String),
+}
+
+fn forward<M, F>(sub: Subscription<M>, tx: mpsc::UnboundedSender<Event>, tag: F)
+where
+    M: serde::de::DeserializeOwned + Send + Sync + 'static,
+    F: Fn(M, Gid) -> Event + Send + 'static,
+{
+    tokio::spawn(async move {
+        let stream = sub.async_stream();
+        futures::pin_mut!(stream);
+        while let Some(item) = stream.next().await {
+            let ev = match item {
+                Ok((msg, info)) => tag(msg, info.publisher_gid()),
+                Err(e) => Event::Bad(format!("{e:?}")),
+            };
+            if tx.send(ev).is_err() {
+                break;
+            }
+        }
+    });
+}
+
+#[derive(Clone, Debug, Default)]
+struct AgentLink {
+    spec_gid: Option<Gid>,
+    cmd: Option<(u64, Vec2, Instant)>,
+    risk: Option<RiskStateMsg>,
+    consecutive_misses: u32,
+}
+
+struct Dds {
+    node: Node,
+    context: ros2_client::Context,
+    odom: Vec<Publisher<Odometry>>,
+    clock: Publisher<Clock>,
+}
+
+struct Sim {
+    names: Vec<String>,
+    links: Vec<AgentLink>,
+    rx: mpsc::UnboundedReceiver<Event>,
+    dds: Dds,
+}
+
+impl Sim {
+    fn handle(&mut self, ev: Event) {
+        match ev {
+            Event::Cmd(j, msg, at) => match convert::command_from_msg(&msg) {
+                Ok((stamp, u)) => {
+                    if self.links[j].cmd.is_none_or(|(s, _, _)| stamp >= s) {
+                        self.links[j].cmd = Some((stamp, u, at));
+                    }
+                }
+                Err(e) => tracing::warn!("cmd_vel of {}: {e:#}", self.names[j]),
+            },
+            Event::Risk(j, msg) => {
+                let newer = self.links[j]
+                    .risk
+                    .as_ref()
+                    .is_none_or(|r| msg.header.stamp.to_nanos() >= r.header.stamp.to_nanos());
+                if newer {
+                    self.links[j].risk = Some(msg);
+                }
+            }
+            Event::Spec(j, msg, gid) => {
+                if msg.name != self.names[j] {
+                    tracing::warn!(
+                        "spec on {}'s topic names {:?}; ignored",
+                        self.names[j],
+                        msg.name
+                    );
+                } else if let Err(e) = convert::spec_from_msg(&msg) {
+                    tracing::warn!("{e:#}");
+                } else if self.links[j].spec_gid.is_none() {
+                    tracing::info!(agent = %self.names[j], "agent discovered");
+                    self.links[j].spec_gid = Some(gid);
+                }
+            }
+            Event::Bad(e) => tracing::warn!("undecodable sample: {e}"),
+        }
+    }
+
+    /// Receives events until `deadline` or until `done(self)` holds.
+    async fn pump_until(
+        &mut self,
+        deadline: Instant,
+        done: impl Fn(&Sim) -> bool,
+    ) -> anyhow::Result<bool> {
+        loop {
+            if done(self) {
+                return Ok(true);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            match tokio::time::timeout(deadline - now, self.rx.recv()).await {
+                Ok(Some(ev)) => self.handle(ev),
+                Ok(None) => bail!("all subscriptions closed"),
+                Err(_) => return Ok(false),
+            }
+            while let Ok(ev) = self.rx.try_recv() {
+                self.handle(ev);
+            }
+        }
+    }
+
+    fn publish_state(&self, world: &World) -> anyhow::Result<()> {
+        let stamp = world.stamp_nanos();
+        self.dds
+            .clock
+            .publish(Clock {
+                clock: Time::from_nanos(stamp),
+            })
+            .map_err(|e| anyhow::anyhow!("cannot publish /clock: {e:?}"))?;
+        for (j, s) in world.states().iter().enumerate() {
+            self.dds.odom[j]
+                .publish(convert::odometry(
+                    &self.names[j],
+                    stamp,
+                    s.position,
+                    s.velocity,
+                ))
+                .map_err(|e| {
+                    anyhow::anyhow!("cannot publish odometry of {}: {e:?}", self.names[j])
+                })?;
+        }
+        Ok(())
+    }
+
+    /// The decision of agent `j` at stamp `k` with the command actually applied.
+    fn decision(&self, j: usize, k: u64, applied: Vec2, scn: &Scenario) -> Decision {
+        let index_of = |n: &str| scn.agent_index(n);
+        match &self.links[j].risk {
+            Some(r) if r.header.stamp.to_nanos() == k => {
+                match convert::decision_from_risk(r, index_of) {
+                    Ok(mut d) => {
+                        d.command = applied;
+                        d
+                    }
+                    Err(e) => {
+                        tracing::warn!("{e:#}");
+                        missing_decision(applied)
+                    }
+                }
+            }
+            _ => missing_decision(applied),
+        }
+    }
+}
+
+/// The record of an agent whose diagnostics did not arrive: the command applied, with
+/// status `Stale` and no neighbours. Its nominal is unknown and taken as the command,
+/// so it adds no deviation to the metrics.
+fn missing_decision(applied: Vec2) -> Decision {
+    Decision {
+        command: applied,
+        nominal: applied,
+        risk: 0.0,
+        neighbours: Vec::<NeighbourShare>::new(),
+        status: QpStatus::Stale,
+    }
+}
+
+/// Runs the simulator. `sink` receives every step record (the bag writer) and is
+/// dropped (closed) at the end, also on SIGINT/SIGTERM. Returns the summary that was
+/// printed.
+pub async fn run_sim(
+    args: SimArgs,
+    mut sink: Option<Box<dyn StepSink>>,
+) -> anyhow::Result<RunSummary> {
+    let (mut scn, seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
+    if let Some(m) = args.max_steps {
+        scn.max_steps = m;
+    }
+    let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
+    for n in &names {
+        ros::topic_ros_name(n, TopicKind::Odom)?;
+    }
+    let waited = wait_set(&scn, &args.wait_agents)?;
+    if args.mode == SimMode::Lockstep && waited.len() != names.len() {
+        bail!("lockstep needs every agent: --wait-agents must be `all`");
+    }
+    if !(args.step_timeout.is_finite() && args.step_timeout > 0.0) {
+        bail!("--step-timeout must be > 0 s, got {}", args.step_timeout);
+    }
+    if !(args.cmd_timeout.is_finite() && args.cmd_timeout > 0.0) {
+        bail!("--cmd-timeout must be > 0 s, got {}", args.cmd_timeout);
+    }
+    let rate = args.rate.unwrap_or(1.0 / scn.dt);
+    if !(rate.is_finite() && rate > 0.0) {
+        bail!("--rate must be > 0 Hz, got {rate}");
+    }
+    let mut dump = match &args.dump_states {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
+        )),
+        None => None,
+    };
+
+    let cfg = RosContextConfig::from_env(args.discovery)?;
+    let context = ros::make_context(&cfg, names.len() + 1)?;
+    let mut node = context
+        .new_node(
+            ros::node_name("riskshare_sim")?,
+            NodeOptions::new()
+                .enable_rosout(true)
+                .start_parameter_services(true),
+        )
+        .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
+    tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            tracing::error!("spinner stopped: {e:?}");
+        }
+    });
+
+    let topic = |node: &Node,
+                 n: &str,
+                 kind: TopicKind|
+     -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
+        node.create_topic(
+            &ros::topic_ros_name(n, kind)?,
+            kind.type_name(),
+            &kind.qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("{} topic of {n}: {e:?}", kind.base_name()))
+    };
+    let (tx, rx) = mpsc::unbounded_channel::<Event>();
+    let mut odom = Vec::with_capacity(names.len());
+    for (j, n) in names.iter().enumerate() {
+        let t = topic(&node, n, TopicKind::Odom)?;
+        odom.push(
+            node.create_publisher::<Odometry>(&t, Some(TopicKind::Odom.qos()))
+                .map_err(|e| anyhow::anyhow!("odom publisher of {n}: {e:?}"))?,
+        );
+        let t = topic(&node, n, TopicKind::CmdVel)?;
+        let sub = node
+            .create_subscription::<TwistStamped>(&t, Some(TopicKind::CmdVel.qos()))
+            .map_err(|e| anyhow::anyhow!("cmd_vel subscription of {n}: {e:?}"))?;
+        forward(sub, tx.clone(), move |m, _| {
+            Event::Cmd(j, m, Instant::now())
+        });
+        let t = topic(&node, n, TopicKind::Risk)?;
+        let sub = node
+            .create_subscription::<RiskStateMsg>(&t, Some(TopicKind::Risk.qos()))
+            .map_err(|e| anyhow::anyhow!("risk subscription of {n}: {e:?}"))?;
+        forward(sub, tx.clone(), move |m, _| Event::Risk(j, m));
+        let t = topic(&node, n, TopicKind::Spec)?;
+        let sub = node
+            .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
+            .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
+        forward(sub, tx.clone(), move |m, gid| Event::Spec(j, m, gid));
+    }
+    drop(tx);
+    let clock_topic = topic(&node, "", TopicKind::Clock)?;
+    let clock = node
+        .create_publisher::<Clock>(&clock_topic, Some(TopicKind::Clock.qos()))
+        .map_err(|e| anyhow::anyhow!("/clock publisher: {e:?}"))?;
+
+    let mut sim = Sim {
+        names: names.clone(),
+        links: vec![AgentLink::default(); names.len()],
+        rx,
+        dds: Dds {
+            node,
+            context,
+            odom,
+            clock,
+        },
+    };
+
+    let shutdown = shutdown_signal();
+    tokio::pin!(shutdown);
+
+    // Discovery: every waited-for agent's spec, and its odometry readers matched with
+    // our writers (else step 0 could be published before anyone listens).
+    let n_wait = waited.len();
+    let deadline = Instant::now() + Duration::from_secs_f64(args.discovery_timeout);
+    tracing::info!(
+        agents = names.len(),
+        waiting_for = n_wait,
+        "waiting for agents"
+    );
+    let discovered = tokio::select! {
+        r = sim.pump_until(deadline, |s| {
+            waited.iter().all(|&j| s.links[j].spec_gid.is_some())
+                && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait)
+                && waited.iter().all(|&j| {
+                    s.dds.node.publisher_count(&ros::topic_name(&s.names[j], TopicKind::CmdVel)) >= 1
+                        && s.dds.node.publisher_count(&ros::topic_name(&s.names[j], TopicKind::Risk)) >= 1
+                })
+        }) => r?,
+        _ = &mut shutdown => {
+            tracing::warn!("interrupted while waiting for agents");
+            return Ok(RunSummary { scenario: scn.name.clone(), controller: ControllerKind::from(args.controller).name().into(), trials: vec![] });
+        }
+    };
+    if !discovered {
+        let missing: Vec<&str> = waited
+            .iter()
+            .filter(|&&j| sim.links[j].spec_gid.is_none())
+            .map(|&j| names[j].as_str())
+            .collect();
+        if missing.is_empty() {
+            bail!(
+                "every agent published its spec but not all subscribed to the odometry within {} s",
+                args.discovery_timeout
+            );
+        }
+        bail!(
+            "agents not discovered within {} s (no spec received): {}",
+            args.discovery_timeout,
+            missing.join(", ")
+        );
+    }
+    tracing::info!("all agents discovered; starting");
+
+    let mut world = World::new(&scn, seed);
+    let mut metrics = MetricsAccumulator::new(&scn);
+    let mut latencies: Vec<f64> = Vec::new();
+    let mut misses: u64 = 0;
+    let mut interrupted = false;
+    let step_timeout = Duration::from_secs_f64(args.step_timeout);
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let cmd_timeout = Duration::from_secs_f64(args.cmd_timeout);
+    let t_start = Instant::now();
+    let mut next_tick = t_start;
+    let n = names.len();
+    loop {
+        let done = world.done();
+        let k = world.stamp_nanos();
+        let mut decisions: Vec<Decision> = Vec::new();
+        let mut commands: Vec<Vec2> = vec![Vec2::zeros(); n];
+        if !done {
+            sim.publish_state(&world)?;
+            let t_pub = Instant::now();
+            match args.mode {
+                SimMode::Lockstep => {
+                    let live: Vec<usize> = (0..n)
+                        .filter(|&j| sim.links[j].consecutive_misses < 3)
+                        .collect();
+                    let got = tokio::select! {
+                        r = sim.pump_until(t_pub + step_timeout, |s| {
+                            live.iter().all(|&j| {
+                                s.links[j].cmd.is_some_and(|c| c.0 == k)
+                                    && s.links[j].risk.as_ref().is_some_and(|r| r.header.stamp.to_nanos() == k)
+                            })
+                        }) => Some(r?),
+                        _ = &mut shutdown => None,
+                    };
+                    if got.is_none() {
+                        interrupted = true;
+                        break;
+                    }
+                    // A short grace for the diagnostics of agents that did answer.
+                    for j in 0..n {
+                        match sim.links[j].cmd {
+                            Some((s, u, at)) if s == k => {
+                                commands[j] = u;
+                                latencies
+                                    .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
+                                sim.links[j].consecutive_misses = 0;
+                            }
+                            _ => {
+                                misses += 1;
+                                sim.links[j].consecutive_misses += 1;
+                                tracing::warn!(agent = %names[j], step = world.step_index(), "no command in time: zero");
+                            }
+                        }
+                    }
+                }
+                SimMode::Realtime => {
+                    next_tick += period;
+                    let tick = next_tick;
+                    let got = tokio::select! {
+                        r = sim.pump_until(tick, |_| false) => Some(r?),
+                        _ = &mut shutdown => None,
+                    };
+                    if got.is_none() {
+                        interrupted = true;
+                        break;
+                    }
+                    let now = Instant::now();
+                    for j in 0..n {
+                        if let Some((s, u, at)) = sim.links[j].cmd {
+                            if now.duration_since(at) <= cmd_timeout {
+                                commands[j] = u;
+                            }
+                            if s == k {
+                                latencies
+                                    .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
+                            } else if sim.links[j].spec_gid.is_some() {
+                                misses += 1;
+                            }
+                        } else if sim.links[j].spec_gid.is_some() {
+                            misses += 1;
+                        }
+                    }
+                }
+            }
+            decisions = (0..n)
+                .map(|j| sim.decision(j, k, commands[j], &scn))
+                .collect();
+        }
+        let rec = StepRecord {
+            step: world.step_index(),
+            time_s: world.time_s(),
+            stamp_nanos: k,
+            states: world.states(),
+            decisions: &decisions,
+        };
+        metrics.record(&rec);
+        if let Some(s) = sink.as_mut() {
+            s.on_step(&rec)?;
+        }
+        if let Some(d) = dump.as_mut() {
+            serde_json::to_writer(&mut *d, &StateLine::of(&rec))?;
+            d.write_all(b"\n")?;
+        }
+        if done {
+            break;
+        }
+        world.integrate(&commands);
+    }
+    let wall_s = t_start.elapsed().as_secs_f64();
+    if let Some(mut d) = dump.take() {
+        d.flush()?;
+    }
+    drop(sink);
+    let steps = world.step_index();
+    let stats = SimStats {
+        mode: format!("{:?}", args.mode).to_lowercase(),
+        agents: n,
+        steps,
+        wall_s,
+        steps_per_s: if wall_s > 0.0 {
+            steps as f64 / wall_s
+        } else {
+            0.0
+        },
+        misses,
+        latency_us: latency_stats(&mut latencies),
+        interrupted,
+    };
+    tracing::info!(
+        steps,
+        wall_s,
+        steps_per_s = stats.steps_per_s,
+        misses,
+        p50_us = stats.latency_us.p50,
+        p99_us = stats.latency_us.p99,
+        "run finished"
+    );
+    if let Some(p) = &args.stats {
+        std::fs::write(p, serde_json::to_string_pretty(&stats)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let Some(p) = &args.graph_dump {
+        let graph = subscriptions_by_agent(&sim);
+        std::fs::write(p, serde_json::to_string_pretty(&graph)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let summary = RunSummary {
+        scenario: scn.name.clone(),
+        controller: ControllerKind::from(args.controller).name().into(),
+        trials: vec![metrics.finish(seed)],
+    };
+    sim.dds.node.stop_spinner();
+    Ok(summary)
+}
+
+/// Per agent: the (topic, type) of every reader discovered in the DDS participant that
+/// published that agent's `spec`, i.e. what the agent's process subscribes to.
+fn subscriptions_by_agent(sim: &Sim) -> BTreeMap<String, Vec<(String, String)>> {
+    let readers = sim.dds.node_context_readers();
+    let mut out = BTreeMap::new();
+    for (j, link) in sim.links.iter().enumerate() {
+        let Some(gid) = link.spec_gid else { continue };
+        let prefix = &gid.as_bytes()[..12];
+        let mut topics: Vec<(String, String)> = readers
+            .iter()
+            .filter(|(g, _, _)| &g.as_bytes()[..12] == prefix)
+            .map(|(_, t, ty)| (t.clone(), ty.clone()))
+            .collect();
+        topics.sort();
+        topics.dedup();
+        out.insert(sim.names[j].clone(), topics);
+    }
+    out
+}
+
+impl Dds {
+    /// Every discovered remote reader: (its GID, DDS topic name, DDS type name).
+    fn node_context_readers(&self) -> Vec<(Gid, String, String)> {
+        self.context
+            .domain_participant()
+            .discovered_readers()
+            .iter()
+            .map(|r| {
+                (
+                    Gid::from(r.reader_proxy.remote_reader_guid),
+                    r.subscription_topic_data.topic_name().clone(),
+                    r.subscription_topic_data.type_name().clone(),
+                )
+            })
+            .collect()
+    }
+}
