@@ -50,8 +50,7 @@ use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert::{self, OdomState};
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
 use crate::scenario::Scenario;
-use anyhow::{Context as _, bail};
-use futures::StreamExt;
+use anyhow::Context as _;
 use ros2_client::{Gid, NodeOptions, ParameterValue, Publisher};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -531,29 +530,8 @@ enum Event {
     BadSample(String),
 }
 
-/// Forwards every sample of `sub` into `tx`, tagged by `tag`.
-fn forward<M, F>(sub: ros2_client::Subscription<M>, tx: mpsc::UnboundedSender<Event>, tag: F)
-where
-    M: serde::de::DeserializeOwned + Send + Sync + 'static,
-    F: Fn(M, Gid) -> Event + Send + 'static,
-{
-    tokio::spawn(async move {
-        let stream = sub.async_stream();
-        futures::pin_mut!(stream);
-        while let Some(item) = stream.next().await {
-            let ev = match item {
-                Ok((msg, info)) => tag(msg, info.publisher_gid()),
-                Err(e) => Event::BadSample(format!("{e:?}")),
-            };
-            if tx.send(ev).is_err() {
-                break;
-            }
-        }
-    });
-}
-
 /// Resolves on SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
+async fn signal_received() {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{SignalKind, signal};
@@ -573,6 +551,28 @@ pub async fn shutdown_signal() {
     {
         let _ = tokio::signal::ctrl_c().await;
     }
+}
+
+/// Watches for SIGINT/SIGTERM on a runtime task: the returned future resolves on the
+/// first signal. Should the process not have finished `grace` later (a stuck DDS
+/// call), it exits with status 1 rather than ignore the request.
+pub fn shutdown_signal_with_grace(grace: Duration) -> impl std::future::Future<Output = ()> {
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(async move {
+        signal_received().await;
+        let _ = tx.send(());
+        tokio::time::sleep(grace).await;
+        eprintln!("shutdown did not finish within {grace:?}; exiting");
+        std::process::exit(1);
+    });
+    async move {
+        let _ = rx.await;
+    }
+}
+
+/// [`shutdown_signal_with_grace`] with 5 s of grace.
+pub fn shutdown_signal() -> impl std::future::Future<Output = ()> {
+    shutdown_signal_with_grace(Duration::from_secs(5))
 }
 
 fn wall_time() -> Time {
@@ -652,6 +652,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     });
 
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
+    let mut tasks = Vec::new();
     for (j, n) in names.iter().enumerate() {
         let t = node
             .create_topic(
@@ -663,7 +664,12 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         let sub = node
             .create_subscription::<Odometry>(&t, Some(TopicKind::Odom.qos()))
             .map_err(|e| anyhow::anyhow!("odom subscription of {n}: {e:?}"))?;
-        forward(sub, tx.clone(), move |m, _| Event::Odom(j, m));
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Odom(j, m),
+            Event::BadSample,
+        ));
         let t = node
             .create_topic(
                 &ros::topic_ros_name(n, TopicKind::Spec)?,
@@ -674,7 +680,12 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         let sub = node
             .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
             .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
-        forward(sub, tx.clone(), move |m, gid| Event::Spec(j, m, gid));
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, info| Event::Spec(j, m, info.publisher_gid()),
+            Event::BadSample,
+        ));
     }
     drop(tx);
 
@@ -727,7 +738,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let shutdown = shutdown_signal();
     tokio::pin!(shutdown);
     let mut answers: u64 = 0;
-    loop {
+    let outcome: anyhow::Result<()> = loop {
         let stale_every = Duration::from_secs_f64(core.settings().stale_timeout_s);
         let now = Instant::now();
         let tick = core
@@ -735,9 +746,9 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             .unwrap_or(now + stale_every)
             .min(now + stale_every);
         tokio::select! {
-            _ = &mut shutdown => break,
+            _ = &mut shutdown => break Ok(()),
             ev = rx.recv() => match ev {
-                None => bail!("all subscriptions closed"),
+                None => break Err(anyhow::anyhow!("all subscriptions closed")),
                 Some(Event::Odom(j, msg)) => match convert::odom_state(&msg) {
                     Ok(st) => core.on_odom(j, st, Instant::now()),
                     Err(e) => tracing::warn!("odometry of {}: {e:#}", names[j]),
@@ -748,10 +759,10 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                             let theirs = msg.header.stamp.to_nanos();
                             let mine = started.to_nanos();
                             if theirs < mine || (theirs == mine && gid < own_spec_gid) {
-                                bail!(
+                                break Err(anyhow::anyhow!(
                                     "another process already runs agent {me_name:?} (its spec was \
                                      published first); refusing to run a duplicate"
-                                );
+                                ));
                             }
                             tracing::warn!("a second process claims to be {me_name}; it started later and should exit");
                         }
@@ -774,8 +785,8 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             match core.set_settings(next) {
                 Ok(()) => {
                     tracing::info!(settings = ?core.settings(), "parameters changed");
-                    if gamma_changed {
-                        publish_spec(&core)?;
+                    if gamma_changed && let Err(e) = publish_spec(&core) {
+                        break Err(e);
                     }
                 }
                 Err(e) => tracing::warn!("parameter change refused: {e:#}"),
@@ -813,10 +824,15 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             }
             last_stale_report = Some(now);
         }
-    }
+    };
     tracing::info!(agent = %me_name, answers, "agent shutting down");
     node.stop_spinner();
-    Ok(())
+    ros::stop_tasks(tasks).await;
+    // Endpoints before the node, the node before the participant.
+    drop((cmd_pub, risk_pub, spec_pub));
+    drop(node);
+    drop(context);
+    outcome
 }
 
 #[cfg(test)]

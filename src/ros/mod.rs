@@ -139,6 +139,47 @@ pub fn node_name(base: &str) -> anyhow::Result<ros2_client::NodeName> {
         .map_err(|e| anyhow::anyhow!("{base:?} is not a valid ROS 2 node name: {e:?}"))
 }
 
+/// Spawns a task that forwards every sample of `sub` into `tx`, mapped by `tag` (a read
+/// error by `bad`). Abort the returned handle before dropping the DDS context: a reader
+/// must not outlive its participant.
+pub(crate) fn forward<M, E, F, B>(
+    sub: ros2_client::Subscription<M>,
+    tx: tokio::sync::mpsc::UnboundedSender<E>,
+    tag: F,
+    bad: B,
+) -> tokio::task::JoinHandle<()>
+where
+    M: serde::de::DeserializeOwned + Send + Sync + 'static,
+    E: Send + 'static,
+    F: Fn(M, ros2_client::MessageInfo) -> E + Send + 'static,
+    B: Fn(String) -> E + Send + 'static,
+{
+    use futures::StreamExt;
+    tokio::spawn(async move {
+        let stream = sub.async_stream();
+        futures::pin_mut!(stream);
+        while let Some(item) = stream.next().await {
+            let ev = match item {
+                Ok((msg, info)) => tag(msg, info),
+                Err(e) => bad(format!("{e:?}")),
+            };
+            if tx.send(ev).is_err() {
+                break;
+            }
+        }
+    })
+}
+
+/// Aborts the forwarding tasks and waits until they are gone (their readers dropped).
+pub(crate) async fn stop_tasks(tasks: Vec<tokio::task::JoinHandle<()>>) {
+    for t in &tasks {
+        t.abort();
+    }
+    for t in tasks {
+        let _ = t.await;
+    }
+}
+
 /// Sets up `tracing` on stderr (human-readable; `RUST_LOG` filters, default `info`).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {

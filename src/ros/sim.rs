@@ -25,8 +25,7 @@ use crate::runner::{ControllerKind, StepRecord, StepSink};
 use crate::scenario::Scenario;
 use crate::world::World;
 use anyhow::{Context as _, bail};
-use futures::StreamExt;
-use ros2_client::{Gid, Node, NodeOptions, Publisher, Subscription};
+use ros2_client::{Gid, Node, NodeOptions, Publisher};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -241,26 +240,6 @@ enum Event {
     Bad(String),
 }
 
-fn forward<M, F>(sub: Subscription<M>, tx: mpsc::UnboundedSender<Event>, tag: F)
-where
-    M: serde::de::DeserializeOwned + Send + Sync + 'static,
-    F: Fn(M, Gid) -> Event + Send + 'static,
-{
-    tokio::spawn(async move {
-        let stream = sub.async_stream();
-        futures::pin_mut!(stream);
-        while let Some(item) = stream.next().await {
-            let ev = match item {
-                Ok((msg, info)) => tag(msg, info.publisher_gid()),
-                Err(e) => Event::Bad(format!("{e:?}")),
-            };
-            if tx.send(ev).is_err() {
-                break;
-            }
-        }
-    });
-}
-
 #[derive(Clone, Debug, Default)]
 struct AgentLink {
     spec_gid: Option<Gid>,
@@ -269,11 +248,12 @@ struct AgentLink {
     consecutive_misses: u32,
 }
 
+// Field order is drop order: endpoints, then the node, then the participant.
 struct Dds {
-    node: Node,
-    context: ros2_client::Context,
     odom: Vec<Publisher<Odometry>>,
     clock: Publisher<Clock>,
+    node: Node,
+    context: ros2_client::Context,
 }
 
 struct Sim {
@@ -470,6 +450,7 @@ pub async fn run_sim(
         .map_err(|e| anyhow::anyhow!("{} topic of {n}: {e:?}", kind.base_name()))
     };
     let (tx, rx) = mpsc::unbounded_channel::<Event>();
+    let mut tasks = Vec::new();
     let mut odom = Vec::with_capacity(names.len());
     for (j, n) in names.iter().enumerate() {
         let t = topic(&node, n, TopicKind::Odom)?;
@@ -481,19 +462,32 @@ pub async fn run_sim(
         let sub = node
             .create_subscription::<TwistStamped>(&t, Some(TopicKind::CmdVel.qos()))
             .map_err(|e| anyhow::anyhow!("cmd_vel subscription of {n}: {e:?}"))?;
-        forward(sub, tx.clone(), move |m, _| {
-            Event::Cmd(j, m, Instant::now())
-        });
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Cmd(j, m, Instant::now()),
+            Event::Bad,
+        ));
         let t = topic(&node, n, TopicKind::Risk)?;
         let sub = node
             .create_subscription::<RiskStateMsg>(&t, Some(TopicKind::Risk.qos()))
             .map_err(|e| anyhow::anyhow!("risk subscription of {n}: {e:?}"))?;
-        forward(sub, tx.clone(), move |m, _| Event::Risk(j, m));
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Risk(j, m),
+            Event::Bad,
+        ));
         let t = topic(&node, n, TopicKind::Spec)?;
         let sub = node
             .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
             .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
-        forward(sub, tx.clone(), move |m, gid| Event::Spec(j, m, gid));
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, info| Event::Spec(j, m, info.publisher_gid()),
+            Event::Bad,
+        ));
     }
     drop(tx);
     let clock_topic = topic(&node, "", TopicKind::Clock)?;
@@ -710,6 +704,8 @@ pub async fn run_sim(
         trials: vec![metrics.finish(seed)],
     };
     sim.dds.node.stop_spinner();
+    ros::stop_tasks(tasks).await;
+    drop(sim);
     Ok(summary)
 }
 
