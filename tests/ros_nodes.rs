@@ -40,7 +40,7 @@ fn netns_available() -> bool {
 fn in_netns(script: &str) -> Output {
     Command::new("unshare")
         .args(["-n", "bash", "-c"])
-        .arg(format!("ip link set lo up && {script}"))
+        .arg(format!("ip link set lo up || exit 97\n{script}"))
         .env("RISKSHARE_BIN", bin_dir())
         .current_dir(root())
         .output()

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# DDS benchmark of the ROS 2 nodes, inside a private network namespace (loopback only):
+#  - lockstep steps per second with 6, 12 and 24 agent processes (+ the simulator);
+#  - realtime at 50 Hz with 12 agents: state-to-command latency p50/p99 (odometry
+#    published by the simulator -> the command stamped with it received back).
+# Needs root and `cargo build --release`. Prints a Markdown table.
+#   benches/ros_dds.sh [STEPS]   (lockstep steps per run, default 1000)
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+repo="$(cd "$here/.." && pwd)"
+steps="${1:-1000}"
+if [[ "${2:-}" != "--inside" ]]; then
+  exec unshare -n bash "${BASH_SOURCE[0]}" "$steps" --inside
+fi
+ip link set lo up
+# More than 12 RustDDS participants need loopback multicast (see src/ros/context.rs);
+# it stays inside this namespace.
+ip link set lo multicast on
+out="$(mktemp -d)"
+field() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, d))" "$@"; }
+row() {
+  local label="$1" n="$2" s="$3"
+  printf "| %s | %s | %s | %.2f | %.0f | %s | %.0f | %.0f |\n" "$label" "$n" "$(field "$s" steps)" \
+    "$(field "$s" wall_s)" "$(field "$s" steps_per_s)" "$(field "$s" misses)" \
+    "$(field "$s" "latency_us['p50']")" "$(field "$s" "latency_us['p99']")"
+}
+echo "| run | agents | steps | wall (s) | steps/s | misses | latency p50 (us) | p99 (us) |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- |"
+for n in 6 12 24; do
+  "$repo/launch_scripts/launch.sh" "$repo/scenarios/swap6.toml" --agents "$n" --mode lockstep \
+    -- --max-steps "$steps" --stats "$out/lock$n.json" >/dev/null 2>"$out/lock$n.log" \
+    || { echo "lockstep $n failed" >&2; grep -v rustdds "$out/lock$n.log" | tail -5 >&2; exit 1; }
+  row lockstep "$n" "$out/lock$n.json"
+done
+"$repo/launch_scripts/launch.sh" "$repo/scenarios/swap6.toml" --agents 12 --mode realtime --rate 50 \
+  -- --max-steps 500 --stats "$out/rt12.json" >/dev/null 2>"$out/rt12.log" \
+  || { echo "realtime 12 failed" >&2; grep -v rustdds "$out/rt12.log" | tail -5 >&2; exit 1; }
+row "realtime 50 Hz" 12 "$out/rt12.json"
+rm -rf "$out"

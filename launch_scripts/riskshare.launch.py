@@ -1,0 +1,68 @@
+"""ROS 2 launch file: the riskshare simulator and one agent node per scenario agent.
+
+    ros2 launch launch_scripts/riskshare.launch.py scenario:=scenarios/swap6.toml \
+        mode:=lockstep controller:=risk seed:=1
+
+The binaries are the release builds of this repository (`cargo build --release`), or
+set `bin_dir:=...`. Agent names come from `riskshare-sim --list-agents`. The
+simulator prints the JSON summary on stdout when the run ends; the launch shuts down
+with it.
+"""
+
+import os
+import subprocess
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import ExecuteProcess
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _nodes(context, *args, **kwargs):
+    scenario = LaunchConfiguration("scenario").perform(context)
+    mode = LaunchConfiguration("mode").perform(context)
+    controller = LaunchConfiguration("controller").perform(context)
+    seed = LaunchConfiguration("seed").perform(context)
+    bin_dir = LaunchConfiguration("bin_dir").perform(context)
+    common = ["--scenario", scenario]
+    if seed:
+        common += ["--seed", seed]
+    sim_bin = os.path.join(bin_dir, "riskshare-sim")
+    agent_bin = os.path.join(bin_dir, "riskshare-agent")
+    names = subprocess.run(
+        [sim_bin, *common, "--list-agents"], check=True, capture_output=True, text=True
+    ).stdout.split()
+    sim = ExecuteProcess(
+        cmd=[sim_bin, *common, "--mode", mode, "--controller", controller],
+        name="riskshare_sim",
+        output="screen",
+    )
+    agents = [
+        ExecuteProcess(
+            cmd=[agent_bin, *common, "--name", n, "--mode", mode, "--allocation", controller],
+            name=n,
+            output="screen",
+        )
+        for n in names
+    ]
+    done = RegisterEventHandler(
+        OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(reason="simulation finished"))])
+    )
+    return [sim, *agents, done]
+
+
+def generate_launch_description():
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("scenario", default_value=os.path.join(HERE, "..", "scenarios", "swap6.toml")),
+            DeclareLaunchArgument("mode", default_value="lockstep"),
+            DeclareLaunchArgument("controller", default_value="risk"),
+            DeclareLaunchArgument("seed", default_value=""),
+            DeclareLaunchArgument("bin_dir", default_value=os.path.join(HERE, "..", "target", "release")),
+            OpaqueFunction(function=_nodes),
+        ]
+    )
