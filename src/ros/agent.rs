@@ -499,7 +499,7 @@ pub fn initial_settings(scn: &Scenario, me: usize, args: &AgentArgs) -> Settings
             .map(Allocation::from)
             .unwrap_or(scn.method.allocation),
         sensing_range: match args.sensing_range {
-            Some(r) if r == 0.0 => None,
+            Some(0.0) => None,
             Some(r) => Some(r),
             None => scn.method.sensing_range,
         },
@@ -525,7 +525,7 @@ pub fn load_scenario(
 }
 
 enum Event {
-    Odom(usize, Odometry),
+    Odom(usize, Box<Odometry>),
     Spec(usize, AgentSpecMsg, Gid),
     BadSample(String),
 }
@@ -667,7 +667,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         tasks.push(ros::forward(
             sub,
             tx.clone(),
-            move |m, _| Event::Odom(j, m),
+            move |m, _| Event::Odom(j, Box::new(m)),
             Event::BadSample,
         ));
         let t = node

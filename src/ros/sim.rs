@@ -591,10 +591,10 @@ pub async fn run_sim(
                         break;
                     }
                     // A short grace for the diagnostics of agents that did answer.
-                    for j in 0..n {
+                    for (j, command) in commands.iter_mut().enumerate() {
                         match sim.links[j].cmd {
                             Some((s, u, at)) if s == k => {
-                                commands[j] = u;
+                                *command = u;
                                 latencies
                                     .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
                                 sim.links[j].consecutive_misses = 0;
@@ -619,10 +619,10 @@ pub async fn run_sim(
                         break;
                     }
                     let now = Instant::now();
-                    for j in 0..n {
+                    for (j, command) in commands.iter_mut().enumerate() {
                         if let Some((s, u, at)) = sim.links[j].cmd {
                             if now.duration_since(at) <= cmd_timeout {
-                                commands[j] = u;
+                                *command = u;
                             }
                             if s == k {
                                 latencies
