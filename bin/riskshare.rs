@@ -3,12 +3,13 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use riskshare::bag::{self, BagOptions};
 use riskshare::metrics::RunSummary;
-use riskshare::runner::{self, ControllerKind, NullSink};
+use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink, Tee};
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
 use std::io::{IsTerminal, Read};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Risk-aware decentralized safe control with dynamic responsibility allocation.
@@ -54,7 +55,20 @@ enum Command {
         /// Number of agents (generated swap scenarios only).
         #[arg(long)]
         agents: Option<usize>,
+        /// Write every step of the first trial as JSON lines to this file.
+        #[arg(long, value_name = "FILE")]
+        trace: Option<PathBuf>,
+        /// Record an MCAP bag in rosbag2's format: this file for one trial, or a
+        /// directory holding one `<scenario>_<controller>_seed<S>.mcap` per trial.
+        #[arg(long, value_name = "BAG")]
+        out: Option<PathBuf>,
     },
+    /// Metrics (the `run` summary JSON) and figures (PNG + report.md) from bags alone.
+    Report(riskshare::report::ReportArgs),
+    /// The CBF-inspired risk map of a snapshot or of a bag at a time (PNG).
+    Riskmap(riskshare::report::RiskmapArgs),
+    /// The paper's experiments and the studies past them: tables and figures in a directory.
+    Experiment(riskshare::experiment::ExperimentArgs),
 }
 
 /// Bad input: the message is printed as one line and the exit status is 2.
@@ -101,11 +115,26 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             seed,
             trials,
             agents,
-        } => cmd_run(&scenario, controller, seed, trials, agents),
+            trace,
+            out,
+        } => cmd_run(
+            &scenario,
+            RunOutputs {
+                kind: controller,
+                seed,
+                trials,
+                agents,
+                trace,
+                out,
+            },
+        ),
+        Command::Report(args) => riskshare::report::cli_report(&args),
+        Command::Riskmap(args) => riskshare::report::cli_riskmap(&args),
+        Command::Experiment(args) => riskshare::experiment::cli_experiment(&args),
     }
 }
 
-fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
+fn cmd_step(path: &Path, centralized: bool) -> anyhow::Result<()> {
     let mut text = String::new();
     if path.as_os_str() == "-" {
         std::io::stdin()
@@ -123,7 +152,7 @@ fn cmd_step(path: &PathBuf, centralized: bool) -> anyhow::Result<()> {
 }
 
 /// Loads a scenario, applying `--agents`; errors are bad input.
-fn load_scenario(path: &PathBuf, agents: Option<usize>) -> anyhow::Result<Scenario> {
+fn load_scenario(path: &Path, agents: Option<usize>) -> anyhow::Result<Scenario> {
     let scn = Scenario::from_file(path).map_err(|e| bad(e.to_string()))?;
     match agents {
         Some(n) => scn.with_agents(n).map_err(|e| bad(e.to_string())),
@@ -131,14 +160,35 @@ fn load_scenario(path: &PathBuf, agents: Option<usize>) -> anyhow::Result<Scenar
     }
 }
 
-fn cmd_run(
-    path: &PathBuf,
+/// What `riskshare run` runs and where it writes.
+struct RunOutputs {
     kind: ControllerKind,
     seed: Option<u64>,
     trials: u64,
     agents: Option<usize>,
-) -> anyhow::Result<()> {
+    trace: Option<PathBuf>,
+    out: Option<PathBuf>,
+}
+
+fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
+    let RunOutputs {
+        kind,
+        seed,
+        trials,
+        agents,
+        trace,
+        out,
+    } = o;
     let scn = load_scenario(path, agents)?;
+    if let Some(dir) = out.as_ref().filter(|_| trials > 1) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut trace_sink = match trace.as_ref() {
+        Some(p) => Some(JsonLinesSink::new(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        ))),
+        None => None,
+    };
     if trials == 0 {
         return Err(bad("--trials must be at least 1"));
     }
@@ -163,8 +213,26 @@ fn cmd_run(
     };
     for k in 0..trials {
         let s = first.wrapping_add(k);
-        let trial = runner::run_trial(&scn, kind, s, &mut NullSink)
-            .with_context(|| format!("trial with seed {s}"))?;
+        let sink: &mut dyn StepSink = match (&mut trace_sink, k) {
+            (Some(t), 0) => t,
+            _ => &mut NullSink,
+        };
+        let trial = match &out {
+            Some(out) => {
+                let bag = bag::trial_bag_path(out, trials, &scn.name, kind, s);
+                let mut writer =
+                    bag::BagWriter::for_trial(&bag, &scn, kind, s, BagOptions::default())
+                        .with_context(|| format!("creating {}", bag.display()))?;
+                let mut both = Tee(&mut writer, sink);
+                let t = runner::run_trial(&scn, kind, s, &mut both);
+                writer
+                    .finish()
+                    .with_context(|| format!("finishing {}", bag.display()))?;
+                t
+            }
+            None => runner::run_trial(&scn, kind, s, sink),
+        }
+        .with_context(|| format!("trial with seed {s}"))?;
         summary.trials.push(trial);
         if let Some(b) = &bar {
             b.inc(1);

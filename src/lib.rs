@@ -6,12 +6,16 @@
 //! observes; everything that touches the outside world (DDS, files, clocks) calls into it.
 #![warn(missing_docs)]
 
+pub mod bag;
 pub mod controller;
+pub mod experiment;
 pub mod metrics;
 pub mod model;
 pub mod msgs;
 pub mod nominal;
+pub mod orca;
 pub mod qp;
+pub mod report;
 pub mod risk;
 pub mod ros;
 pub mod runner;

@@ -5,6 +5,7 @@
 use crate::controller::{self, Workspace};
 use crate::metrics::{MetricsAccumulator, TrialSummary};
 use crate::model::{Allocation, Decision, Vec2};
+use crate::orca::{OrcaParams, orca_decide};
 use crate::scenario::Scenario;
 use crate::world::{AgentState, World};
 
@@ -20,6 +21,8 @@ pub enum ControllerKind {
     Equal,
     /// One centralized QP over all agents.
     Centralized,
+    /// ORCA (RVO2's reciprocal collision avoidance, via dodgy_2d) on the same nominals.
+    Orca,
 }
 
 impl ControllerKind {
@@ -29,6 +32,7 @@ impl ControllerKind {
             ControllerKind::Risk => "risk",
             ControllerKind::Equal => "equal",
             ControllerKind::Centralized => "centralized",
+            ControllerKind::Orca => "orca",
         }
     }
 }
@@ -65,6 +69,16 @@ impl StepSink for NullSink {
     }
 }
 
+/// Feeds every record to two sinks, in order.
+pub struct Tee<'a>(pub &'a mut dyn StepSink, pub &'a mut dyn StepSink);
+
+impl StepSink for Tee<'_> {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        self.0.on_step(rec)?;
+        self.1.on_step(rec)
+    }
+}
+
 /// Runs one trial of `scn` (randomised by `seed`) with `kind`, feeding every record to
 /// `sink`, and returns its summary.
 pub fn run_trial(
@@ -91,6 +105,15 @@ pub fn run_trial(
             Vec::new()
         } else if kind == ControllerKind::Centralized {
             controller::centralized(&scn, &params, &obs)
+        } else if kind == ControllerKind::Orca {
+            let orca = OrcaParams {
+                time_horizon_s: scn.orca_time_horizon_s,
+                dt: scn.dt,
+                sensing_range: params.sensing_range,
+            };
+            (0..obs.len())
+                .map(|i| orca_decide(&obs, i, crate::nominal::nominal(&scn, &obs, i), &orca))
+                .collect()
         } else {
             (0..obs.len())
                 .map(|i| controller::act_with(&scn, &params, &obs, i, &mut ws))
@@ -112,4 +135,34 @@ pub fn run_trial(
         world.integrate(&commands);
     }
     Ok(metrics.finish(seed))
+}
+
+/// A sink that writes one JSON object per record (step, time, every agent's position,
+/// velocity, command and nominal) as a line: a plain-text trace of a run.
+pub struct JsonLinesSink<W: std::io::Write> {
+    out: W,
+}
+
+impl<W: std::io::Write> JsonLinesSink<W> {
+    /// A sink writing to `out`.
+    pub fn new(out: W) -> Self {
+        Self { out }
+    }
+}
+
+impl<W: std::io::Write> StepSink for JsonLinesSink<W> {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        let pair = |v: Vec2| [v.x, v.y];
+        let line = serde_json::json!({
+            "step": rec.step,
+            "time_s": rec.time_s,
+            "positions": rec.states.iter().map(|s| pair(s.position)).collect::<Vec<_>>(),
+            "velocities": rec.states.iter().map(|s| pair(s.velocity)).collect::<Vec<_>>(),
+            "commands": rec.decisions.iter().map(|d| pair(d.command)).collect::<Vec<_>>(),
+            "nominals": rec.decisions.iter().map(|d| pair(d.nominal)).collect::<Vec<_>>(),
+            "statuses": rec.decisions.iter().map(|d| d.status).collect::<Vec<_>>(),
+        });
+        writeln!(self.out, "{line}")?;
+        Ok(())
+    }
 }

@@ -182,6 +182,20 @@ pub struct AgentConfig {
     pub start_velocity: Vec2,
     /// Its task.
     pub task: Task,
+    /// What [`Scenario::for_trial`] re-draws for this agent (lane agents with ranges).
+    pub draws: Option<LaneDraw>,
+}
+
+/// The per-trial draws of a lane agent: its desired speed and, when placed by distance,
+/// its distance before the merge point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LaneDraw {
+    /// Desired speed (m/s).
+    pub speed: Draw,
+    /// Distance before the lane's merge point (m), if the start is drawn.
+    pub merge_distance_m: Option<Draw>,
+    /// Whether the start velocity was given in the file (else: along the lane at speed).
+    pub explicit_velocity: bool,
 }
 
 /// A scenario, validated and with its randomisation resolved for one trial.
@@ -201,6 +215,8 @@ pub struct Scenario {
     pub nominal: NominalParams,
     /// Deviation (m/s) above which a step counts as an intervention.
     pub intervention_threshold: f64,
+    /// ORCA's time horizon (s), for the ORCA comparison controller.
+    pub orca_time_horizon_s: f64,
     /// Lanes (for lane-following agents).
     pub lanes: Vec<Lane>,
     /// The agents, in index order.
@@ -224,6 +240,8 @@ struct RawScenario {
     seed: u64,
     #[serde(default = "default_threshold")]
     intervention_threshold: f64,
+    #[serde(default = "default_orca_horizon")]
+    orca_time_horizon_s: f64,
     #[serde(default)]
     method: RawMethod,
     #[serde(default)]
@@ -243,6 +261,9 @@ fn default_seed() -> u64 {
 }
 fn default_threshold() -> f64 {
     1e-3
+}
+fn default_orca_horizon() -> f64 {
+    2.0
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -375,6 +396,10 @@ impl Default for RawNominal {
 struct RawSwap {
     agents: usize,
     circle_radius: f64,
+    /// Smallest arc between neighbours on the circle (m): for large N the circle grows
+    /// so that the agents start this far apart.
+    #[serde(default)]
+    min_spacing: Option<f64>,
     #[serde(default)]
     center: [f64; 2],
     #[serde(default = "d_prefix")]
@@ -404,8 +429,8 @@ struct RawAgent {
     goal: Option<[f64; 2]>,
     lane: Option<String>,
     speed: Option<Draw>,
-    /// Seconds the vehicle needs at `speed` to reach its lane's merge point: places it.
-    merge_time_s: Option<Draw>,
+    /// Distance (m) along its lane before the lane's merge point: places the vehicle.
+    merge_distance_m: Option<Draw>,
 }
 
 // ---------------------------------------------------------------- building
@@ -432,7 +457,7 @@ impl Scenario {
                     .map(|s| format!(" (at line {})", line_of(text, s.start)))
                     .unwrap_or_default(),
         })?;
-        let mut scn = build(raw, origin, None, 0)?;
+        let mut scn = build(raw, origin)?;
         scn.source = text.to_string();
         Ok(scn)
     }
@@ -450,24 +475,33 @@ impl Scenario {
                 });
             }
         }
-        let mut scn = build(raw, &self.name, None, 0)?;
+        let mut scn = build(raw, &self.name)?;
         scn.source = self.source.clone();
         Ok(scn)
     }
 
     /// The scenario with its `[lo, hi]` ranges drawn from `seed` (trial randomisation).
     /// Without ranges it is the scenario itself.
+    ///
+    /// Only the drawn quantities change: any other field set on `self` after loading
+    /// (gains, noise, parameters) is kept.
     pub fn for_trial(&self, seed: u64) -> Scenario {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_7121_a1a1_0001);
-        // Validation already passed on the same raw data, so this cannot fail; keep
-        // the unrandomised scenario if it somehow does.
-        match build(self.raw.clone(), &self.name, Some(&mut rng), 0) {
-            Ok(mut s) => {
-                s.source = self.source.clone();
-                s
+        let mut out = self.clone();
+        for agent in out.agents.iter_mut() {
+            let (Some(draws), Task::Lane { lane, speed }) = (agent.draws, &mut agent.task) else {
+                continue;
+            };
+            let lane = &self.lanes[*lane];
+            *speed = draws.speed.resolve(Some(&mut rng));
+            if let Some(md) = draws.merge_distance_m {
+                agent.start = lane.at(lane.merge_s - md.resolve(Some(&mut rng))).0;
             }
-            Err(_) => self.clone(),
+            if !draws.explicit_velocity {
+                agent.start_velocity = lane.project(agent.start).2 * *speed;
+            }
         }
+        out
     }
 
     /// The index of the agent called `name`.
@@ -501,12 +535,7 @@ fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
-fn build(
-    raw: RawScenario,
-    origin: &str,
-    mut rng: Option<&mut StdRng>,
-    _depth: u8,
-) -> Result<Scenario, ScenarioError> {
+fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
     let err = |field: &str, reason: &str| ScenarioError {
         origin: origin.into(),
         field: field.into(),
@@ -529,6 +558,7 @@ fn build(
         return Err(err("duration_s", "must give between 1 and 1e8 steps of dt"));
     }
     let threshold = positive(raw.intervention_threshold, "intervention_threshold")?;
+    let orca_time_horizon_s = positive(raw.orca_time_horizon_s, "orca_time_horizon_s")?;
     let mut method = MethodParams::new(raw.method.alpha, raw.method.c, raw.method.allocation)
         .map_err(|e| {
             let field = if e.starts_with("alpha") {
@@ -616,7 +646,11 @@ fn build(
         if swap.agents == 0 || swap.agents > 10_000 {
             return Err(err("swap.agents", "must be between 1 and 10000"));
         }
-        let radius = positive(swap.circle_radius, "swap.circle_radius")?;
+        let mut radius = positive(swap.circle_radius, "swap.circle_radius")?;
+        if let Some(sp) = swap.min_spacing {
+            let sp = positive(sp, "swap.min_spacing")?;
+            radius = radius.max(sp * swap.agents as f64 / (2.0 * std::f64::consts::PI));
+        }
         let (spec, tol) = make_spec(&RawSpec::default(), "defaults")?;
         let c = Vec2::new(swap.center[0], swap.center[1]);
         for k in 0..swap.agents {
@@ -631,6 +665,7 @@ fn build(
                     goal: c - p,
                     tolerance: tol,
                 },
+                draws: None,
             });
         }
     }
@@ -638,6 +673,7 @@ fn build(
         let field = format!("agents[{k}]");
         let (spec, tol) = make_spec(&a.spec, &field)?;
         let v0 = a.start_velocity.map(|v| Vec2::new(v[0], v[1]));
+        let mut draws = None;
         let (start, start_velocity, task) = match (&a.goal, &a.lane) {
             (Some(g), None) => {
                 let s = a
@@ -665,30 +701,42 @@ fn build(
                 speed_draw
                     .check(&format!("{field}.speed"))
                     .map_err(|(f, r)| err(&f, &r))?;
-                let speed = speed_draw.resolve(rng.as_deref_mut());
-                if !(speed > 0.0 && speed <= spec.u_max) {
+                let (lo, hi) = match speed_draw {
+                    Draw::Fixed(v) => (v, v),
+                    Draw::Range([lo, hi]) => (lo, hi),
+                };
+                if !(lo > 0.0 && hi <= spec.u_max) {
                     return Err(err(
                         &format!("{field}.speed"),
                         "must be > 0 and at most u_max",
                     ));
                 }
+                let speed = speed_draw.resolve(None);
                 let lane = &lanes[li];
-                let start = match (&a.start, &a.merge_time_s) {
+                let start = match (&a.start, &a.merge_distance_m) {
                     (Some(s), None) => Vec2::new(s[0], s[1]),
-                    (None, Some(mt)) => {
-                        mt.check(&format!("{field}.merge_time_s"))
+                    (None, Some(md)) => {
+                        md.check(&format!("{field}.merge_distance_m"))
                             .map_err(|(f, r)| err(&f, &r))?;
-                        let t = mt.resolve(rng.as_deref_mut());
-                        lane.at(lane.merge_s - speed * t).0
+                        lane.at(lane.merge_s - md.resolve(None)).0
                     }
                     _ => {
                         return Err(err(
                             &field,
-                            "a lane agent needs exactly one of start, merge_time_s",
+                            "a lane agent needs exactly one of start, merge_distance_m",
                         ));
                     }
                 };
                 let tangent = lane.project(start).2;
+                draws = Some(LaneDraw {
+                    speed: speed_draw,
+                    merge_distance_m: if a.start.is_some() {
+                        None
+                    } else {
+                        a.merge_distance_m
+                    },
+                    explicit_velocity: v0.is_some(),
+                });
                 (
                     start,
                     v0.unwrap_or(tangent * speed),
@@ -706,6 +754,7 @@ fn build(
             start,
             start_velocity,
             task,
+            draws,
         });
     }
     if agents.is_empty() {
@@ -740,6 +789,7 @@ fn build(
         method,
         nominal,
         intervention_threshold: threshold,
+        orca_time_horizon_s,
         lanes,
         agents,
         source: String::new(),
