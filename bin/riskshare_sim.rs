@@ -26,13 +26,28 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
     if args.list_agents {
         return list_agents(&args);
     }
-    // The bag writer plugs in here (riskshare::bag, another branch): until it is
-    // merged, recording is refused rather than silently skipped.
+    // The bag records what the simulator applied; it is closed when the run ends,
+    // also on SIGINT/SIGTERM.
     let sink: Option<Box<dyn riskshare::runner::StepSink>> = match &args.out {
-        Some(p) => anyhow::bail!(
-            "--out {}: bag recording is not available in this build yet",
-            p.display()
-        ),
+        Some(path) => {
+            let base = riskshare::scenario::Scenario::from_file(&args.scenario)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let base = match args.agents {
+                Some(n) => base.with_agents(n).map_err(|e| anyhow::anyhow!("{e}"))?,
+                None => base,
+            };
+            let seed = args.seed.unwrap_or(base.seed);
+            let kind = riskshare::runner::ControllerKind::from(args.controller);
+            let writer = riskshare::bag::BagWriter::for_trial(
+                path,
+                &base,
+                kind,
+                seed,
+                riskshare::bag::BagOptions::default(),
+            )
+            .map_err(|e| anyhow::anyhow!("cannot create bag {}: {e}", path.display()))?;
+            Some(Box::new(writer))
+        }
         None => None,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()

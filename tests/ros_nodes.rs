@@ -68,9 +68,11 @@ fn lockstep_run_equals_in_process(controller: &str, kind: ControllerKind, max_st
         Some(m) => format!(" --max-steps {m}"),
         None => String::new(),
     };
+    let bag = tmp(&format!("run-{controller}.mcap"));
     let out = in_netns(&format!(
-        "launch_scripts/launch.sh scenarios/swap6.toml --mode lockstep --controller {controller} -- \
-         --dump-states {} --graph-dump {}{extra}",
+        "launch_scripts/launch.sh scenarios/swap6.toml --mode lockstep --controller {controller} \
+         --out {} -- --dump-states {} --graph-dump {}{extra}",
+        bag.display(),
         dump.display(),
         graph.display()
     ));
@@ -112,6 +114,19 @@ fn lockstep_run_equals_in_process(controller: &str, kind: ControllerKind, max_st
         "DDS summary differs from the in-process one"
     );
     assert_eq!(summary.trials[0].violations, 0);
+
+    // The bag the simulator recorded scores the same as the live run.
+    let report_dir = tmp(&format!("report-{controller}"));
+    let rep = Command::new(bin_dir().join("riskshare"))
+        .arg("report")
+        .arg("--out")
+        .arg(&report_dir)
+        .arg(&bag)
+        .output()
+        .expect("riskshare report");
+    assert!(rep.status.success(), "{}", String::from_utf8_lossy(&rep.stderr));
+    let from_bag: RunSummary = serde_json::from_slice(&rep.stdout).expect("report summary");
+    assert_eq!(from_bag.trials, summary.trials, "bag summary differs from the live one");
 
     // No coordination messages: every agent's process subscribes only to odometry,
     // specifications, /clock and its own parameter services (plus ROS discovery).

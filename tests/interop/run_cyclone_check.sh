@@ -8,17 +8,22 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
 bin="${RISKSHARE_BIN:-$repo/target/release}"
+# Python with cyclonedds: RISKSHARE_PYTHON (tests/run.sh sets it from
+# launch_scripts/setup.sh --python), else a venv of our own.
 venv="${RISKSHARE_VENV:-$repo/target/interop-venv}"
+python="${RISKSHARE_PYTHON:-$venv/bin/python}"
 
 if [[ "${1:-}" != "--inside" ]]; then
   for b in riskshare-sim riskshare-agent; do
     [[ -x "$bin/$b" ]] || { echo "run_cyclone_check: $bin/$b missing; cargo build --release first" >&2; exit 2; }
   done
-  if [[ ! -x "$venv/bin/python" ]] || ! "$venv/bin/python" -c "import cyclonedds" 2>/dev/null; then
+  if [[ ! -x "$python" ]] || ! "$python" -c "import cyclonedds" 2>/dev/null; then
     echo "run_cyclone_check: creating $venv with cyclonedds" >&2
     python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet cyclonedds
+    "$venv/bin/pip" install --quiet "$(grep '^cyclonedds' "$here/requirements.txt")"
+    python="$venv/bin/python"
   fi
+  export RISKSHARE_PYTHON="$python"
   exec unshare -n bash "${BASH_SOURCE[0]}" --inside
 fi
 
@@ -49,7 +54,7 @@ sim=$!
 "$bin/riskshare-agent" --scenario "$scn" --name agent_0 --mode realtime 2>"$log.agent" &
 agent=$!
 rc=0
-"$venv/bin/python" "$here/cyclone_check.py" --odom-agent agent_0 --risk-agent agent_0 \
+"$RISKSHARE_PYTHON" "$here/cyclone_check.py" --odom-agent agent_0 --risk-agent agent_0 \
   --cmd-agent agent_1 --timeout 40 || rc=$?
 kill -INT "$sim" 2>/dev/null || true
 kill -TERM "$agent" 2>/dev/null || true
