@@ -124,9 +124,16 @@ fn lockstep_run_equals_in_process(controller: &str, kind: ControllerKind, max_st
         .arg(&bag)
         .output()
         .expect("riskshare report");
-    assert!(rep.status.success(), "{}", String::from_utf8_lossy(&rep.stderr));
+    assert!(
+        rep.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rep.stderr)
+    );
     let from_bag: RunSummary = serde_json::from_slice(&rep.stdout).expect("report summary");
-    assert_eq!(from_bag.trials, summary.trials, "bag summary differs from the live one");
+    assert_eq!(
+        from_bag.trials, summary.trials,
+        "bag summary differs from the live one"
+    );
 
     // No coordination messages: every agent's process subscribes only to odometry,
     // specifications, /clock and its own parameter services (plus ROS discovery).

@@ -33,11 +33,12 @@
 //!   position and velocity, and its noise covariance is raised by `u_max_j^2 I` (see
 //!   [`stale_view`]). Dropping it would let us drive into where it was last seen, and
 //!   extrapolating its last velocity would compound an unknown error. Raising its
-//!   covariance is the one handle the method has on "we do not know what it does": it
-//!   tightens the pair's bound through the CVaR term, and it raises the neighbour's
-//!   risk `R_j`, which raises our share `w_ij = R_j / (R_i + R_j)` towards 1, so that we
-//!   take nearly all of the pair's responsibility, as one must against a neighbour that
-//!   may not be reacting.
+//!   covariance is the one handle the method has on "we do not know what it does": the
+//!   pair's CVaR term grows by about `2 k_alpha u_max_j |d|`, so the bound
+//!   `b_ij = g h - 2 CVaR` tightens in proportion to the distance and we keep more
+//!   clearance; the pair's loss, and so both agents' risks, rise with it. (Our share
+//!   `w_ij` moves only as far as the neighbour's *other* pairs raise its risk more than
+//!   ours: the method has no separate handle for "it does not cooperate".)
 //!
 //! # Duplicate names
 //! The agent listens on its own `spec` topic; a specification there from another writer
@@ -992,7 +993,7 @@ circle_radius = 2.0
     }
 
     #[test]
-    fn a_stale_neighbour_is_kept_and_its_raised_risk_gives_us_the_larger_share() {
+    fn a_stale_neighbour_is_kept_where_last_seen_with_a_tighter_bound_and_higher_risk() {
         let s = scn();
         let mut core = AgentCore::new(
             s.clone(),
@@ -1002,9 +1003,8 @@ circle_radius = 2.0
         )
         .unwrap();
         let t = Instant::now();
-        // agents 0 and 1 head-on and close; agent 2 far away.
         let p0 = Vec2::new(0.0, 0.0);
-        let p1 = Vec2::new(1.0, 0.0);
+        let p1 = Vec2::new(1.5, 0.0);
         core.on_odom(1, st(0, s.dt, p1), t);
         core.on_odom(2, st(0, s.dt, Vec2::new(-10.0, 10.0)), t);
         // 10 steps later (1 s > stale_timeout) only agents 0 and 2 are fresh.
@@ -1014,20 +1014,27 @@ circle_radius = 2.0
         let (obs, me) = core.observation(k);
         assert_eq!(obs.len(), 3, "the stale neighbour is not dropped");
         assert_eq!(obs[1].position, p1, "kept at its last observed position");
-        assert!(obs[1].spec.noise_cov[(0, 0)] > 0.5, "covariance raised");
+        assert_eq!(obs[2].spec, s.agents[2].spec, "fresh neighbours untouched");
         let params = core.settings().method().unwrap();
-        let fresh: Vec<AgentObs> = {
-            let mut o = obs.clone();
-            o[1].spec = s.agents[1].spec.clone();
-            o
-        };
-        let r_fresh = risk::aggregated_risks(&fresh, &params);
-        let r_stale = risk::aggregated_risks(&obs, &params);
-        let w_fresh = risk::share(r_fresh[me], r_fresh[1], params.allocation);
-        let w_stale = risk::share(r_stale[me], r_stale[1], params.allocation);
+        let mut fresh = obs.clone();
+        fresh[1].spec = s.agents[1].spec.clone();
+        let t_fresh = risk::pair_terms(&fresh[me], &fresh[1], &params);
+        let t_stale = risk::pair_terms(&obs[me], &obs[1], &params);
         assert!(
-            w_stale > w_fresh,
-            "share towards the stale neighbour {w_stale} <= {w_fresh}"
+            t_stale.bound < t_fresh.bound,
+            "bound not tighter: {} >= {}",
+            t_stale.bound,
+            t_fresh.bound
+        );
+        assert!(t_stale.loss > t_fresh.loss, "risk not higher");
+        // and the decision keeps more distance from it than from a fresh one
+        let d_stale = controller::decide(&obs, me, Vec2::new(1.0, 0.0), &params);
+        let d_fresh = controller::decide(&fresh, me, Vec2::new(1.0, 0.0), &params);
+        assert!(
+            d_stale.command.x < d_fresh.command.x,
+            "{:?} vs {:?}",
+            d_stale.command,
+            d_fresh.command
         );
     }
 

@@ -115,6 +115,9 @@ pub fn topic_name(agent: &str, kind: TopicKind) -> String {
 /// The ros2-client [`Name`] of `kind` for `agent`; fails on an agent name that is not a
 /// valid ROS name token (letters, digits, single underscores, not starting with a digit).
 pub fn topic_ros_name(agent: &str, kind: TopicKind) -> anyhow::Result<Name> {
+    if agent.is_empty() && kind != TopicKind::Clock {
+        anyhow::bail!("an agent name must not be empty");
+    }
     let name = match kind {
         TopicKind::Clock => Name::new("/", "clock"),
         _ => Name::new(&format!("/{agent}"), kind.base_name()),
