@@ -58,7 +58,7 @@ macro_rules! prim {
     };
 }
 
-impl<'a> ser::Serializer for &'a mut Rec {
+impl ser::Serializer for &mut Rec {
     type Ok = ();
     type Error = Unsupported;
     type SerializeSeq = Self;
