@@ -13,7 +13,9 @@ fn cyclone_dds_reads_odometry_and_risk_and_commands_an_agent() {
     let python = match std::env::var("RISKSHARE_PYTHON") {
         Ok(p) => p,
         Err(_) => {
-            eprintln!("\n*** SKIPPED: RISKSHARE_PYTHON is not set (a Python with cyclonedds) ***\n");
+            eprintln!(
+                "\n*** SKIPPED: RISKSHARE_PYTHON is not set (a Python with cyclonedds) ***\n"
+            );
             return;
         }
     };
@@ -46,8 +48,9 @@ fn cyclone_dds_reads_odometry_and_risk_and_commands_an_agent() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "interop failed\n{stdout}\n{stderr}");
-    let report: serde_json::Value = serde_json::from_str(stdout.trim().lines().last().unwrap_or(""))
-        .unwrap_or_else(|e| panic!("no JSON report ({e}): {stdout}"));
+    let report: serde_json::Value =
+        serde_json::from_str(stdout.trim().lines().last().unwrap_or(""))
+            .unwrap_or_else(|e| panic!("no JSON report ({e}): {stdout}"));
     assert_eq!(report["ok"], serde_json::Value::Bool(true), "{report}");
     assert!(report["odom"].as_u64().unwrap_or(0) >= 5, "{report}");
     assert!(report["risk"].as_u64().unwrap_or(0) >= 5, "{report}");

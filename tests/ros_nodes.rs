@@ -270,3 +270,45 @@ fn simulator_fails_clearly_when_agents_never_appear() {
     );
     assert!(out.stdout.is_empty(), "no summary on failure");
 }
+
+#[test]
+fn loopback_discovery_sends_nothing_on_a_non_loopback_interface() {
+    if !netns_available() {
+        return;
+    }
+    // Inside the private namespace, a veth pair (both ends in the namespace) plays the
+    // LAN: a run with the default (loopback) discovery must not transmit a single
+    // packet on it. IPv6 is off on it so that the kernel's own autoconfiguration
+    // traffic does not count.
+    let out = in_netns(
+        r#"ip link add v0 type veth peer name v1 || exit 98
+sysctl -qw net.ipv6.conf.v0.disable_ipv6=1 net.ipv6.conf.v1.disable_ipv6=1
+ip addr add 192.0.2.1/24 dev v0 && ip link set v1 up && ip link set v0 up
+tx() { ip -s -j link show v0 | python3 -c 'import json,sys; print(json.load(sys.stdin)[0]["stats64"]["tx"]["packets"])'; }
+before=$(tx)
+launch_scripts/launch.sh scenarios/swap6.toml --agents 2 -- --max-steps 50 >/dev/null 2>&1 || exit 99
+echo "tx $before $(tx)""#,
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    if out.status.code() == Some(98) {
+        eprintln!("\n*** SKIPPED: cannot create a veth pair here ***\n");
+        return;
+    }
+    assert!(
+        out.status.success(),
+        "run failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let counts: Vec<u64> = stdout
+        .split_whitespace()
+        .skip(1)
+        .map(|t| t.parse().expect("packet count"))
+        .collect();
+    assert_eq!(counts.len(), 2, "{stdout:?}");
+    assert_eq!(
+        counts[1] - counts[0],
+        0,
+        "packets sent on the non-loopback interface"
+    );
+}

@@ -73,7 +73,11 @@ async fn call<Req: Message + 'static, Resp: Message + 'static>(
         .expect("response")
 }
 
-async fn get(node: &Node, client: &Client<GetParametersRequest, GetParametersResponse>, names: &[&str]) -> Vec<ParameterValue> {
+async fn get(
+    node: &Node,
+    client: &Client<GetParametersRequest, GetParametersResponse>,
+    names: &[&str],
+) -> Vec<ParameterValue> {
     let resp = call(
         node,
         client,
@@ -115,7 +119,16 @@ async fn inside() {
         Command::new(bin("riskshare-sim"))
             .arg("--scenario")
             .arg(&scn)
-            .args(["--mode", "realtime", "--rate", "20", "--wait-agents", "agent_0", "--max-steps", "100000"])
+            .args([
+                "--mode",
+                "realtime",
+                "--rate",
+                "20",
+                "--wait-agents",
+                "agent_0",
+                "--max-steps",
+                "100000",
+            ])
             .stdout(std::process::Stdio::null())
             .spawn()
             .expect("start sim"),
@@ -130,7 +143,10 @@ async fn inside() {
     let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
     let context = ros::make_context(&cfg, 3).expect("context");
     let mut node = context
-        .new_node(ros::node_name("param_test").unwrap(), NodeOptions::new().enable_rosout(false))
+        .new_node(
+            ros::node_name("param_test").unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
         .expect("node");
     let spinner = node.spinner().expect("spinner");
     tokio::spawn(spinner.spin());
@@ -165,7 +181,12 @@ async fn inside() {
         .expect("spec subscription");
 
     // Readable: the command-line value and the scenario defaults.
-    let values = get(&node, &getter, &["alpha", "allocation", "gamma", "sensing_range"]).await;
+    let values = get(
+        &node,
+        &getter,
+        &["alpha", "allocation", "gamma", "sensing_range"],
+    )
+    .await;
     assert_eq!(
         values,
         vec![
@@ -179,13 +200,31 @@ async fn inside() {
     let (ok, reason) = set(&node, &setter, "alpha", ParameterValue::Double(1.5)).await;
     assert!(!ok, "alpha = 1.5 accepted");
     assert!(reason.contains("alpha"), "reason {reason:?}");
-    assert_eq!(get(&node, &getter, &["alpha"]).await, vec![ParameterValue::Double(0.9)]);
-    let (ok, _) = set(&node, &setter, "allocation", ParameterValue::String("both".into())).await;
+    assert_eq!(
+        get(&node, &getter, &["alpha"]).await,
+        vec![ParameterValue::Double(0.9)]
+    );
+    let (ok, _) = set(
+        &node,
+        &setter,
+        "allocation",
+        ParameterValue::String("both".into()),
+    )
+    .await;
     assert!(!ok, "allocation = both accepted");
     // Settable.
-    let (ok, reason) = set(&node, &setter, "allocation", ParameterValue::String("equal".into())).await;
+    let (ok, reason) = set(
+        &node,
+        &setter,
+        "allocation",
+        ParameterValue::String("equal".into()),
+    )
+    .await;
     assert!(ok, "{reason}");
-    assert_eq!(get(&node, &getter, &["allocation"]).await, vec![ParameterValue::String("equal".into())]);
+    assert_eq!(
+        get(&node, &getter, &["allocation"]).await,
+        vec![ParameterValue::String("equal".into())]
+    );
     // In effect: a new gamma is republished in the agent's (latched) spec.
     let (ok, reason) = set(&node, &setter, "gamma", ParameterValue::Double(2.5)).await;
     assert!(ok, "{reason}");
@@ -215,7 +254,10 @@ fn agent_parameters_are_readable_validated_settable_and_applied() {
         return;
     }
     match rerun_in_netns("agent_parameters_are_readable_validated_settable_and_applied") {
-        Some(passed) => assert!(passed, "the test failed inside the network namespace (see its output above)"),
+        Some(passed) => assert!(
+            passed,
+            "the test failed inside the network namespace (see its output above)"
+        ),
         None => eprintln!(
             "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
              namespace (run as root) ***\n"
