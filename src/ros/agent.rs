@@ -654,6 +654,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
 
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
+    // Lockstep must not lose a sample; in realtime a lost one is superseded 1/rate s
+    // later, and best effort spares the simulator an acknowledgement per agent per
+    // agent per step (the ROS 2 sensor-data convention for odometry).
+    let odom_qos = match args.mode {
+        AgentMode::Lockstep => TopicKind::Odom.qos(),
+        AgentMode::Realtime => TopicKind::Odom.qos().reliability_best_effort(),
+    };
     for (j, n) in names.iter().enumerate() {
         let t = node
             .create_topic(
@@ -663,7 +670,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             )
             .map_err(|e| anyhow::anyhow!("odom topic of {n}: {e:?}"))?;
         let sub = node
-            .create_subscription::<Odometry>(&t, Some(TopicKind::Odom.qos()))
+            .create_subscription::<Odometry>(&t, Some(odom_qos.clone()))
             .map_err(|e| anyhow::anyhow!("odom subscription of {n}: {e:?}"))?;
         tasks.push(ros::forward(
             sub,
@@ -795,6 +802,12 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         }
         let now = Instant::now();
         if let Some(ans) = core.try_answer(now) {
+            // The command first: it is what the simulator waits for.
+            if let Err(e) =
+                cmd_pub.publish(convert::command_msg(ans.decision.command, ans.stamp_nanos))
+            {
+                tracing::warn!("cannot publish cmd_vel: {e:?}");
+            }
             let risk = convert::risk_msg(
                 &me_name,
                 ans.stamp_nanos,
@@ -804,11 +817,6 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             );
             if let Err(e) = risk_pub.publish(risk) {
                 tracing::warn!("cannot publish risk: {e:?}");
-            }
-            if let Err(e) =
-                cmd_pub.publish(convert::command_msg(ans.decision.command, ans.stamp_nanos))
-            {
-                tracing::warn!("cannot publish cmd_vel: {e:?}");
             }
             answers += 1;
             last_stale_report = None;
