@@ -17,6 +17,7 @@ pub mod orca;
 pub mod qp;
 pub mod report;
 pub mod risk;
+pub mod ros;
 pub mod runner;
 pub mod scenario;
 pub mod snapshot;
