@@ -16,6 +16,9 @@ launch_scripts/setup.sh
 echo "demo: building (cargo build --release)" >&2
 cargo build --release --locked --bins >&2
 
+# The nodes log at info by default; keep the demo's output to warnings and the summary.
+export RUST_LOG="${RUST_LOG:-warn,rustdds=error,rustdds::network::udp_listener=off,ros2_client=error}"
+
 bag="$out/swap6.mcap"
 rm -f "$bag"
 run=(launch_scripts/swap6.sh --out "$bag")

@@ -186,7 +186,12 @@ pub(crate) async fn stop_tasks(tasks: Vec<tokio::task::JoinHandle<()>>) {
 /// Sets up `tracing` on stderr (human-readable; `RUST_LOG` filters, default `info`).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=warn")
+        // RustDDS logs a harmless "leave_multicast_group: No such device" at every exit
+        // where lo has no multicast (network namespaces): silence that module only.
+        tracing_subscriber::EnvFilter::new(
+            "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn,\
+             ros2_client::distributions=error",
+        )
     });
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
