@@ -4,7 +4,7 @@
 //! in-process run of the same scenario and seed visit the same states.
 
 use crate::model::{AgentObs, Mat2, Vec2};
-use crate::scenario::Scenario;
+use crate::scenario::{AgentConfig, Scenario};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -87,17 +87,7 @@ impl World {
 
     /// What every agent observes: everyone's state and specification, scenario order.
     pub fn observation(&self) -> Vec<AgentObs> {
-        self.states
-            .iter()
-            .zip(&self.scenario.agents)
-            .enumerate()
-            .map(|(id, (s, a))| AgentObs {
-                id,
-                position: s.position,
-                velocity: s.velocity,
-                spec: a.spec.clone(),
-            })
-            .collect()
+        observe(&self.states, &self.scenario.agents)
     }
 
     /// Advances one step: `v = u + eps`, `x += dt v`, noise drawn in agent order (two
@@ -133,6 +123,22 @@ impl World {
     pub fn done(&self) -> bool {
         self.step >= self.scenario.max_steps || self.all_arrived()
     }
+}
+
+/// The observation of `states` (scenario order) with the specifications of `agents`:
+/// what every agent sees of the world, ids = scenario indices.
+pub fn observe(states: &[AgentState], agents: &[AgentConfig]) -> Vec<AgentObs> {
+    states
+        .iter()
+        .zip(agents)
+        .enumerate()
+        .map(|(id, (s, a))| AgentObs {
+            id,
+            position: s.position,
+            velocity: s.velocity,
+            spec: a.spec.clone(),
+        })
+        .collect()
 }
 
 /// The sim-time stamp (ns) of step `step` with time step `dt_s`.

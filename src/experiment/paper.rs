@@ -148,18 +148,7 @@ fn traces(paths: &[PathBuf]) -> Result<Vec<Trace>> {
 
 /// The observation at step `k` of a trace (for risk maps).
 fn observation_at(t: &Trace, k: usize) -> Vec<AgentObs> {
-    t.steps[k]
-        .states
-        .iter()
-        .zip(&t.scenario.agents)
-        .enumerate()
-        .map(|(id, (s, a))| AgentObs {
-            id,
-            position: s.position,
-            velocity: s.velocity,
-            spec: a.spec.clone(),
-        })
-        .collect()
+    crate::world::observe(&t.steps[k].states, &t.scenario.agents)
 }
 
 /// The step where the riskiest agent's risk peaks: the boxed-in moment.

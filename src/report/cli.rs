@@ -215,18 +215,7 @@ fn riskmap_input(args: &RiskmapArgs) -> Result<(Vec<AgentObs>, Vec<String>, Meth
         let step = trace
             .step_at(at)
             .with_context(|| format!("{}: the bag has no steps", args.input.display()))?;
-        let agents = step
-            .states
-            .iter()
-            .zip(&trace.scenario.agents)
-            .enumerate()
-            .map(|(id, (s, a))| AgentObs {
-                id,
-                position: s.position,
-                velocity: s.velocity,
-                spec: a.spec.clone(),
-            })
-            .collect();
+        let agents = crate::world::observe(&step.states, &trace.scenario.agents);
         let allocation = if trace.run.controller == "equal" {
             Allocation::Equal
         } else {
