@@ -74,7 +74,12 @@ pub struct PaperResults {
     pub swap: Vec<SwapRow>,
     /// The seed of the swap runs with figures.
     pub swap_seed: u64,
+    /// The same swap statistics with a softer barrier (every gain `gamma = 0.5`).
+    pub swap_soft: Vec<SwapRow>,
 }
+
+/// The softer barrier gain of the second swap table.
+pub const SOFT_GAMMA: f64 = 0.5;
 
 fn ramp_row(kind: ControllerKind, trials: &[TrialSummary]) -> RampRow {
     RampRow {
@@ -346,10 +351,38 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             .collect::<Vec<_>>(),
         &stats,
     );
+    // The same comparison with a softer barrier: earlier intervention, where the paper's
+    // "riskiest agents wait" story plays out differently (see paper.md).
+    let mut soft = swap.clone();
+    for a in soft.agents.iter_mut() {
+        a.spec.gamma = SOFT_GAMMA;
+    }
+    let jobs: Vec<Job> = SWAP_CONTROLLERS
+        .iter()
+        .flat_map(|&kind| (1..=swap_seeds).map(move |s| (kind, s)))
+        .map(|(kind, s)| Job {
+            label: "swap6_soft".into(),
+            scenario: soft.clone(),
+            kind,
+            seed: s,
+            options: Default::default(),
+        })
+        .collect();
+    let soft_stats = run_jobs(jobs, "swap6 gamma 0.5 (seeds)")?;
+    let soft_first: Vec<(ControllerKind, TrialSummary)> = SWAP_CONTROLLERS
+        .iter()
+        .filter_map(|&k| {
+            soft_stats
+                .iter()
+                .find(|r| r.kind == k && r.seed == 1)
+                .map(|r| (k, r.summary.clone()))
+        })
+        .collect();
     let results = PaperResults {
         ramp: ramp_rows,
         swap: rows,
         swap_seed: seed,
+        swap_soft: swap_rows(&soft_first, &soft_stats),
     };
     ctx.write_json("paper.json", &results)?;
     ctx.write(
@@ -447,6 +480,40 @@ pub fn paper_markdown(
             kind.name()
         ));
     }
+    md.push_str(&format!(
+        "### The same swap with a softer barrier (gamma = {SOFT_GAMMA} for every agent; statistics over seeds 1-{seeds})\n\n"
+    ));
+    md.push_str("| controller | completed / seeds | mean completion (s) | mean intervention (s) | mean deviation (m/s) | violations | min margin (m) |\n|---|---|---|---|---|---|---|\n");
+    for row in &r.swap_soft {
+        md.push_str(&format!(
+            "| {} | {}/{} | {} | {} | {} | {} | {:.3} |\n",
+            row.controller,
+            row.completed,
+            row.seeds,
+            fmt_opt(row.mean_completion_s, 1),
+            fmt_opt(row.mean_intervention_s, 1),
+            fmt_opt(row.mean_deviation, 3),
+            row.violations,
+            row.min_margin_m
+        ));
+    }
+    let soft = PaperResults {
+        ramp: Vec::new(),
+        swap: r.swap_soft.clone(),
+        swap_seed: r.swap_seed,
+        swap_soft: Vec::new(),
+    };
+    md.push_str(&format!(
+        "\nWith the softer barrier: {}\n\n",
+        swap_findings(&soft)
+    ));
+    let soft_row = |n: &str| r.swap_soft.iter().find(|x| x.controller == n);
+    if let (Some(rk), Some(eq)) = (soft_row("risk"), soft_row("equal"))
+        && (rk.completed > eq.completed
+            || (rk.completed == eq.completed && rk.mean_completion_s < eq.mean_completion_s))
+    {
+        md.push_str("The softer barrier intervenes earlier (the constraint binds at larger distances), which is where the risk-aware split's early, uneven allocation pays off against equal shares, as in the paper; the stiffer default (gamma = 1, method.md's reference set-up) leaves less room for it.\n\n");
+    }
     if !riskmaps.is_empty() {
         md.push_str("### Risk maps at the moments the paper discusses\n\n");
         for (file, what) in riskmaps {
@@ -495,6 +562,25 @@ pub fn swap_findings(r: &PaperResults) -> String {
             if a < b { "faster" } else { "slower" },
             100.0 * (a - b).abs() / b,
             if a < b { " (the paper's direction)" } else { ": one QP over every pair coordinates a symmetric jam better than any split can, the opposite of the paper's 402 s vs 617 s" }
+        ));
+    }
+    let stuck: Vec<String> = r
+        .swap
+        .iter()
+        .filter(|s| s.completed < s.seeds)
+        .map(|s| {
+            format!(
+                "`{}` ({} of {} seeds)",
+                s.controller,
+                s.seeds - s.completed,
+                s.seeds
+            )
+        })
+        .collect();
+    if !stuck.is_empty() {
+        out.push_str(&format!(
+            "Deadlocked within the step limit: {}. ",
+            stuck.join(", ")
         ));
     }
     let viol: Vec<&str> = r
