@@ -20,4 +20,5 @@ pub mod risk;
 pub mod runner;
 pub mod scenario;
 pub mod snapshot;
+pub mod validate;
 pub mod world;

@@ -6,7 +6,7 @@
 //! `child_frame_id` is the agent's name; z components are 0; the orientation is the
 //! heading of the velocity (identity at rest); covariances are zero.
 
-use crate::model::{AgentSpec, Decision, Mat2, NeighbourShare, QpStatus, Vec2};
+use crate::model::{AgentSpec, Decision, NeighbourShare, QpStatus, Vec2};
 use crate::msgs::{
     AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance, RiskStateMsg, Time,
     Twist, TwistStamped, TwistWithCovariance, Vector3,
@@ -106,19 +106,10 @@ pub fn spec_msg(agent: &str, stamp_nanos: u64, spec: &AgentSpec) -> AgentSpecMsg
     }
 }
 
-/// The specification an `AgentSpec` message carries (validated).
+/// The specification an `AgentSpec` message carries, checked by
+/// [`crate::validate::agent_spec`] (the one place that decides whether a spec may be used).
 pub fn spec_from_msg(msg: &AgentSpecMsg) -> Result<AgentSpec, String> {
-    let c = msg.noise_cov.0;
-    let spec = AgentSpec {
-        radius: msg.radius,
-        gamma: msg.gamma,
-        u_max: msg.u_max,
-        noise_mean: Vec2::new(msg.noise_mean.0[0], msg.noise_mean.0[1]),
-        noise_cov: Mat2::new(c[0], c[1], c[2], c[3]),
-    };
-    spec.validate()
-        .map_err(|e| format!("spec of {}: {e}", msg.name))?;
-    Ok(spec)
+    crate::validate::agent_spec(msg).map_err(|e| format!("spec of {}: {e}", msg.name))
 }
 
 /// One decision as `riskshare_msgs/RiskState`; `names[k]` is the name of scenario agent
@@ -187,6 +178,7 @@ pub fn decision_from_risk_state(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::Mat2;
 
     #[test]
     fn decision_survives_risk_state_with_names_mapped_to_indices() {
