@@ -421,8 +421,15 @@ struct RawLane {
 #[serde(deny_unknown_fields)]
 struct RawAgent {
     name: String,
-    #[serde(flatten)]
-    spec: RawSpec,
+    // The spec fields, spelled out rather than `#[serde(flatten)]`ed from `RawSpec`:
+    // flatten loses the position of an error (and serde does not support it together
+    // with `deny_unknown_fields`), so a wrong type would be reported without its key.
+    radius: Option<f64>,
+    gamma: Option<f64>,
+    u_max: Option<f64>,
+    noise_mean: Option<[f64; 2]>,
+    noise_cov: Option<[[f64; 2]; 2]>,
+    goal_tolerance: Option<f64>,
     start: Option<[f64; 2]>,
     #[serde(default)]
     start_velocity: Option<[f64; 2]>,
@@ -431,6 +438,20 @@ struct RawAgent {
     speed: Option<Draw>,
     /// Distance (m) along its lane before the lane's merge point: places the vehicle.
     merge_distance_m: Option<Draw>,
+}
+
+impl RawAgent {
+    /// The agent's own spec fields (unset ones come from `[defaults]`).
+    fn spec(&self) -> RawSpec {
+        RawSpec {
+            radius: self.radius,
+            gamma: self.gamma,
+            u_max: self.u_max,
+            noise_mean: self.noise_mean,
+            noise_cov: self.noise_cov,
+            goal_tolerance: self.goal_tolerance,
+        }
+    }
 }
 
 // ---------------------------------------------------------------- building
@@ -442,20 +463,50 @@ impl Scenario {
         let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
             origin: origin.clone(),
             field: "file".into(),
-            reason: e.to_string(),
+            reason: match e.kind() {
+                std::io::ErrorKind::InvalidData => {
+                    format!("not a text file (a scenario is UTF-8 TOML): {e}")
+                }
+                _ => e.to_string(),
+            },
         })?;
         Self::from_toml_str(&text, &origin)
     }
 
     /// Parses and validates scenario text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError {
-            origin: origin.into(),
-            field: "toml".into(),
-            reason: e.message().to_string()
-                + &e.span()
-                    .map(|s| format!(" (at line {})", line_of(text, s.start)))
-                    .unwrap_or_default(),
+        if text.trim().is_empty() {
+            return Err(ScenarioError {
+                origin: origin.into(),
+                field: "file".into(),
+                reason: "is empty: a scenario needs at least name, dt, duration_s and agents"
+                    .into(),
+            });
+        }
+        let raw: RawScenario = toml::from_str(text).map_err(|e| {
+            let message = e.message().trim_end().replace('\n', "; ");
+            let (table, at) = match e.span() {
+                Some(s) => {
+                    let (line, field) = toml_location(text, s.start);
+                    (field, format!(" (at line {line})"))
+                }
+                None => (None, String::new()),
+            };
+            // serde names the key of a missing or unknown field only in its message.
+            let named = ["missing field `", "unknown field `"]
+                .iter()
+                .find_map(|p| message.strip_prefix(p)?.split('`').next());
+            let field = match (table, named) {
+                (Some(t), Some(k)) if !t.ends_with(&format!(".{k}")) => format!("{t}.{k}"),
+                (None, Some(k)) => k.to_string(),
+                (Some(t), _) => t,
+                (None, None) => "toml".into(),
+            };
+            ScenarioError {
+                origin: origin.into(),
+                field,
+                reason: message + &at,
+            }
         })?;
         let mut scn = build(raw, origin)?;
         scn.source = text.to_string();
@@ -531,8 +582,46 @@ impl Scenario {
     }
 }
 
-fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
+/// The line (1-based) of byte `offset` in `text`, and the dotted path of the key on that
+/// line (`agents[1].radius`, `method.alpha`, `dt`), or of its table when the line holds
+/// no key (a table header, a continuation line). A best effort from the text, for error
+/// messages only: `[[x]]` headers count as `x[0]`, `x[1]`, ...
+fn toml_location(text: &str, offset: usize) -> (usize, Option<String>) {
+    let bytes = &text.as_bytes()[..offset.min(text.len())];
+    let line_no = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+    let unquote = |k: &str| k.trim().trim_matches(|c| c == '"' || c == '\'').to_string();
+    let mut table: Option<String> = None;
+    let mut arrays: BTreeMap<String, usize> = BTreeMap::new();
+    for (k, line) in text.lines().take(line_no).enumerate() {
+        let line = line.trim();
+        if let Some(rest) = line.strip_prefix("[[") {
+            if let Some(name) = rest.split("]]").next() {
+                let name = unquote(name);
+                let n = arrays
+                    .entry(name.clone())
+                    .and_modify(|n| *n += 1)
+                    .or_insert(0);
+                table = Some(format!("{name}[{n}]"));
+            }
+        } else if let Some(rest) = line.strip_prefix('[') {
+            if let Some(name) = rest.split(']').next() {
+                table = Some(unquote(name));
+            }
+        } else if k + 1 == line_no
+            && let Some((key, _)) = line.split_once('=')
+            && !key.trim_start().starts_with('#')
+        {
+            let key = unquote(key);
+            return (
+                line_no,
+                Some(match table {
+                    Some(t) => format!("{t}.{key}"),
+                    None => key,
+                }),
+            );
+        }
+    }
+    (line_no, table)
 }
 
 fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
@@ -671,7 +760,7 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
     }
     for (k, a) in raw.agents.iter().enumerate() {
         let field = format!("agents[{k}]");
-        let (spec, tol) = make_spec(&a.spec, &field)?;
+        let (spec, tol) = make_spec(&a.spec(), &field)?;
         let v0 = a.start_velocity.map(|v| Vec2::new(v[0], v[1]));
         let mut draws = None;
         let (start, start_velocity, task) = match (&a.goal, &a.lane) {

@@ -4,6 +4,7 @@
 
 use crate::controller;
 use crate::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Vec2};
+use crate::validate::{self, Limits};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
 
@@ -126,12 +127,20 @@ pub struct Resolved {
     pub params: MethodParams,
 }
 
-fn finite2(v: [f64; 2], field: &str) -> Result<Vec2, SnapshotError> {
-    if v.iter().all(|x| x.is_finite()) {
-        Ok(Vec2::new(v[0], v[1]))
-    } else {
-        Err(err(field, "must be finite"))
+/// A finite vector no longer than `limit` (see [`crate::validate::Limits`]: beyond
+/// them the pairwise terms of the method overflow).
+fn bounded2(v: [f64; 2], field: &str, limit: f64) -> Result<Vec2, SnapshotError> {
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(err(field, "must be finite"));
     }
+    let v = Vec2::new(v[0], v[1]);
+    if v.norm() > limit {
+        return Err(err(
+            field,
+            format!("magnitude {:e} is beyond the limit {limit:e}", v.norm()),
+        ));
+    }
+    Ok(v)
 }
 
 impl Snapshot {
@@ -145,9 +154,17 @@ impl Snapshot {
         })
     }
 
-    /// Validates every number and builds the observations.
+    /// Validates every number (finite, and within [`crate::validate::Limits`], so that no
+    /// pairwise term overflows) and builds the observations.
     pub fn resolve(&self) -> Result<Resolved, SnapshotError> {
         let p = &self.params;
+        let limits = Limits::default();
+        if p.c > limits.max_offset {
+            return Err(err(
+                "params.c",
+                format!("must be at most {:e}, got {}", limits.max_offset, p.c),
+            ));
+        }
         let mut params = MethodParams::new(p.alpha, p.c, p.allocation).map_err(|e| {
             let key = if e.starts_with("alpha") {
                 "params.alpha"
@@ -186,29 +203,30 @@ impl Snapshot {
                 noise_mean: Vec2::new(mean[0], mean[1]),
                 noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
             };
-            if let Err(e) = spec.validate() {
-                let key = e.split_whitespace().next().unwrap_or("spec").to_string();
-                let field = if match key.as_str() {
+            if let Err(e) = validate::spec_within_limits(&spec, &limits) {
+                let key = e.field();
+                let field = if match key {
                     "radius" => a.radius.is_some(),
                     "gamma" => a.gamma.is_some(),
                     "u_max" => a.u_max.is_some(),
                     "noise_mean" => a.noise_mean.is_some(),
                     _ => a.noise_cov.is_some(),
                 } {
-                    f(&key)
+                    f(key)
                 } else {
                     format!("params.{key}")
                 };
-                return Err(err(field, e));
+                return Err(err(field, e.to_string()));
             }
             out.ids.push(a.id.clone());
             out.agents.push(AgentObs {
                 id: k,
-                position: finite2(a.position, &f("position"))?,
-                velocity: finite2(a.velocity, &f("velocity"))?,
+                position: bounded2(a.position, &f("position"), limits.max_position_m)?,
+                velocity: bounded2(a.velocity, &f("velocity"), limits.max_speed_mps)?,
                 spec,
             });
-            out.nominals.push(finite2(a.nominal, &f("nominal"))?);
+            out.nominals
+                .push(bounded2(a.nominal, &f("nominal"), limits.max_speed_mps)?);
         }
         Ok(out)
     }

@@ -28,16 +28,20 @@ pub struct Limits {
     pub max_radius_m: f64,
     /// Largest accepted CBF gain (1/s).
     pub max_gamma: f64,
+    /// Largest accepted loss offset `c` (risks sum `c` over every pair, so it must stay
+    /// far from overflow).
+    pub max_offset: f64,
 }
 
 impl Default for Limits {
-    /// 1e6 m, 1e3 m/s, 1e3 m, 1e6 1/s.
+    /// 1e6 m, 1e3 m/s, 1e3 m, 1e6 1/s, c <= 1e9.
     fn default() -> Self {
         Self {
             max_position_m: 1e6,
             max_speed_mps: 1e3,
             max_radius_m: 1e3,
             max_gamma: 1e6,
+            max_offset: 1e9,
         }
     }
 }
@@ -113,6 +117,16 @@ pub enum InputError {
 }
 
 impl InputError {
+    /// The field the error is about (`""` for [`InputError::InvalidBound`]).
+    pub fn field(&self) -> &'static str {
+        match self {
+            InputError::NonFinite { field, .. }
+            | InputError::TooLarge { field, .. }
+            | InputError::InvalidSpec { field, .. } => field,
+            InputError::InvalidBound(_) => "",
+        }
+    }
+
     /// The kind of this rejection, for counting.
     pub fn reason(&self) -> Reason {
         match self {
@@ -208,6 +222,14 @@ pub fn agent_spec_within(msg: &AgentSpecMsg, limits: &Limits) -> Result<AgentSpe
         noise_mean: Vec2::new(mx, my),
         noise_cov: Mat2::new(c[0], c[1], c[2], c[3]),
     };
+    spec_within_limits(&spec, limits)?;
+    Ok(spec)
+}
+
+/// Whether `spec` may be used: [`AgentSpec::validate`], and its magnitudes within
+/// `limits` (see [`agent_spec_within`]). For specifications from any source (messages,
+/// snapshots).
+pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), InputError> {
     spec.validate().map_err(|reason| InputError::InvalidSpec {
         field: spec_field(&reason),
         reason,
@@ -237,8 +259,9 @@ pub fn agent_spec_within(msg: &AgentSpecMsg, limits: &Limits) -> Result<AgentSpe
     too_large("noise_mean", spec.noise_mean.norm(), limits.max_speed_mps)?;
     let max_var = limits.max_speed_mps * limits.max_speed_mps;
     // For a PSD matrix the diagonal bounds every entry: |s_xy| <= sqrt(s_xx s_yy).
-    too_large("noise_cov", c[0].max(c[3]), max_var)?;
-    Ok(spec)
+    let c = &spec.noise_cov;
+    too_large("noise_cov", c[(0, 0)].max(c[(1, 1)]), max_var)?;
+    Ok(())
 }
 
 /// A velocity command as the simulator may apply it.

@@ -166,3 +166,113 @@ fn run_rejects_a_bad_scenario_with_exit_status_2() {
         "swap",
     );
 }
+
+/// A minimal valid scenario; the cases below break one thing in it each.
+const GOOD_SCENARIO: &str = "name = \"t\"\ndt = 0.1\nduration_s = 1.0\n\n[[agents]]\nname = \"a\"\nstart = [0.0, 0.0]\ngoal = [1.0, 0.0]\n";
+
+/// Runs `riskshare run` on a file with `contents` and checks for one line on stderr,
+/// exit status 2, naming the file and containing every needle (field, reason).
+fn assert_bad_scenario(contents: &[u8], needles: &[&str]) {
+    let dir = tempfile::tempdir().expect("tmp");
+    let p = dir.path().join("broken.toml");
+    std::fs::write(&p, contents).expect("write");
+    let path = p.to_str().expect("utf-8 path");
+    let out = riskshare(&["run", path], "");
+    assert_bad(&out, path);
+    let err = String::from_utf8_lossy(&out.stderr);
+    for needle in needles {
+        assert!(err.contains(needle), "`{needle}` not in: {err}");
+    }
+}
+
+#[test]
+fn the_minimal_scenario_of_the_bad_scenario_cases_is_valid() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let p = dir.path().join("good.toml");
+    std::fs::write(&p, GOOD_SCENARIO).expect("write");
+    let out = riskshare(&["run", p.to_str().expect("path")], "");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_string_where_a_number_belongs_names_the_field_and_the_types() {
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("dt = 0.1", "dt = \"fast\"")
+            .as_bytes(),
+        &[": dt: ", "string", "line 2"],
+    );
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("goal = [1.0, 0.0]", "goal = [1.0, \"far\"]")
+            .as_bytes(),
+        &["agents[0].goal", "string", "line 8"],
+    );
+    assert_bad_scenario(
+        format!("{GOOD_SCENARIO}\n[method]\nalpha = \"high\"\n").as_bytes(),
+        &["method.alpha", "string"],
+    );
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("name = \"a\"", "name = \"a\"\nradius = \"big\"")
+            .as_bytes(),
+        &["agents[0].radius", "string", "line 7"],
+    );
+}
+
+#[test]
+fn a_negative_duration_is_refused_naming_duration_s() {
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("duration_s = 1.0", "duration_s = -5.0")
+            .as_bytes(),
+        &["duration_s", "> 0", "-5"],
+    );
+}
+
+#[test]
+fn an_unknown_field_in_an_agent_is_refused_naming_it() {
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("name = \"a\"", "name = \"a\"\ncolour = \"red\"")
+            .as_bytes(),
+        &["agents[0].colour", "unknown field", "line 7"],
+    );
+    // A typo of a spec field (spec fields sit beside the agent's own ones).
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("name = \"a\"", "name = \"a\"\nradiuss = 0.3")
+            .as_bytes(),
+        &["agents[0].radiuss", "unknown field"],
+    );
+}
+
+#[test]
+fn a_lane_that_does_not_exist_is_refused_naming_the_lane() {
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace("goal = [1.0, 0.0]", "lane = \"nowhere\"\nspeed = 1.0")
+            .as_bytes(),
+        &["agents[0].lane", "nowhere"],
+    );
+}
+
+#[test]
+fn an_empty_file_is_refused_as_empty() {
+    assert_bad_scenario(b"", &["file", "is empty"]);
+    assert_bad_scenario(b"\n   \n", &["file", "is empty"]);
+    // Not empty, but without the required keys: the first missing one is named.
+    assert_bad_scenario(b"dt = 0.1\n", &["name", "missing field"]);
+}
+
+#[test]
+fn a_binary_file_is_refused_as_not_text() {
+    assert_bad_scenario(
+        &[0x89, b'P', b'N', b'G', 0, 0xff, 0xfe, 0x00, 0x9f],
+        &["UTF-8"],
+    );
+}
