@@ -657,6 +657,25 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
             };
             err(field, &e)
         })?;
+    // The limits on what may come from outside the process (see crate::validate):
+    // beyond them the pairwise terms of the method overflow.
+    let limits = crate::validate::Limits::default();
+    let bounded = |v: Vec2, limit: f64, field: &str| {
+        if v.iter().all(|x| x.is_finite()) && v.norm() <= limit {
+            Ok(())
+        } else {
+            Err(err(
+                field,
+                &format!("must be finite and at most {limit:e} in magnitude, got {v:?}"),
+            ))
+        }
+    };
+    if raw.method.c > limits.max_offset {
+        return Err(err(
+            "method.c",
+            &format!("must be at most {:e}", limits.max_offset),
+        ));
+    }
     if let Some(r) = raw.method.sensing_range {
         positive(r, "method.sensing_range")?;
     }
@@ -693,10 +712,8 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
             noise_mean: Vec2::new(mean[0], mean[1]),
             noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
         };
-        spec.validate().map_err(|e| {
-            let key = e.split_whitespace().next().unwrap_or("spec");
-            err(&format!("{field}.{key}"), &e)
-        })?;
+        crate::validate::spec_within_limits(&spec, &limits)
+            .map_err(|e| err(&format!("{field}.{}", e.field()), &e.to_string()))?;
         let tol = positive(
             pick(s.goal_tolerance, defaults.goal_tolerance),
             &format!("{field}.goal_tolerance"),
@@ -712,8 +729,12 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         if l.points.len() < 2 {
             return Err(err(&format!("{field}.points"), "needs at least two points"));
         }
-        if l.points.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(err(&format!("{field}.points"), "must be finite"));
+        for p in &l.points {
+            bounded(
+                Vec2::new(p[0], p[1]),
+                limits.max_position_m,
+                &format!("{field}.points"),
+            )?;
         }
         let lane = Lane {
             name: name.clone(),
@@ -745,6 +766,19 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         for k in 0..swap.agents {
             let th = 2.0 * std::f64::consts::PI * k as f64 / swap.agents as f64;
             let p = Vec2::new(th.cos(), th.sin()) * radius;
+            if [c + p, c - p]
+                .iter()
+                .any(|q| bounded(*q, limits.max_position_m, "swap").is_err())
+            {
+                return Err(err(
+                    "swap",
+                    &format!(
+                        "center, circle_radius and min_spacing must keep every start and \
+                         goal within {:e} m of the origin",
+                        limits.max_position_m
+                    ),
+                ));
+            }
             agents.push(AgentConfig {
                 name: format!("{}{k}", swap.name_prefix),
                 spec: spec.clone(),
@@ -834,8 +868,14 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
             }
             _ => return Err(err(&field, "needs exactly one of goal, lane")),
         };
-        if !(start.iter().all(|v| v.is_finite()) && start_velocity.iter().all(|v| v.is_finite())) {
-            return Err(err(&format!("{field}.start"), "must be finite"));
+        bounded(start, limits.max_position_m, &format!("{field}.start"))?;
+        bounded(
+            start_velocity,
+            limits.max_speed_mps,
+            &format!("{field}.start_velocity"),
+        )?;
+        if let Task::Goal { goal, .. } = &task {
+            bounded(*goal, limits.max_position_m, &format!("{field}.goal"))?;
         }
         agents.push(AgentConfig {
             name: a.name.clone(),

@@ -442,3 +442,40 @@ fn snapshots_with_overflowing_magnitudes_are_refused_naming_the_field() {
         fuzz_checks::snapshot_json(&doc.to_string());
     }
 }
+
+/// Scenario values that TOML can carry and that were accepted before the scenario
+/// applied `validate::Limits` (found while making the scenario check demand finite
+/// risks): `nan` goals, radii whose square overflows, an offset `c` whose sum over the
+/// pairs overflows, and a swap circle pushed to infinity.
+#[test]
+fn scenarios_with_overflowing_or_non_finite_values_are_refused_naming_the_field() {
+    let cases = [
+        ("goal = [1.0, 0.0]", "goal = [nan, 0.0]", "agents[0].goal"),
+        ("goal = [1.0, 0.0]", "goal = [1e300, 0.0]", "agents[0].goal"),
+        (
+            "start = [0.0, 0.0]",
+            "start = [0.0, 0.0]\nradius = 1e200",
+            "agents[0].radius",
+        ),
+        (
+            "start = [0.0, 0.0]",
+            "start = [0.0, 0.0]\nstart_velocity = [inf, 0.0]",
+            "agents[0].start_velocity",
+        ),
+        (
+            "goal = [1.0, 0.0]",
+            "goal = [1.0, 0.0]\n[method]\nc = 1e300",
+            "method.c",
+        ),
+    ];
+    let good = "name = \"t\"\ndt = 0.1\nduration_s = 1.0\n\n[[agents]]\nname = \"a\"\nstart = [0.0, 0.0]\ngoal = [1.0, 0.0]\n";
+    riskshare::scenario::Scenario::from_toml_str(good, "<good>").expect("the base is valid");
+    for (from, to, field) in cases {
+        let text = good.replacen(from, to, 1);
+        let e = riskshare::scenario::Scenario::from_toml_str(&text, "<t>").expect_err(to);
+        assert_eq!(e.field, field, "{e}");
+    }
+    let swap = "name = \"s\"\ndt = 0.1\nduration_s = 1.0\n[swap]\nagents = 4\ncircle_radius = 5.0\ncenter = [1e308, 0.0]\n";
+    let e = riskshare::scenario::Scenario::from_toml_str(swap, "<t>").expect_err("swap");
+    assert_eq!(e.field, "swap", "{e}");
+}

@@ -136,13 +136,17 @@ pub fn scenario_toml(text: &str) {
     assert!(scn.dt.is_finite() && scn.dt > 0.0, "dt {}", scn.dt);
     assert!(scn.max_steps >= 1);
     assert!(!scn.agents.is_empty());
+    let limits = Limits::default();
+    assert!(scn.method.c <= limits.max_offset, "c {}", scn.method.c);
     for a in &scn.agents {
-        assert!(a.spec.validate().is_ok(), "{}: spec", a.name);
+        assert_spec_in_range(&a.spec, &limits);
         assert!(
             a.start
                 .iter()
                 .chain(a.start_velocity.iter())
-                .all(|v| v.is_finite()),
+                .all(|v| v.is_finite())
+                && a.start.norm() <= limits.max_position_m
+                && a.start_velocity.norm() <= limits.max_speed_mps,
             "{}: start {:?} {:?}",
             a.name,
             a.start,
@@ -162,7 +166,16 @@ pub fn scenario_toml(text: &str) {
         let commands: Vec<Vec2> = (0..obs.len())
             .map(|i| {
                 let d = controller::act(&scn, &scn.method, &obs, i);
-                assert_in_box(d.command, obs[i].spec.u_max, &scn.agents[i].name);
+                let name = &scn.agents[i].name;
+                assert_in_box(d.command, obs[i].spec.u_max, name);
+                assert!(
+                    d.risk.is_finite() && d.risk >= 0.0,
+                    "{name}: risk {}",
+                    d.risk
+                );
+                for n in &d.neighbours {
+                    assert!((0.0..=1.0).contains(&n.share), "{name}: share {}", n.share);
+                }
                 d.command
             })
             .collect();
