@@ -148,18 +148,7 @@ fn traces(paths: &[PathBuf]) -> Result<Vec<Trace>> {
 
 /// The observation at step `k` of a trace (for risk maps).
 fn observation_at(t: &Trace, k: usize) -> Vec<AgentObs> {
-    t.steps[k]
-        .states
-        .iter()
-        .zip(&t.scenario.agents)
-        .enumerate()
-        .map(|(id, (s, a))| AgentObs {
-            id,
-            position: s.position,
-            velocity: s.velocity,
-            spec: a.spec.clone(),
-        })
-        .collect()
+    crate::world::observe(&t.steps[k].states, &t.scenario.agents)
 }
 
 /// The step where the riskiest agent's risk peaks: the boxed-in moment.
@@ -236,6 +225,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             scenario: ramp.clone(),
             kind,
             seed,
+            options: Default::default(),
         })
         .collect();
     let results = run_jobs(jobs, "ramp merge (others)")?;
@@ -345,6 +335,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             scenario: swap.clone(),
             kind,
             seed: s,
+            options: Default::default(),
         })
         .collect();
     let stats = run_jobs(jobs, "swap6 (seeds)")?;
