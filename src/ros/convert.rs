@@ -1,7 +1,7 @@
 //! Conversions between the core's plain data and the ROS 2 messages, with the checks
 //! that input from the network needs (finite numbers, known codes, valid specs).
 
-use crate::model::{AgentSpec, Decision, Mat2, NeighbourShare, QpStatus, Vec2};
+use crate::model::{AgentSpec, Decision, NeighbourShare, QpStatus, Vec2};
 use crate::msgs::{
     AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance, RiskStateMsg, Time,
     Twist, TwistStamped, TwistWithCovariance, Vector3,
@@ -73,14 +73,16 @@ pub struct OdomState {
     pub velocity: Vec2,
 }
 
-/// Reads an agent's state from odometry; refuses non-finite numbers.
+/// Reads an agent's state from odometry; refuses non-finite numbers and absurd
+/// magnitudes (see [`crate::validate::odometry_state`], the one place that decides).
 pub fn odom_state(msg: &Odometry) -> anyhow::Result<OdomState> {
-    let p = &msg.pose.pose.position;
-    let v = &msg.twist.twist.linear;
+    let (position, velocity) =
+        crate::validate::odometry_state(msg, &crate::validate::Limits::default())
+            .map_err(|e| anyhow::anyhow!("odometry refused: {e}"))?;
     Ok(OdomState {
         stamp_nanos: msg.header.stamp.to_nanos(),
-        position: finite2(p.x, p.y, "odometry position")?,
-        velocity: finite2(v.x, v.y, "odometry velocity")?,
+        position,
+        velocity,
     })
 }
 
@@ -101,19 +103,11 @@ pub fn spec_msg(name: &str, spec: &AgentSpec, stamp: Time) -> AgentSpecMsg {
     }
 }
 
-/// The specification carried by an `AgentSpec` message, validated.
+/// The specification carried by an `AgentSpec` message, validated by
+/// [`crate::validate::agent_spec`] (the one place that decides).
 pub fn spec_from_msg(msg: &AgentSpecMsg) -> anyhow::Result<AgentSpec> {
-    let c = msg.noise_cov.0;
-    let spec = AgentSpec {
-        radius: msg.radius,
-        gamma: msg.gamma,
-        u_max: msg.u_max,
-        noise_mean: Vec2::new(msg.noise_mean.0[0], msg.noise_mean.0[1]),
-        noise_cov: Mat2::new(c[0], c[1], c[2], c[3]),
-    };
-    spec.validate()
-        .map_err(|e| anyhow::anyhow!("invalid AgentSpec from {:?}: {e}", msg.name))?;
-    Ok(spec)
+    crate::validate::agent_spec(msg)
+        .map_err(|e| anyhow::anyhow!("invalid AgentSpec from {:?}: {e}", msg.name))
 }
 
 /// The velocity command an agent sends: `header.stamp` = the stamp of the observation
@@ -222,6 +216,7 @@ pub fn decision_from_risk(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::Mat2;
 
     fn spec() -> AgentSpec {
         AgentSpec {
