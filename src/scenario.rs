@@ -28,7 +28,7 @@ pub struct ScenarioError {
 
 /// A number, or a range `[lo, hi]` drawn uniformly per trial.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "a number, or a range [lo, hi] of two numbers")]
 pub enum Draw {
     /// A fixed value.
     Fixed(f64),
@@ -224,6 +224,8 @@ pub struct Scenario {
     /// The source file's text (recorded in bags so that a bag is self-contained).
     pub source: String,
     raw: RawScenario,
+    /// Where it was read from (the file, or `<inline>`), for errors.
+    origin: String,
 }
 
 // ---------------------------------------------------------------- raw file format
@@ -520,13 +522,13 @@ impl Scenario {
             Some(swap) => swap.agents = n,
             None => {
                 return Err(ScenarioError {
-                    origin: self.name.clone(),
+                    origin: self.origin.clone(),
                     field: "swap".into(),
                     reason: "--agents needs a generated scenario (a [swap] section)".into(),
                 });
             }
         }
-        let mut scn = build(raw, &self.name)?;
+        let mut scn = build(raw, &self.origin)?;
         scn.source = self.source.clone();
         Ok(scn)
     }
@@ -923,6 +925,7 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         agents,
         source: String::new(),
         raw,
+        origin: origin.to_string(),
     })
 }
 

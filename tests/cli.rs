@@ -163,7 +163,7 @@ fn run_rejects_a_bad_scenario_with_exit_status_2() {
     assert_bad(&riskshare(&["run", p.to_str().expect("path")], ""), "bogus");
     assert_bad(
         &riskshare(&["run", "scenarios/ramp_merge.toml", "--agents", "4"], ""),
-        "swap",
+        "scenarios/ramp_merge.toml: swap",
     );
 }
 
@@ -258,6 +258,19 @@ fn a_lane_that_does_not_exist_is_refused_naming_the_lane() {
             .replace("goal = [1.0, 0.0]", "lane = \"nowhere\"\nspeed = 1.0")
             .as_bytes(),
         &["agents[0].lane", "nowhere"],
+    );
+}
+
+#[test]
+fn a_wrong_type_for_a_drawn_value_says_what_is_expected() {
+    assert_bad_scenario(
+        GOOD_SCENARIO
+            .replace(
+                "goal = [1.0, 0.0]",
+                "lane = \"main\"\nspeed = \"fast\"\n\n[lanes.main]\npoints = [[0.0, 0.0], [9.0, 0.0]]\nmerge_s = 5.0",
+            )
+            .as_bytes(),
+        &["agents[0].speed", "a number, or a range [lo, hi]", "line 9"],
     );
 }
 
