@@ -21,4 +21,5 @@ pub mod ros;
 pub mod runner;
 pub mod scenario;
 pub mod snapshot;
+pub mod validate;
 pub mod world;
