@@ -73,6 +73,8 @@ enum Command {
     Riskmap(riskshare::report::RiskmapArgs),
     /// The paper's experiments and the studies past them: tables and figures in a directory.
     Experiment(riskshare::experiment::ExperimentArgs),
+    /// Republish a bag onto ROS 2 (DDS) with its recorded timing and /clock.
+    Replay(riskshare::ros::replay::ReplayArgs),
 }
 
 /// Bad input: the message is printed as one line and the exit status is 2.
@@ -137,6 +139,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Report(args) => riskshare::report::cli_report(&args),
         Command::Riskmap(args) => riskshare::report::cli_riskmap(&args),
         Command::Experiment(args) => riskshare::experiment::cli_experiment(&args),
+        Command::Replay(args) => riskshare::ros::replay::cli_replay(&args),
     }
 }
 

@@ -20,6 +20,7 @@
 pub mod agent;
 pub mod context;
 pub mod convert;
+pub mod replay;
 pub mod sim;
 
 use ros2_client::{

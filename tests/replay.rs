@@ -1,0 +1,275 @@
+//! `riskshare replay`: a recorded run, republished over DDS, reaches a subscriber
+//! message for message with the recorded payloads; `--topics` filters; bad bags fail
+//! clearly. The DDS tests re-run themselves inside a private network namespace.
+
+mod support;
+
+use futures::StreamExt;
+use riskshare::bag::{BagMessage, BagReader, cdr};
+use riskshare::msgs::{Clock, Odometry};
+use riskshare::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
+use ros2_client::qos::{History, QosProfile};
+use ros2_client::{Name, NodeOptions, Subscription};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use support::{bin_dir, inside, rerun_in_netns, root};
+
+/// Records `riskshare run scenarios/swap6.toml --out BAG` and returns the bag.
+fn record(dir: &Path) -> PathBuf {
+    let bag = dir.join("swap6.mcap");
+    let out = Command::new(bin_dir().join("riskshare"))
+        .arg("run")
+        .arg(root().join("scenarios/swap6.toml"))
+        .arg("--out")
+        .arg(&bag)
+        .output()
+        .expect("riskshare run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    bag
+}
+
+/// Every message on `topic` in the bag, in file order, with its raw CDR bytes.
+fn recorded_odometry(bag: &Path, topic: &str) -> Vec<(Odometry, Vec<u8>)> {
+    let mut reader = BagReader::open(bag)
+        .expect("bag")
+        .with_topics([topic.to_string()]);
+    let mut out = Vec::new();
+    while let Some(raw) = reader.next_raw() {
+        let raw = raw.expect("raw message");
+        let bytes = raw.data.clone();
+        match reader.decode(raw).expect("decodes").message {
+            BagMessage::Odometry(o) => out.push((*o, bytes)),
+            other => panic!("{topic} holds {other:?}"),
+        }
+    }
+    out
+}
+
+/// A subscriber that keeps everything it receives (reliable, deep history, so a fast
+/// replay loses nothing on this side).
+struct Collector<M> {
+    got: Arc<Mutex<Vec<M>>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+fn collect<M>(sub: Subscription<M>) -> Collector<M>
+where
+    M: serde::de::DeserializeOwned + Send + Sync + 'static,
+{
+    let got = Arc::new(Mutex::new(Vec::new()));
+    let sink = got.clone();
+    let task = tokio::spawn(async move {
+        let stream = sub.async_stream();
+        futures::pin_mut!(stream);
+        while let Some(item) = stream.next().await {
+            if let Ok((m, _)) = item {
+                sink.lock().expect("lock").push(m);
+            }
+        }
+    });
+    Collector { got, task }
+}
+
+impl<M: Clone> Collector<M> {
+    fn snapshot(&self) -> Vec<M> {
+        self.got.lock().expect("lock").clone()
+    }
+}
+
+fn deep(q: QosProfile) -> QosProfile {
+    q.history(History::KeepLast { depth: 100_000 })
+}
+
+/// Subscribes to `topics` (odometry) and `/clock`, runs `riskshare replay` with
+/// `replay_args`, waits until `expect_on[0]` has `want` messages (or 10 s after the
+/// player exited), and returns what each odometry subscriber and the clock received.
+async fn replay_and_receive(
+    bag: &Path,
+    topics: &[&str],
+    replay_args: &[&str],
+    want: usize,
+) -> (Vec<Vec<Odometry>>, Vec<Clock>) {
+    let cfg = RosContextConfig {
+        domain_id: 0,
+        discovery: DiscoveryRange::Loopback,
+    };
+    let context = ros::make_context(&cfg, 2).expect("context");
+    let mut node = context
+        .new_node(
+            ros::node_name("replay_test").expect("name"),
+            NodeOptions::new(),
+        )
+        .expect("node");
+    let spinner = node.spinner().expect("spinner");
+    tokio::spawn(async move {
+        let _ = spinner.spin().await;
+    });
+    let mut collectors = Vec::new();
+    for t in topics {
+        let name = Name::parse(t).expect("topic name");
+        let topic = node
+            .create_topic(&name, TopicKind::Odom.type_name(), &TopicKind::Odom.qos())
+            .expect("topic");
+        let sub = node
+            .create_subscription::<Odometry>(&topic, Some(deep(TopicKind::Odom.qos())))
+            .expect("subscription");
+        collectors.push(collect(sub));
+    }
+    let clock_topic = node
+        .create_topic(
+            &Name::new("/", "clock").expect("name"),
+            TopicKind::Clock.type_name(),
+            &TopicKind::Clock.qos(),
+        )
+        .expect("clock topic");
+    let clock = collect(
+        node.create_subscription::<Clock>(&clock_topic, Some(deep(TopicKind::Clock.qos())))
+            .expect("clock subscription"),
+    );
+
+    let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
+    player.arg("replay").arg(bag).args(replay_args);
+    let out = tokio::time::timeout(Duration::from_secs(60), player.output())
+        .await
+        .expect("replay finishes")
+        .expect("replay runs");
+    assert!(
+        out.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let until = Instant::now() + Duration::from_secs(10);
+    while collectors[0].snapshot().len() < want && Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Anything still in flight on the other topics.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let got: Vec<Vec<Odometry>> = collectors.iter().map(Collector::snapshot).collect();
+    let clocks = clock.snapshot();
+    for c in collectors.into_iter().map(|c| c.task).chain([clock.task]) {
+        c.abort();
+        let _ = c.await;
+    }
+    drop(node);
+    drop(context);
+    (got, clocks)
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+#[test]
+fn replay_delivers_every_odometry_message_in_order_with_the_recorded_payload() {
+    if !inside() {
+        rerun_in_netns("replay_delivers_every_odometry_message_in_order_with_the_recorded_payload");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = record(dir.path());
+    let want = recorded_odometry(&bag, "/agent_0/odom");
+    assert!(want.len() > 100, "a whole run: {} messages", want.len());
+    let (got, clocks) = runtime().block_on(replay_and_receive(
+        &bag,
+        &["/agent_0/odom"],
+        &["--rate", "100", "--wait-for", "/agent_0/odom"],
+        want.len(),
+    ));
+    let got = &got[0];
+    assert_eq!(got.len(), want.len(), "every /agent_0/odom message arrives");
+    for (k, (g, (w, bytes))) in got.iter().zip(&want).enumerate() {
+        assert_eq!(g, w, "message {k} differs");
+        assert_eq!(
+            &cdr::encode(g).expect("encode"),
+            bytes,
+            "message {k}: received payload is not the recorded CDR"
+        );
+    }
+    // The player's clock: recorded sim times, never going back.
+    assert!(!clocks.is_empty(), "no /clock received");
+    let stamps: Vec<u64> = clocks.iter().map(|c| c.clock.to_nanos()).collect();
+    assert!(stamps.windows(2).all(|w| w[0] <= w[1]), "{stamps:?}");
+    let last = want.last().expect("messages").0.header.stamp.to_nanos();
+    assert!(stamps.iter().all(|&s| s <= last));
+}
+
+#[test]
+fn topics_option_plays_only_the_chosen_topics() {
+    if !inside() {
+        rerun_in_netns("topics_option_plays_only_the_chosen_topics");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = record(dir.path());
+    let want = recorded_odometry(&bag, "/agent_1/odom");
+    let (got, _) = runtime().block_on(replay_and_receive(
+        &bag,
+        &["/agent_1/odom", "/agent_0/odom"],
+        &[
+            "--rate",
+            "200",
+            "--topics",
+            "/agent_1/odom",
+            "--wait-for",
+            "/agent_1/odom",
+        ],
+        want.len(),
+    ));
+    assert_eq!(
+        got[0],
+        want.into_iter().map(|w| w.0).collect::<Vec<_>>(),
+        "the chosen topic is played whole"
+    );
+    assert!(
+        got[1].is_empty(),
+        "{} messages on a topic that was not chosen",
+        got[1].len()
+    );
+}
+
+fn replay_fails(args: &[&str]) -> String {
+    let out = Command::new(bin_dir().join("riskshare"))
+        .arg("replay")
+        .args(args)
+        .output()
+        .expect("riskshare replay");
+    assert!(!out.status.success(), "replay {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn missing_garbage_or_unknown_topic_bags_fail_before_any_dds() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let missing = dir.path().join("nope.mcap");
+    let err = replay_fails(&[missing.to_str().expect("utf8")]);
+    assert!(
+        err.contains("nope.mcap") && err.contains("does not exist"),
+        "{err}"
+    );
+
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"this is not a bag at all").expect("write");
+    let err = replay_fails(&[garbage.to_str().expect("utf8")]);
+    assert!(err.contains("not an MCAP file"), "{err}");
+
+    // These fail in the bag checks that come before the DDS participant.
+    let bag = record(dir.path());
+    let b = bag.to_str().expect("utf8");
+    let err = replay_fails(&[b, "--topics", "/agent_9/odom"]);
+    assert!(
+        err.contains("/agent_9/odom") && err.contains("/agent_0/odom"),
+        "names the missing topic and the bag's topics: {err}"
+    );
+    let err = replay_fails(&[b, "--rate", "0"]);
+    assert!(err.contains("--rate"), "{err}");
+}
