@@ -16,6 +16,7 @@ pub mod calibration;
 pub mod charts;
 pub mod loss;
 pub mod paper;
+pub mod processes;
 pub mod scale;
 pub mod sensitivity;
 

@@ -367,6 +367,9 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         "paper.md",
         &paper_markdown(&results, &riskmaps, swap_seeds, ramp_trials),
     )?;
+    if ctx.processes {
+        super::processes::compare(ctx, &swap, &results)?;
+    }
     Ok(())
 }
 
