@@ -253,6 +253,10 @@ fn write_index(ctx: &Ctx, elapsed_s: f64) -> Result<()> {
             "the paper's experiments beside the paper's numbers",
         ),
         (
+            "paper_processes.md",
+            "the six-agent swap over DDS, one process per agent (`--processes`)",
+        ),
+        (
             "scale.md",
             "N = 6 ... 100 agents, every controller, sensing range",
         ),
