@@ -412,6 +412,11 @@ pub fn markdown(r: &ProcessesResults, paper: &PaperResults) -> String {
                 .join(" and ")
         ));
     }
+    if !paper.swap_soft.is_empty() {
+        md.push_str(
+            "\nThe softer-barrier table of paper.md (gamma = 0.5) is in-process only here.\n",
+        );
+    }
     let walls: Vec<f64> = r.trials.iter().map(|t| t.wall_s).collect();
     let mean_wall = walls.iter().sum::<f64>() / walls.len().max(1) as f64;
     let max_wall = walls.iter().copied().fold(0.0, f64::max);
