@@ -16,6 +16,7 @@ pub mod calibration;
 pub mod charts;
 pub mod loss;
 pub mod paper;
+pub mod processes;
 pub mod scale;
 pub mod sensitivity;
 
@@ -250,6 +251,10 @@ fn write_index(ctx: &Ctx, elapsed_s: f64) -> Result<()> {
         (
             "paper.md",
             "the paper's experiments beside the paper's numbers",
+        ),
+        (
+            "paper_processes.md",
+            "the six-agent swap over DDS, one process per agent (`--processes`)",
         ),
         (
             "scale.md",
