@@ -431,22 +431,7 @@ pub fn paper_markdown(
     ));
     md.push_str("| controller | completion (s) | mean deviation (m/s) | max deviation (m/s) | intervention (s) | min distance (m) | violations | relaxed steps | completed / seeds | mean completion (s) | mean intervention (s) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for row in &r.swap {
-        let t = &row.run;
-        md.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.1} | {:.3} | {} | {} | {}/{} | {} | {} |\n",
-            row.controller,
-            fmt_opt(t.completion_time_s, 1),
-            t.mean_deviation,
-            t.max_deviation,
-            t.intervention_s,
-            t.min_distance_m,
-            t.violations,
-            t.relaxed_steps,
-            row.completed,
-            row.seeds,
-            fmt_opt(row.mean_completion_s, 1),
-            fmt_opt(row.mean_intervention_s, 1)
-        ));
+        md.push_str(&swap_table_row(row, &row.controller));
     }
     let get = |name: &str| r.swap.iter().find(|s| s.controller == name);
     md.push_str("\n### Beside the paper\n\n| claim | the paper | riskshare (seed run) | riskshare (mean over seeds) |\n|---|---|---|---|\n");
@@ -608,4 +593,23 @@ pub fn swap_findings(r: &PaperResults) -> String {
     }
     out.push_str(" The sensitivity study shows how strongly these comparisons depend on `c` and on the deadlock rule.");
     out
+}
+
+/// One row of the swap table (paper.md's columns), labelled `label`.
+pub fn swap_table_row(row: &SwapRow, label: &str) -> String {
+    let t = &row.run;
+    format!(
+        "| {label} | {} | {:.3} | {:.3} | {:.1} | {:.3} | {} | {} | {}/{} | {} | {} |\n",
+        fmt_opt(t.completion_time_s, 1),
+        t.mean_deviation,
+        t.max_deviation,
+        t.intervention_s,
+        t.min_distance_m,
+        t.violations,
+        t.relaxed_steps,
+        row.completed,
+        row.seeds,
+        fmt_opt(row.mean_completion_s, 1),
+        fmt_opt(row.mean_intervention_s, 1)
+    )
 }

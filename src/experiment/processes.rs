@@ -14,7 +14,7 @@
 //! it runs with the nodes' default loopback-only discovery.
 
 use super::paper::{PaperResults, SwapRow, swap_rows};
-use super::{Ctx, JobResult, fmt_opt, progress};
+use super::{Ctx, JobResult, progress};
 use crate::metrics::{RunSummary, TrialSummary};
 use crate::runner::{ControllerKind, NullSink, run_trial};
 use crate::scenario::Scenario;
@@ -345,25 +345,6 @@ pub fn compare(ctx: &Ctx, swap: &Scenario, results: &PaperResults) -> Result<()>
     Ok(())
 }
 
-/// One row of the swap table, in paper.md's columns.
-fn table_row(row: &SwapRow, label: &str) -> String {
-    let t = &row.run;
-    format!(
-        "| {label} | {} | {:.3} | {:.3} | {:.1} | {:.3} | {} | {} | {}/{} | {} | {} |\n",
-        fmt_opt(t.completion_time_s, 1),
-        t.mean_deviation,
-        t.max_deviation,
-        t.intervention_s,
-        t.min_distance_m,
-        t.violations,
-        t.relaxed_steps,
-        row.completed,
-        row.seeds,
-        fmt_opt(row.mean_completion_s, 1),
-        fmt_opt(row.mean_intervention_s, 1)
-    )
-}
-
 /// The page: the DDS table, the equality line, and which rows are in-process only.
 pub fn markdown(r: &ProcessesResults, paper: &PaperResults) -> String {
     let yes = |b: bool| if b { "yes" } else { "**NO**" };
@@ -388,7 +369,10 @@ pub fn markdown(r: &ProcessesResults, paper: &PaperResults) -> String {
     ));
     md.push_str("| controller | completion (s) | mean deviation (m/s) | max deviation (m/s) | intervention (s) | min distance (m) | violations | relaxed steps | completed / seeds | mean completion (s) | mean intervention (s) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for row in &r.rows {
-        md.push_str(&table_row(row, &format!("{} (DDS)", row.controller)));
+        md.push_str(&super::paper::swap_table_row(
+            row,
+            &format!("{} (DDS)", row.controller),
+        ));
     }
     for row in paper.swap.iter().filter(|s| {
         r.rows.iter().any(|d| d.controller == s.controller)
@@ -399,7 +383,7 @@ pub fn markdown(r: &ProcessesResults, paper: &PaperResults) -> String {
         } else {
             format!("{} (in-process)", row.controller)
         };
-        md.push_str(&table_row(row, &label));
+        md.push_str(&super::paper::swap_table_row(row, &label));
     }
     if !r.in_process_only.is_empty() {
         md.push_str(&format!(
