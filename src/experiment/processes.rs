@@ -167,6 +167,10 @@ fn launch(
     cmd.arg(scenario)
         .args(["--mode", "lockstep", "--controller", kind.name()])
         .args(["--seed", &seed.to_string()])
+        // A comparison run must not trade exactness for liveness: a missed step (the
+        // simulator's default timeout is 2 s) would be a zero command that the in-process
+        // run never sees, so wait for every agent as long as it takes a loaded machine.
+        .args(["--", "--step-timeout", "60"])
         .env("RISKSHARE_BIN", bin);
     let what = format!("DDS launch of {} with seed {seed}", kind.name());
     let out = cmd
