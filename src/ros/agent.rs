@@ -106,10 +106,19 @@ pub struct AgentArgs {
     /// Realtime: seconds to wait for the rest of a step (parameter `gather_timeout`).
     #[arg(long, default_value_t = 0.005)]
     pub gather_timeout: f64,
+    /// Exit (status 0) once the own odometry has been silent this many seconds after
+    /// having arrived at least once: the simulator is gone. 0 = never.
+    #[arg(long, default_value_t = DEFAULT_EXIT_AFTER_STALE_S)]
+    pub exit_after_stale: f64,
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
 }
+
+/// Default of `--exit-after-stale` (s): long enough to ride out a simulator that pauses
+/// (a debugger, a slow bag flush, a loaded machine), short enough that a launch whose
+/// simulator died does not leave agents behind for long.
+pub const DEFAULT_EXIT_AFTER_STALE_S: f64 = 10.0;
 
 /// `--allocation` values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -484,6 +493,12 @@ impl AgentCore {
         }
     }
 
+    /// How long (wall time) the own odometry has been silent at `now`; `None` before the
+    /// first sample (a simulator that has not started yet is not one that died).
+    pub fn own_silence(&self, now: Instant) -> Option<Duration> {
+        self.latest[self.me].map(|s| now.saturating_duration_since(s.received))
+    }
+
     /// The newest own stamp (ns), 0 before any.
     pub fn own_stamp(&self) -> u64 {
         self.latest[self.me].map_or(0, |s| s.state.stamp_nanos)
@@ -603,6 +618,14 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     settings
         .validate()
         .map_err(|e| anyhow::anyhow!("bad option: {e}"))?;
+    if !(args.exit_after_stale.is_finite() && args.exit_after_stale >= 0.0) {
+        anyhow::bail!(
+            "bad option: --exit-after-stale must be >= 0 s (0 = never), got {}",
+            args.exit_after_stale
+        );
+    }
+    let exit_after_stale =
+        (args.exit_after_stale > 0.0).then(|| Duration::from_secs_f64(args.exit_after_stale));
     let mut core = AgentCore::new(scn.clone(), &args.name, args.mode, settings.clone())?;
 
     let cfg = RosContextConfig::from_env(args.discovery)?;
@@ -832,6 +855,16 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 tracing::warn!("own odometry stale: commanding zero");
             }
             last_stale_report = Some(now);
+            if let Some(limit) = exit_after_stale
+                && core.own_silence(now).is_some_and(|q| q >= limit)
+            {
+                tracing::warn!(
+                    agent = %me_name,
+                    "no odometry for {:.1} s: the simulator is gone; exiting",
+                    limit.as_secs_f64()
+                );
+                break Ok(());
+            }
         }
     };
     tracing::info!(agent = %me_name, answers, "agent shutting down");
@@ -998,6 +1031,83 @@ circle_radius = 2.0
         );
         assert!(!core.own_stale(t + Duration::from_millis(700), t));
         assert!(core.own_stale(t + Duration::from_millis(1200), t));
+    }
+
+    #[test]
+    fn odometry_older_than_the_held_sample_is_ignored_for_neighbours_and_self() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Lockstep,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        for j in 0..3 {
+            core.on_odom(j, st(5, s.dt, Vec2::new(j as f64, 0.0)), t);
+        }
+        let ans = core.try_answer(t).expect("step 5 complete");
+        assert_eq!(ans.stamp_nanos, crate::world::stamp_nanos(5, s.dt));
+        // Sim time jumps back: a neighbour's and our own step-3 samples arrive.
+        core.on_odom(1, st(3, s.dt, Vec2::new(9.0, 9.0)), t);
+        core.on_odom(0, st(3, s.dt, Vec2::new(7.0, 7.0)), t);
+        assert!(
+            core.try_answer(t).is_none(),
+            "an older own sample must not open a step"
+        );
+        assert_eq!(core.own_stamp(), crate::world::stamp_nanos(5, s.dt));
+        let (obs, _) = core.observation(crate::world::stamp_nanos(5, s.dt));
+        assert_eq!(
+            obs[0].position,
+            Vec2::new(0.0, 0.0),
+            "own position rolled back"
+        );
+        assert_eq!(
+            obs[1].position,
+            Vec2::new(1.0, 0.0),
+            "neighbour rolled back"
+        );
+        // A repeat of the answered step does not make it answer twice either.
+        core.on_odom(0, st(5, s.dt, Vec2::new(0.0, 0.0)), t);
+        assert!(core.try_answer(t).is_none(), "step 5 answered twice");
+        // Time moving forward again is taken.
+        for j in 0..3 {
+            core.on_odom(j, st(6, s.dt, Vec2::new(j as f64, 1.0)), t);
+        }
+        assert_eq!(
+            core.try_answer(t).map(|a| a.stamp_nanos),
+            Some(crate::world::stamp_nanos(6, s.dt))
+        );
+    }
+
+    #[test]
+    fn own_silence_counts_only_after_the_first_sample() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Realtime,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        assert_eq!(
+            core.own_silence(t + Duration::from_secs(60)),
+            None,
+            "a simulator that never started is not one that died"
+        );
+        core.on_odom(1, st(0, s.dt, Vec2::zeros()), t);
+        assert_eq!(
+            core.own_silence(t),
+            None,
+            "a neighbour's sample is not ours"
+        );
+        core.on_odom(0, st(0, s.dt, Vec2::zeros()), t);
+        assert_eq!(
+            core.own_silence(t + Duration::from_secs(3)),
+            Some(Duration::from_secs(3))
+        );
     }
 
     #[test]

@@ -118,7 +118,7 @@ pub struct SimArgs {
 }
 
 /// Run statistics (`--stats`).
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
 pub struct SimStats {
     /// `lockstep` or `realtime`.
     pub mode: String,
@@ -132,6 +132,19 @@ pub struct SimStats {
     pub steps_per_s: f64,
     /// Commands that did not arrive in time (agent-steps).
     pub misses: u64,
+    /// `misses / (steps * agents)`: the fraction of agent-steps whose command did not
+    /// arrive in time (lockstep: within `--step-timeout`; realtime: before the tick).
+    pub late_fraction: f64,
+    /// The longest run of consecutive steps one agent missed (steps).
+    pub max_consecutive_misses: u32,
+    /// The largest wall-clock gap between two consecutive commands of one agent (ms).
+    pub max_command_gap_ms: f64,
+    /// The largest wall-clock interval between two consecutive step publications (ms):
+    /// in realtime, how far the simulator itself fell behind its rate.
+    pub max_step_interval_ms: f64,
+    /// `cmd_vel` and `risk` samples ignored for their stamp: newer than the current step
+    /// (a clock running ahead) or older than the one already held (out of order).
+    pub rejected_stamps: u64,
     /// State-to-command latency: odometry published -> command of that stamp received.
     pub latency_us: LatencyStats,
     /// Whether the run was cut short by a signal.
@@ -139,7 +152,7 @@ pub struct SimStats {
 }
 
 /// Latency percentiles (microseconds).
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
 pub struct LatencyStats {
     /// Number of samples.
     pub count: usize,
@@ -246,6 +259,16 @@ struct AgentLink {
     cmd: Option<(u64, Vec2, Instant)>,
     risk: Option<RiskStateMsg>,
     consecutive_misses: u32,
+    max_consecutive_misses: u32,
+    max_command_gap: Duration,
+}
+
+/// Whether a sample stamped `stamp` may replace the one held (`held`, its stamp) while
+/// the simulator is at step stamp `current`: never from the future (a sender whose clock
+/// runs ahead would otherwise shadow every genuine sample until time caught up), never
+/// older than what is held (reordering, a replay, a sim-time jump backwards).
+pub fn stamp_acceptable(stamp: u64, held: Option<u64>, current: u64) -> bool {
+    stamp <= current && held.is_none_or(|h| stamp >= h)
 }
 
 // Field order is drop order: endpoints, then the node, then the participant.
@@ -259,6 +282,9 @@ struct Dds {
 struct Sim {
     names: Vec<String>,
     links: Vec<AgentLink>,
+    /// Stamp (ns) of the step published last (0 before step 0).
+    current_stamp: u64,
+    rejected_stamps: u64,
     rx: mpsc::UnboundedReceiver<Event>,
     dds: Dds,
 }
@@ -268,19 +294,37 @@ impl Sim {
         match ev {
             Event::Cmd(j, msg, at) => match convert::command_from_msg(&msg) {
                 Ok((stamp, u)) => {
-                    if self.links[j].cmd.is_none_or(|(s, _, _)| stamp >= s) {
-                        self.links[j].cmd = Some((stamp, u, at));
+                    let link = &mut self.links[j];
+                    let held = link.cmd.map(|(s, _, _)| s);
+                    if stamp_acceptable(stamp, held, self.current_stamp) {
+                        if let Some((_, _, prev)) = link.cmd {
+                            link.max_command_gap =
+                                link.max_command_gap.max(at.saturating_duration_since(prev));
+                        }
+                        link.cmd = Some((stamp, u, at));
+                    } else {
+                        self.rejected_stamps += 1;
+                        tracing::warn!(
+                            agent = %self.names[j],
+                            stamp,
+                            held = ?held,
+                            current = self.current_stamp,
+                            "cmd_vel with a stamp from the future or older than the held one: ignored"
+                        );
                     }
                 }
                 Err(e) => tracing::warn!("cmd_vel of {}: {e:#}", self.names[j]),
             },
             Event::Risk(j, msg) => {
-                let newer = self.links[j]
+                let stamp = msg.header.stamp.to_nanos();
+                let held = self.links[j]
                     .risk
                     .as_ref()
-                    .is_none_or(|r| msg.header.stamp.to_nanos() >= r.header.stamp.to_nanos());
-                if newer {
+                    .map(|r| r.header.stamp.to_nanos());
+                if stamp_acceptable(stamp, held, self.current_stamp) {
                     self.links[j].risk = Some(msg);
+                } else {
+                    self.rejected_stamps += 1;
                 }
             }
             Event::Spec(j, msg, gid) => {
@@ -368,6 +412,11 @@ impl Sim {
             _ => missing_decision(applied),
         }
     }
+}
+
+fn note_miss(link: &mut AgentLink) {
+    link.consecutive_misses += 1;
+    link.max_consecutive_misses = link.max_consecutive_misses.max(link.consecutive_misses);
 }
 
 /// The record of an agent whose diagnostics did not arrive: the command applied, with
@@ -498,6 +547,8 @@ pub async fn run_sim(
     let mut sim = Sim {
         names: names.clone(),
         links: vec![AgentLink::default(); names.len()],
+        current_stamp: 0,
+        rejected_stamps: 0,
         rx,
         dds: Dds {
             node,
@@ -563,6 +614,8 @@ pub async fn run_sim(
     let cmd_timeout = Duration::from_secs_f64(args.cmd_timeout);
     let t_start = Instant::now();
     let mut next_tick = t_start;
+    let mut last_pub: Option<Instant> = None;
+    let mut max_step_interval = Duration::ZERO;
     let n = names.len();
     loop {
         let done = world.done();
@@ -570,8 +623,13 @@ pub async fn run_sim(
         let mut decisions: Vec<Decision> = Vec::new();
         let mut commands: Vec<Vec2> = vec![Vec2::zeros(); n];
         if !done {
+            sim.current_stamp = k;
             sim.publish_state(&world)?;
             let t_pub = Instant::now();
+            if let Some(prev) = last_pub {
+                max_step_interval = max_step_interval.max(t_pub - prev);
+            }
+            last_pub = Some(t_pub);
             match args.mode {
                 SimMode::Lockstep => {
                     let live: Vec<usize> = (0..n)
@@ -601,7 +659,7 @@ pub async fn run_sim(
                             }
                             _ => {
                                 misses += 1;
-                                sim.links[j].consecutive_misses += 1;
+                                note_miss(&mut sim.links[j]);
                                 tracing::warn!(agent = %names[j], step = world.step_index(), "no command in time: zero");
                             }
                         }
@@ -627,11 +685,14 @@ pub async fn run_sim(
                             if s == k {
                                 latencies
                                     .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
+                                sim.links[j].consecutive_misses = 0;
                             } else if sim.links[j].spec_gid.is_some() {
                                 misses += 1;
+                                note_miss(&mut sim.links[j]);
                             }
                         } else if sim.links[j].spec_gid.is_some() {
                             misses += 1;
+                            note_miss(&mut sim.links[j]);
                         }
                     }
                 }
@@ -677,6 +738,24 @@ pub async fn run_sim(
             0.0
         },
         misses,
+        late_fraction: if steps > 0 && n > 0 {
+            misses as f64 / (steps as f64 * n as f64)
+        } else {
+            0.0
+        },
+        max_consecutive_misses: sim
+            .links
+            .iter()
+            .map(|l| l.max_consecutive_misses)
+            .max()
+            .unwrap_or(0),
+        max_command_gap_ms: sim
+            .links
+            .iter()
+            .map(|l| l.max_command_gap.as_secs_f64() * 1e3)
+            .fold(0.0, f64::max),
+        max_step_interval_ms: max_step_interval.as_secs_f64() * 1e3,
+        rejected_stamps: sim.rejected_stamps,
         latency_us: latency_stats(&mut latencies),
         interrupted,
     };
@@ -744,5 +823,38 @@ impl Dds {
                 )
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_command_from_the_future_is_refused_even_with_nothing_held() {
+        assert!(!stamp_acceptable(200, None, 100));
+        assert!(!stamp_acceptable(u64::MAX, Some(50), 100));
+    }
+
+    #[test]
+    fn a_command_older_than_the_held_one_is_refused_and_an_equal_or_newer_one_taken() {
+        assert!(
+            !stamp_acceptable(40, Some(50), 100),
+            "sim time went backwards"
+        );
+        assert!(
+            stamp_acceptable(50, Some(50), 100),
+            "a repeat of the same stamp"
+        );
+        assert!(stamp_acceptable(100, Some(50), 100), "the current step");
+        assert!(stamp_acceptable(0, None, 0), "before step 0");
+    }
+
+    #[test]
+    fn latency_percentiles_are_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).map(f64::from).rev().collect();
+        let s = latency_stats(&mut v);
+        assert_eq!((s.count, s.p50, s.p99, s.max), (100, 50.0, 99.0, 100.0));
+        assert_eq!(latency_stats(&mut []).count, 0);
     }
 }
