@@ -710,3 +710,69 @@ fn commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator() {
         clock_anomalies_inside,
     );
 }
+
+/// Item 4: 50 agent processes and the simulator in realtime at 20 Hz (2x real time for
+/// dt = 0.1 s) on this machine, 200 steps: no violation, every step in the bag, and the
+/// numbers docs/failures.md reports.
+#[test]
+fn fifty_agent_processes_in_realtime_at_20_hz_stay_safe() {
+    if !netns_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path().display();
+    // More than 12 RustDDS participants need multicast on loopback (docs/ros.md); it
+    // stays inside this namespace.
+    let out = in_netns(&format!(
+        r#"ip link set lo multicast on || exit 98
+( sleep 150 & s=$!; trap 'kill $s; exit 0' TERM; wait $s; kill -TERM $$ ) >/dev/null 2>&1 & guard=$!
+t0=$(date +%s%N)
+launch_scripts/launch.sh {SWAP6} --agents 50 --mode realtime --rate 20 --out {d}/run.mcap -- \
+  --max-steps 200 --stats {d}/stats.json --discovery-timeout 90 > {d}/summary.json 2> {d}/run.log
+rc=$?
+echo "WALL_MS $(( ($(date +%s%N) - t0) / 1000000 ))"
+kill $guard 2>/dev/null
+exit $rc"#
+    ));
+    let log = std::fs::read_to_string(dir.path().join("run.log")).unwrap_or_default();
+    let tail: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("error") || l.contains("launch.sh"))
+        .take(20)
+        .collect();
+    assert!(
+        out.status.success(),
+        "50-agent run failed: {}\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        tail.join("\n")
+    );
+    let summary: RunSummary = read_json(&dir.path().join("summary.json"));
+    let stats: SimStats = read_json(&dir.path().join("stats.json"));
+    let trial = &summary.trials[0];
+    let applied: u64 = stats.applied_command_age_steps.iter().sum();
+    eprintln!(
+        "\n50 agents, realtime 20 Hz, {} steps in {:.1} s ({}):\n\
+         late fraction {:.3} (commands not stamped with the current step at its tick), \
+         applied by age in steps {:?} of {applied}, zero commands {}, \
+         longest miss run {} steps, max command gap {:.0} ms, max step interval {:.0} ms, \
+         latency p50 {:.1} ms p99 {:.1} ms (on-time ones), min margin {:.3} m, violations {}",
+        stats.steps,
+        stats.wall_s,
+        String::from_utf8_lossy(&out.stdout).trim(),
+        stats.late_fraction,
+        stats.applied_command_age_steps,
+        stats.zero_commands,
+        stats.max_consecutive_misses,
+        stats.max_command_gap_ms,
+        stats.max_step_interval_ms,
+        stats.latency_us.p50 / 1e3,
+        stats.latency_us.p99 / 1e3,
+        trial.min_margin_m,
+        trial.violations
+    );
+    assert_eq!(stats.agents, 50);
+    assert_eq!(trial.violations, 0, "violation under load");
+    let trace = read_trace(&dir.path().join("run.mcap")).expect("bag");
+    assert_bag_has_every_step(&trace, &stats, trace.scenario.dt);
+}

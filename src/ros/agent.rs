@@ -110,6 +110,11 @@ pub struct AgentArgs {
     /// having arrived at least once: the simulator is gone. 0 = never.
     #[arg(long, default_value_t = DEFAULT_EXIT_AFTER_STALE_S)]
     pub exit_after_stale: f64,
+    /// Where neighbours' specifications come from: their `spec` topics, the scenario
+    /// file, or `auto` (topics up to 32 agents, the scenario above; see
+    /// [`NeighbourSpecs`]).
+    #[arg(long, value_enum, default_value_t = NeighbourSpecs::Auto)]
+    pub neighbour_specs: NeighbourSpecs,
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
@@ -119,6 +124,41 @@ pub struct AgentArgs {
 /// (a debugger, a slow bag flush, a loaded machine), short enough that a launch whose
 /// simulator died does not leave agents behind for long.
 pub const DEFAULT_EXIT_AFTER_STALE_S: f64 = 10.0;
+
+/// Where an agent takes its neighbours' specifications from (`--neighbour-specs`).
+///
+/// Subscribing to every neighbour's `spec` topic doubles the DDS readers of an agent
+/// (one `odom` and one `spec` per agent). RustDDS 0.15 keeps at most 4096 discovered
+/// readers per participant (the resource limits of its SEDP subscription reader); past
+/// that, announcements are dropped and some odometry readers are never matched. With 50
+/// agent processes that is about 50 x 108 = 5400 readers: the simulator then never sees
+/// every agent subscribed. With the scenario's specifications an agent has about 59
+/// readers, and 50 agents fit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum NeighbourSpecs {
+    /// `topics` up to [`AUTO_SPEC_TOPICS_MAX_AGENTS`] agents, `scenario` above.
+    Auto,
+    /// Every neighbour's latched `spec` topic (a changed `gamma` is seen at once).
+    Topics,
+    /// The scenario file's specifications, which every process shares (a neighbour's
+    /// `gamma` parameter change is not seen). The own `spec` is still published and
+    /// read (the duplicate-name check).
+    Scenario,
+}
+
+/// Largest scenario for which `--neighbour-specs auto` subscribes to the spec topics.
+pub const AUTO_SPEC_TOPICS_MAX_AGENTS: usize = 32;
+
+impl NeighbourSpecs {
+    /// Whether to subscribe to the neighbours' `spec` topics in a scenario of `n` agents.
+    pub fn use_topics(self, n: usize) -> bool {
+        match self {
+            NeighbourSpecs::Auto => n <= AUTO_SPEC_TOPICS_MAX_AGENTS,
+            NeighbourSpecs::Topics => true,
+            NeighbourSpecs::Scenario => false,
+        }
+    }
+}
 
 /// `--allocation` values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -666,14 +706,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let mut node = context
         .new_node(ros::node_name(&args.name)?, options)
         .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            tracing::error!("spinner stopped: {e:?}");
-        }
-    });
+    ros::start_spinner(&mut node).await?;
 
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
@@ -684,6 +717,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         AgentMode::Lockstep => TopicKind::Odom.qos(),
         AgentMode::Realtime => TopicKind::Odom.qos().reliability_best_effort(),
     };
+    let spec_topics = args.neighbour_specs.use_topics(names.len());
+    if !spec_topics {
+        tracing::info!(
+            agents = names.len(),
+            "neighbours' specifications from the scenario (--neighbour-specs)"
+        );
+    }
     for (j, n) in names.iter().enumerate() {
         let t = node
             .create_topic(
@@ -692,15 +732,22 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 &TopicKind::Odom.qos(),
             )
             .map_err(|e| anyhow::anyhow!("odom topic of {n}: {e:?}"))?;
-        let sub = node
-            .create_subscription::<Odometry>(&t, Some(odom_qos.clone()))
-            .map_err(|e| anyhow::anyhow!("odom subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<Odometry>(
+            &mut node,
+            &t,
+            odom_qos.clone(),
+            &format!("odom subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
             move |m, _| Event::Odom(j, Box::new(m)),
             Event::BadSample,
         ));
+        if !spec_topics && j != me {
+            continue;
+        }
         let t = node
             .create_topic(
                 &ros::topic_ros_name(n, TopicKind::Spec)?,
@@ -708,9 +755,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 &TopicKind::Spec.qos(),
             )
             .map_err(|e| anyhow::anyhow!("spec topic of {n}: {e:?}"))?;
-        let sub = node
-            .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
-            .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+            &mut node,
+            &t,
+            TopicKind::Spec.qos(),
+            &format!("spec subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -1154,6 +1205,15 @@ circle_radius = 2.0
             d_stale.command,
             d_fresh.command
         );
+    }
+
+    #[test]
+    fn neighbour_specs_auto_switches_to_the_scenario_above_the_limit() {
+        assert!(NeighbourSpecs::Auto.use_topics(6));
+        assert!(NeighbourSpecs::Auto.use_topics(AUTO_SPEC_TOPICS_MAX_AGENTS));
+        assert!(!NeighbourSpecs::Auto.use_topics(AUTO_SPEC_TOPICS_MAX_AGENTS + 1));
+        assert!(NeighbourSpecs::Topics.use_topics(100));
+        assert!(!NeighbourSpecs::Scenario.use_topics(2));
     }
 
     #[test]

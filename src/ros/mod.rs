@@ -173,6 +173,56 @@ where
     })
 }
 
+/// Starts `node`'s spinner (graph, `/clock`, parameter services) on the runtime, and
+/// gives it a moment to create its own readers before the caller creates one per agent:
+/// spin() does not retry, so its readers must not meet RustDDS's reader queue full (see
+/// [`subscribe_retrying`]).
+pub(crate) async fn start_spinner(node: &mut ros2_client::Node) -> anyhow::Result<()> {
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
+    tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            tracing::error!("spinner stopped: {e:?}");
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    Ok(())
+}
+
+/// Creates a subscription on `topic`, retrying for up to 10 s while RustDDS's queue of
+/// readers waiting for its event loop is full. That queue holds 100 readers, and a node
+/// creates one or more per agent: with 50 agent processes starting at once on two
+/// cores, the event loop falls behind and creation fails with "sending on a full
+/// channel" (seen in the 50-agent load test), a transient condition, not an error.
+pub(crate) async fn subscribe_retrying<M: 'static>(
+    node: &mut ros2_client::Node,
+    topic: &ros2_client::dds::rustdds::Topic,
+    qos: QosProfile,
+    what: &str,
+) -> anyhow::Result<ros2_client::Subscription<M>> {
+    use ros2_client::CreateError;
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut retries = 0u32;
+    loop {
+        match node.create_subscription::<M>(topic, Some(qos.clone())) {
+            Ok(sub) => {
+                if retries > 0 {
+                    tracing::debug!(retries, "{what} created after retries");
+                }
+                return Ok(sub);
+            }
+            Err(CreateError::Poisoned { reason })
+                if reason.contains("full") && std::time::Instant::now() < deadline =>
+            {
+                retries += 1;
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            Err(e) => anyhow::bail!("{what}: {e:?}"),
+        }
+    }
+}
+
 /// Aborts the forwarding tasks and waits until they are gone (their readers dropped).
 pub(crate) async fn stop_tasks(tasks: Vec<tokio::task::JoinHandle<()>>) {
     for t in &tasks {

@@ -145,6 +145,13 @@ pub struct SimStats {
     /// `cmd_vel` and `risk` samples ignored for their stamp: newer than the current step
     /// (a clock running ahead) or older than the one already held (out of order).
     pub rejected_stamps: u64,
+    /// Realtime: how many applied commands answered the current step (index 0), the
+    /// one before (1), two before (2), or older (3): a late command is held and applied
+    /// one step later rather than lost.
+    pub applied_command_age_steps: Vec<u64>,
+    /// Realtime: agent-steps integrated with a zero command (none yet, or expired after
+    /// `--cmd-timeout`), among discovered agents.
+    pub zero_commands: u64,
     /// State-to-command latency: odometry published -> command of that stamp received.
     pub latency_us: LatencyStats,
     /// Whether the run was cut short by a signal.
@@ -414,6 +421,9 @@ impl Sim {
     }
 }
 
+/// Buckets of [`SimStats::applied_command_age_steps`].
+const AGE_BUCKETS: usize = 4;
+
 fn note_miss(link: &mut AgentLink) {
     link.consecutive_misses += 1;
     link.max_consecutive_misses = link.max_consecutive_misses.max(link.consecutive_misses);
@@ -478,14 +488,7 @@ pub async fn run_sim(
                 .start_parameter_services(true),
         )
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            tracing::error!("spinner stopped: {e:?}");
-        }
-    });
+    ros::start_spinner(&mut node).await?;
 
     let topic = |node: &Node,
                  n: &str,
@@ -508,9 +511,13 @@ pub async fn run_sim(
                 .map_err(|e| anyhow::anyhow!("odom publisher of {n}: {e:?}"))?,
         );
         let t = topic(&node, n, TopicKind::CmdVel)?;
-        let sub = node
-            .create_subscription::<TwistStamped>(&t, Some(TopicKind::CmdVel.qos()))
-            .map_err(|e| anyhow::anyhow!("cmd_vel subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<TwistStamped>(
+            &mut node,
+            &t,
+            TopicKind::CmdVel.qos(),
+            &format!("cmd_vel subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -518,9 +525,13 @@ pub async fn run_sim(
             Event::Bad,
         ));
         let t = topic(&node, n, TopicKind::Risk)?;
-        let sub = node
-            .create_subscription::<RiskStateMsg>(&t, Some(TopicKind::Risk.qos()))
-            .map_err(|e| anyhow::anyhow!("risk subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<RiskStateMsg>(
+            &mut node,
+            &t,
+            TopicKind::Risk.qos(),
+            &format!("risk subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -528,9 +539,13 @@ pub async fn run_sim(
             Event::Bad,
         ));
         let t = topic(&node, n, TopicKind::Spec)?;
-        let sub = node
-            .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
-            .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+            &mut node,
+            &t,
+            TopicKind::Spec.qos(),
+            &format!("spec subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -591,9 +606,25 @@ pub async fn run_sim(
             .map(|&j| names[j].as_str())
             .collect();
         if missing.is_empty() {
+            let counts: Vec<usize> = sim
+                .dds
+                .odom
+                .iter()
+                .map(|p| p.get_subscription_count(&sim.dds.node))
+                .collect();
+            let lagging: Vec<&str> = counts
+                .iter()
+                .zip(&names)
+                .filter(|(c, _)| **c < n_wait)
+                .map(|(_, n)| n.as_str())
+                .collect();
             bail!(
-                "every agent published its spec but not all subscribed to the odometry within {} s",
-                args.discovery_timeout
+                "every agent published its spec but not all subscribed to the odometry within {} s \
+                 (odometry readers matched per topic: min {}, max {}, needed {n_wait}; lagging: {})",
+                args.discovery_timeout,
+                counts.iter().min().copied().unwrap_or(0),
+                counts.iter().max().copied().unwrap_or(0),
+                lagging.join(", ")
             );
         }
         bail!(
@@ -615,6 +646,9 @@ pub async fn run_sim(
     let t_start = Instant::now();
     let mut next_tick = t_start;
     let mut last_pub: Option<Instant> = None;
+    let mut applied_age = [0u64; AGE_BUCKETS];
+    let mut expired: u64 = 0;
+    let step_nanos = scn.dt * 1e9;
     let mut max_step_interval = Duration::ZERO;
     let n = names.len();
     loop {
@@ -681,6 +715,11 @@ pub async fn run_sim(
                         if let Some((s, u, at)) = sim.links[j].cmd {
                             if now.duration_since(at) <= cmd_timeout {
                                 *command = u;
+                                let age =
+                                    (k.saturating_sub(s) as f64 / step_nanos).round() as usize;
+                                applied_age[age.min(AGE_BUCKETS - 1)] += 1;
+                            } else {
+                                expired += 1;
                             }
                             if s == k {
                                 latencies
@@ -692,6 +731,7 @@ pub async fn run_sim(
                             }
                         } else if sim.links[j].spec_gid.is_some() {
                             misses += 1;
+                            expired += 1;
                             note_miss(&mut sim.links[j]);
                         }
                     }
@@ -756,6 +796,8 @@ pub async fn run_sim(
             .fold(0.0, f64::max),
         max_step_interval_ms: max_step_interval.as_secs_f64() * 1e3,
         rejected_stamps: sim.rejected_stamps,
+        applied_command_age_steps: applied_age.to_vec(),
+        zero_commands: expired,
         latency_us: latency_stats(&mut latencies),
         interrupted,
     };
