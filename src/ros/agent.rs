@@ -106,9 +106,58 @@ pub struct AgentArgs {
     /// Realtime: seconds to wait for the rest of a step (parameter `gather_timeout`).
     #[arg(long, default_value_t = 0.005)]
     pub gather_timeout: f64,
+    /// Exit (status 0) once the own odometry has been silent this many seconds after
+    /// having arrived at least once: the simulator is gone. 0 = never.
+    #[arg(long, default_value_t = DEFAULT_EXIT_AFTER_STALE_S)]
+    pub exit_after_stale: f64,
+    /// Where neighbours' specifications come from: their `spec` topics, the scenario
+    /// file, or `auto` (topics up to 32 agents, the scenario above; see
+    /// [`NeighbourSpecs`]).
+    #[arg(long, value_enum, default_value_t = NeighbourSpecs::Auto)]
+    pub neighbour_specs: NeighbourSpecs,
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
+}
+
+/// Default of `--exit-after-stale` (s): long enough to ride out a simulator that pauses
+/// (a debugger, a slow bag flush, a loaded machine), short enough that a launch whose
+/// simulator died does not leave agents behind for long.
+pub const DEFAULT_EXIT_AFTER_STALE_S: f64 = 10.0;
+
+/// Where an agent takes its neighbours' specifications from (`--neighbour-specs`).
+///
+/// Subscribing to every neighbour's `spec` topic doubles the DDS readers of an agent
+/// (one `odom` and one `spec` per agent). RustDDS 0.15 keeps at most 4096 discovered
+/// readers per participant (the resource limits of its SEDP subscription reader); past
+/// that, announcements are dropped and some odometry readers are never matched. With 50
+/// agent processes that is about 50 x 108 = 5400 readers: the simulator then never sees
+/// every agent subscribed. With the scenario's specifications an agent has about 59
+/// readers, and 50 agents fit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum NeighbourSpecs {
+    /// `topics` up to [`AUTO_SPEC_TOPICS_MAX_AGENTS`] agents, `scenario` above.
+    Auto,
+    /// Every neighbour's latched `spec` topic (a changed `gamma` is seen at once).
+    Topics,
+    /// The scenario file's specifications, which every process shares (a neighbour's
+    /// `gamma` parameter change is not seen). The own `spec` is still published and
+    /// read (the duplicate-name check).
+    Scenario,
+}
+
+/// Largest scenario for which `--neighbour-specs auto` subscribes to the spec topics.
+pub const AUTO_SPEC_TOPICS_MAX_AGENTS: usize = 32;
+
+impl NeighbourSpecs {
+    /// Whether to subscribe to the neighbours' `spec` topics in a scenario of `n` agents.
+    pub fn use_topics(self, n: usize) -> bool {
+        match self {
+            NeighbourSpecs::Auto => n <= AUTO_SPEC_TOPICS_MAX_AGENTS,
+            NeighbourSpecs::Topics => true,
+            NeighbourSpecs::Scenario => false,
+        }
+    }
 }
 
 /// `--allocation` values.
@@ -484,6 +533,12 @@ impl AgentCore {
         }
     }
 
+    /// How long (wall time) the own odometry has been silent at `now`; `None` before the
+    /// first sample (a simulator that has not started yet is not one that died).
+    pub fn own_silence(&self, now: Instant) -> Option<Duration> {
+        self.latest[self.me].map(|s| now.saturating_duration_since(s.received))
+    }
+
     /// The newest own stamp (ns), 0 before any.
     pub fn own_stamp(&self) -> u64 {
         self.latest[self.me].map_or(0, |s| s.state.stamp_nanos)
@@ -603,6 +658,14 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     settings
         .validate()
         .map_err(|e| anyhow::anyhow!("bad option: {e}"))?;
+    if !(args.exit_after_stale.is_finite() && args.exit_after_stale >= 0.0) {
+        anyhow::bail!(
+            "bad option: --exit-after-stale must be >= 0 s (0 = never), got {}",
+            args.exit_after_stale
+        );
+    }
+    let exit_after_stale =
+        (args.exit_after_stale > 0.0).then(|| Duration::from_secs_f64(args.exit_after_stale));
     let mut core = AgentCore::new(scn.clone(), &args.name, args.mode, settings.clone())?;
 
     let cfg = RosContextConfig::from_env(args.discovery)?;
@@ -643,14 +706,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let mut node = context
         .new_node(ros::node_name(&args.name)?, options)
         .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            tracing::error!("spinner stopped: {e:?}");
-        }
-    });
+    ros::start_spinner(&mut node).await?;
 
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
@@ -661,6 +717,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         AgentMode::Lockstep => TopicKind::Odom.qos(),
         AgentMode::Realtime => TopicKind::Odom.qos().reliability_best_effort(),
     };
+    let spec_topics = args.neighbour_specs.use_topics(names.len());
+    if !spec_topics {
+        tracing::info!(
+            agents = names.len(),
+            "neighbours' specifications from the scenario (--neighbour-specs)"
+        );
+    }
     for (j, n) in names.iter().enumerate() {
         let t = node
             .create_topic(
@@ -669,15 +732,22 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 &TopicKind::Odom.qos(),
             )
             .map_err(|e| anyhow::anyhow!("odom topic of {n}: {e:?}"))?;
-        let sub = node
-            .create_subscription::<Odometry>(&t, Some(odom_qos.clone()))
-            .map_err(|e| anyhow::anyhow!("odom subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<Odometry>(
+            &mut node,
+            &t,
+            odom_qos.clone(),
+            &format!("odom subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
             move |m, _| Event::Odom(j, Box::new(m)),
             Event::BadSample,
         ));
+        if !spec_topics && j != me {
+            continue;
+        }
         let t = node
             .create_topic(
                 &ros::topic_ros_name(n, TopicKind::Spec)?,
@@ -685,9 +755,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 &TopicKind::Spec.qos(),
             )
             .map_err(|e| anyhow::anyhow!("spec topic of {n}: {e:?}"))?;
-        let sub = node
-            .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
-            .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+            &mut node,
+            &t,
+            TopicKind::Spec.qos(),
+            &format!("spec subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -832,6 +906,16 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 tracing::warn!("own odometry stale: commanding zero");
             }
             last_stale_report = Some(now);
+            if let Some(limit) = exit_after_stale
+                && core.own_silence(now).is_some_and(|q| q >= limit)
+            {
+                tracing::warn!(
+                    agent = %me_name,
+                    "no odometry for {:.1} s: the simulator is gone; exiting",
+                    limit.as_secs_f64()
+                );
+                break Ok(());
+            }
         }
     };
     tracing::info!(agent = %me_name, answers, "agent shutting down");
@@ -1001,6 +1085,83 @@ circle_radius = 2.0
     }
 
     #[test]
+    fn odometry_older_than_the_held_sample_is_ignored_for_neighbours_and_self() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Lockstep,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        for j in 0..3 {
+            core.on_odom(j, st(5, s.dt, Vec2::new(j as f64, 0.0)), t);
+        }
+        let ans = core.try_answer(t).expect("step 5 complete");
+        assert_eq!(ans.stamp_nanos, crate::world::stamp_nanos(5, s.dt));
+        // Sim time jumps back: a neighbour's and our own step-3 samples arrive.
+        core.on_odom(1, st(3, s.dt, Vec2::new(9.0, 9.0)), t);
+        core.on_odom(0, st(3, s.dt, Vec2::new(7.0, 7.0)), t);
+        assert!(
+            core.try_answer(t).is_none(),
+            "an older own sample must not open a step"
+        );
+        assert_eq!(core.own_stamp(), crate::world::stamp_nanos(5, s.dt));
+        let (obs, _) = core.observation(crate::world::stamp_nanos(5, s.dt));
+        assert_eq!(
+            obs[0].position,
+            Vec2::new(0.0, 0.0),
+            "own position rolled back"
+        );
+        assert_eq!(
+            obs[1].position,
+            Vec2::new(1.0, 0.0),
+            "neighbour rolled back"
+        );
+        // A repeat of the answered step does not make it answer twice either.
+        core.on_odom(0, st(5, s.dt, Vec2::new(0.0, 0.0)), t);
+        assert!(core.try_answer(t).is_none(), "step 5 answered twice");
+        // Time moving forward again is taken.
+        for j in 0..3 {
+            core.on_odom(j, st(6, s.dt, Vec2::new(j as f64, 1.0)), t);
+        }
+        assert_eq!(
+            core.try_answer(t).map(|a| a.stamp_nanos),
+            Some(crate::world::stamp_nanos(6, s.dt))
+        );
+    }
+
+    #[test]
+    fn own_silence_counts_only_after_the_first_sample() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Realtime,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        assert_eq!(
+            core.own_silence(t + Duration::from_secs(60)),
+            None,
+            "a simulator that never started is not one that died"
+        );
+        core.on_odom(1, st(0, s.dt, Vec2::zeros()), t);
+        assert_eq!(
+            core.own_silence(t),
+            None,
+            "a neighbour's sample is not ours"
+        );
+        core.on_odom(0, st(0, s.dt, Vec2::zeros()), t);
+        assert_eq!(
+            core.own_silence(t + Duration::from_secs(3)),
+            Some(Duration::from_secs(3))
+        );
+    }
+
+    #[test]
     fn a_stale_neighbour_is_kept_where_last_seen_with_a_tighter_bound_and_higher_risk() {
         let s = scn();
         let mut core = AgentCore::new(
@@ -1044,6 +1205,15 @@ circle_radius = 2.0
             d_stale.command,
             d_fresh.command
         );
+    }
+
+    #[test]
+    fn neighbour_specs_auto_switches_to_the_scenario_above_the_limit() {
+        assert!(NeighbourSpecs::Auto.use_topics(6));
+        assert!(NeighbourSpecs::Auto.use_topics(AUTO_SPEC_TOPICS_MAX_AGENTS));
+        assert!(!NeighbourSpecs::Auto.use_topics(AUTO_SPEC_TOPICS_MAX_AGENTS + 1));
+        assert!(NeighbourSpecs::Topics.use_topics(100));
+        assert!(!NeighbourSpecs::Scenario.use_topics(2));
     }
 
     #[test]

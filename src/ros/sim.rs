@@ -118,7 +118,7 @@ pub struct SimArgs {
 }
 
 /// Run statistics (`--stats`).
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
 pub struct SimStats {
     /// `lockstep` or `realtime`.
     pub mode: String,
@@ -132,6 +132,26 @@ pub struct SimStats {
     pub steps_per_s: f64,
     /// Commands that did not arrive in time (agent-steps).
     pub misses: u64,
+    /// `misses / (steps * agents)`: the fraction of agent-steps whose command did not
+    /// arrive in time (lockstep: within `--step-timeout`; realtime: before the tick).
+    pub late_fraction: f64,
+    /// The longest run of consecutive steps one agent missed (steps).
+    pub max_consecutive_misses: u32,
+    /// The largest wall-clock gap between two consecutive commands of one agent (ms).
+    pub max_command_gap_ms: f64,
+    /// The largest wall-clock interval between two consecutive step publications (ms):
+    /// in realtime, how far the simulator itself fell behind its rate.
+    pub max_step_interval_ms: f64,
+    /// `cmd_vel` and `risk` samples ignored for their stamp: newer than the current step
+    /// (a clock running ahead) or older than the one already held (out of order).
+    pub rejected_stamps: u64,
+    /// Realtime: how many applied commands answered the current step (index 0), the
+    /// one before (1), two before (2), or older (3): a late command is held and applied
+    /// one step later rather than lost.
+    pub applied_command_age_steps: Vec<u64>,
+    /// Realtime: agent-steps integrated with a zero command (none yet, or expired after
+    /// `--cmd-timeout`), among discovered agents.
+    pub zero_commands: u64,
     /// State-to-command latency: odometry published -> command of that stamp received.
     pub latency_us: LatencyStats,
     /// Whether the run was cut short by a signal.
@@ -139,7 +159,7 @@ pub struct SimStats {
 }
 
 /// Latency percentiles (microseconds).
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
 pub struct LatencyStats {
     /// Number of samples.
     pub count: usize,
@@ -246,6 +266,16 @@ struct AgentLink {
     cmd: Option<(u64, Vec2, Instant)>,
     risk: Option<RiskStateMsg>,
     consecutive_misses: u32,
+    max_consecutive_misses: u32,
+    max_command_gap: Duration,
+}
+
+/// Whether a sample stamped `stamp` may replace the one held (`held`, its stamp) while
+/// the simulator is at step stamp `current`: never from the future (a sender whose clock
+/// runs ahead would otherwise shadow every genuine sample until time caught up), never
+/// older than what is held (reordering, a replay, a sim-time jump backwards).
+pub fn stamp_acceptable(stamp: u64, held: Option<u64>, current: u64) -> bool {
+    stamp <= current && held.is_none_or(|h| stamp >= h)
 }
 
 // Field order is drop order: endpoints, then the node, then the participant.
@@ -259,6 +289,9 @@ struct Dds {
 struct Sim {
     names: Vec<String>,
     links: Vec<AgentLink>,
+    /// Stamp (ns) of the step published last (0 before step 0).
+    current_stamp: u64,
+    rejected_stamps: u64,
     rx: mpsc::UnboundedReceiver<Event>,
     dds: Dds,
 }
@@ -268,19 +301,37 @@ impl Sim {
         match ev {
             Event::Cmd(j, msg, at) => match convert::command_from_msg(&msg) {
                 Ok((stamp, u)) => {
-                    if self.links[j].cmd.is_none_or(|(s, _, _)| stamp >= s) {
-                        self.links[j].cmd = Some((stamp, u, at));
+                    let link = &mut self.links[j];
+                    let held = link.cmd.map(|(s, _, _)| s);
+                    if stamp_acceptable(stamp, held, self.current_stamp) {
+                        if let Some((_, _, prev)) = link.cmd {
+                            link.max_command_gap =
+                                link.max_command_gap.max(at.saturating_duration_since(prev));
+                        }
+                        link.cmd = Some((stamp, u, at));
+                    } else {
+                        self.rejected_stamps += 1;
+                        tracing::warn!(
+                            agent = %self.names[j],
+                            stamp,
+                            held = ?held,
+                            current = self.current_stamp,
+                            "cmd_vel with a stamp from the future or older than the held one: ignored"
+                        );
                     }
                 }
                 Err(e) => tracing::warn!("cmd_vel of {}: {e:#}", self.names[j]),
             },
             Event::Risk(j, msg) => {
-                let newer = self.links[j]
+                let stamp = msg.header.stamp.to_nanos();
+                let held = self.links[j]
                     .risk
                     .as_ref()
-                    .is_none_or(|r| msg.header.stamp.to_nanos() >= r.header.stamp.to_nanos());
-                if newer {
+                    .map(|r| r.header.stamp.to_nanos());
+                if stamp_acceptable(stamp, held, self.current_stamp) {
                     self.links[j].risk = Some(msg);
+                } else {
+                    self.rejected_stamps += 1;
                 }
             }
             Event::Spec(j, msg, gid) => {
@@ -370,6 +421,14 @@ impl Sim {
     }
 }
 
+/// Buckets of [`SimStats::applied_command_age_steps`].
+const AGE_BUCKETS: usize = 4;
+
+fn note_miss(link: &mut AgentLink) {
+    link.consecutive_misses += 1;
+    link.max_consecutive_misses = link.max_consecutive_misses.max(link.consecutive_misses);
+}
+
 /// The record of an agent whose diagnostics did not arrive: the command applied, with
 /// status `Stale` and no neighbours. Its nominal is unknown and taken as the command,
 /// so it adds no deviation to the metrics.
@@ -429,14 +488,7 @@ pub async fn run_sim(
                 .start_parameter_services(true),
         )
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            tracing::error!("spinner stopped: {e:?}");
-        }
-    });
+    ros::start_spinner(&mut node).await?;
 
     let topic = |node: &Node,
                  n: &str,
@@ -459,9 +511,13 @@ pub async fn run_sim(
                 .map_err(|e| anyhow::anyhow!("odom publisher of {n}: {e:?}"))?,
         );
         let t = topic(&node, n, TopicKind::CmdVel)?;
-        let sub = node
-            .create_subscription::<TwistStamped>(&t, Some(TopicKind::CmdVel.qos()))
-            .map_err(|e| anyhow::anyhow!("cmd_vel subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<TwistStamped>(
+            &mut node,
+            &t,
+            TopicKind::CmdVel.qos(),
+            &format!("cmd_vel subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -469,9 +525,13 @@ pub async fn run_sim(
             Event::Bad,
         ));
         let t = topic(&node, n, TopicKind::Risk)?;
-        let sub = node
-            .create_subscription::<RiskStateMsg>(&t, Some(TopicKind::Risk.qos()))
-            .map_err(|e| anyhow::anyhow!("risk subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<RiskStateMsg>(
+            &mut node,
+            &t,
+            TopicKind::Risk.qos(),
+            &format!("risk subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -479,9 +539,13 @@ pub async fn run_sim(
             Event::Bad,
         ));
         let t = topic(&node, n, TopicKind::Spec)?;
-        let sub = node
-            .create_subscription::<AgentSpecMsg>(&t, Some(TopicKind::Spec.qos()))
-            .map_err(|e| anyhow::anyhow!("spec subscription of {n}: {e:?}"))?;
+        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+            &mut node,
+            &t,
+            TopicKind::Spec.qos(),
+            &format!("spec subscription of {n}"),
+        )
+        .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -498,6 +562,8 @@ pub async fn run_sim(
     let mut sim = Sim {
         names: names.clone(),
         links: vec![AgentLink::default(); names.len()],
+        current_stamp: 0,
+        rejected_stamps: 0,
         rx,
         dds: Dds {
             node,
@@ -540,9 +606,25 @@ pub async fn run_sim(
             .map(|&j| names[j].as_str())
             .collect();
         if missing.is_empty() {
+            let counts: Vec<usize> = sim
+                .dds
+                .odom
+                .iter()
+                .map(|p| p.get_subscription_count(&sim.dds.node))
+                .collect();
+            let lagging: Vec<&str> = counts
+                .iter()
+                .zip(&names)
+                .filter(|(c, _)| **c < n_wait)
+                .map(|(_, n)| n.as_str())
+                .collect();
             bail!(
-                "every agent published its spec but not all subscribed to the odometry within {} s",
-                args.discovery_timeout
+                "every agent published its spec but not all subscribed to the odometry within {} s \
+                 (odometry readers matched per topic: min {}, max {}, needed {n_wait}; lagging: {})",
+                args.discovery_timeout,
+                counts.iter().min().copied().unwrap_or(0),
+                counts.iter().max().copied().unwrap_or(0),
+                lagging.join(", ")
             );
         }
         bail!(
@@ -563,6 +645,11 @@ pub async fn run_sim(
     let cmd_timeout = Duration::from_secs_f64(args.cmd_timeout);
     let t_start = Instant::now();
     let mut next_tick = t_start;
+    let mut last_pub: Option<Instant> = None;
+    let mut applied_age = [0u64; AGE_BUCKETS];
+    let mut expired: u64 = 0;
+    let step_nanos = scn.dt * 1e9;
+    let mut max_step_interval = Duration::ZERO;
     let n = names.len();
     loop {
         let done = world.done();
@@ -570,8 +657,13 @@ pub async fn run_sim(
         let mut decisions: Vec<Decision> = Vec::new();
         let mut commands: Vec<Vec2> = vec![Vec2::zeros(); n];
         if !done {
+            sim.current_stamp = k;
             sim.publish_state(&world)?;
             let t_pub = Instant::now();
+            if let Some(prev) = last_pub {
+                max_step_interval = max_step_interval.max(t_pub - prev);
+            }
+            last_pub = Some(t_pub);
             match args.mode {
                 SimMode::Lockstep => {
                     let live: Vec<usize> = (0..n)
@@ -601,7 +693,7 @@ pub async fn run_sim(
                             }
                             _ => {
                                 misses += 1;
-                                sim.links[j].consecutive_misses += 1;
+                                note_miss(&mut sim.links[j]);
                                 tracing::warn!(agent = %names[j], step = world.step_index(), "no command in time: zero");
                             }
                         }
@@ -623,15 +715,24 @@ pub async fn run_sim(
                         if let Some((s, u, at)) = sim.links[j].cmd {
                             if now.duration_since(at) <= cmd_timeout {
                                 *command = u;
+                                let age =
+                                    (k.saturating_sub(s) as f64 / step_nanos).round() as usize;
+                                applied_age[age.min(AGE_BUCKETS - 1)] += 1;
+                            } else {
+                                expired += 1;
                             }
                             if s == k {
                                 latencies
                                     .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
+                                sim.links[j].consecutive_misses = 0;
                             } else if sim.links[j].spec_gid.is_some() {
                                 misses += 1;
+                                note_miss(&mut sim.links[j]);
                             }
                         } else if sim.links[j].spec_gid.is_some() {
                             misses += 1;
+                            expired += 1;
+                            note_miss(&mut sim.links[j]);
                         }
                     }
                 }
@@ -677,6 +778,26 @@ pub async fn run_sim(
             0.0
         },
         misses,
+        late_fraction: if steps > 0 && n > 0 {
+            misses as f64 / (steps as f64 * n as f64)
+        } else {
+            0.0
+        },
+        max_consecutive_misses: sim
+            .links
+            .iter()
+            .map(|l| l.max_consecutive_misses)
+            .max()
+            .unwrap_or(0),
+        max_command_gap_ms: sim
+            .links
+            .iter()
+            .map(|l| l.max_command_gap.as_secs_f64() * 1e3)
+            .fold(0.0, f64::max),
+        max_step_interval_ms: max_step_interval.as_secs_f64() * 1e3,
+        rejected_stamps: sim.rejected_stamps,
+        applied_command_age_steps: applied_age.to_vec(),
+        zero_commands: expired,
         latency_us: latency_stats(&mut latencies),
         interrupted,
     };
@@ -744,5 +865,38 @@ impl Dds {
                 )
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_command_from_the_future_is_refused_even_with_nothing_held() {
+        assert!(!stamp_acceptable(200, None, 100));
+        assert!(!stamp_acceptable(u64::MAX, Some(50), 100));
+    }
+
+    #[test]
+    fn a_command_older_than_the_held_one_is_refused_and_an_equal_or_newer_one_taken() {
+        assert!(
+            !stamp_acceptable(40, Some(50), 100),
+            "sim time went backwards"
+        );
+        assert!(
+            stamp_acceptable(50, Some(50), 100),
+            "a repeat of the same stamp"
+        );
+        assert!(stamp_acceptable(100, Some(50), 100), "the current step");
+        assert!(stamp_acceptable(0, None, 0), "before step 0");
+    }
+
+    #[test]
+    fn latency_percentiles_are_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).map(f64::from).rev().collect();
+        let s = latency_stats(&mut v);
+        assert_eq!((s.count, s.p50, s.p99, s.max), (100, 50.0, 99.0, 100.0));
+        assert_eq!(latency_stats(&mut []).count, 0);
     }
 }
