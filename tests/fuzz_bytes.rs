@@ -11,7 +11,7 @@ use riskshare::bag::{cdr, convert};
 use riskshare::msgs::Clock;
 use serde_json::{Value, json};
 
-const CASES: u32 = 384;
+const CASES: u32 = 1000;
 
 fn config() -> ProptestConfig {
     ProptestConfig {
@@ -314,10 +314,13 @@ fn snapshot() -> Value {
     serde_json::from_str(fuzz_checks::SNAPSHOT).expect("the reference snapshot is JSON")
 }
 
-/// JSON values to put in place of any node: wrong types, huge and negative numbers.
+/// JSON values to put in place of any node: plausible numbers and pairs (so that many
+/// edited snapshots stay valid), wrong types, huge and negative numbers.
 fn json_value() -> impl Strategy<Value = Value> {
     prop_oneof![
-        prop::sample::select(vec![
+        3 => (-3.0..3.0f64).prop_map(|v| json!(v)),
+        2 => (-3.0..3.0f64, -3.0..3.0f64).prop_map(|(a, b)| json!([a, b])),
+        2 => prop::sample::select(vec![
             json!(null),
             json!(-1.0),
             json!(0),
@@ -336,16 +339,18 @@ fn json_value() -> impl Strategy<Value = Value> {
             json!("equal"),
             json!(0.9999999999999999),
         ]),
-        any::<f64>()
+        1 => any::<f64>()
             .prop_filter("JSON numbers are finite", |v| v.is_finite())
             .prop_map(|v| json!(v)),
     ]
 }
 
-/// Walks down a pseudo-random path (chosen by the digits of `choice`) and replaces the
-/// node where it stops with `v`; with `remove`, may instead delete a key on the way.
+/// Walks down a pseudo-random path (chosen by the digits of `choice`), usually to a
+/// leaf, and replaces the node where it stops with `v`; with `remove`, may instead delete
+/// a key on the way.
 fn edit_json(doc: &mut Value, mut choice: usize, v: Value, remove: bool) {
     let mut node = doc;
+    let mut depth = 0;
     loop {
         let len = match &*node {
             Value::Object(m) => m.len(),
@@ -355,11 +360,15 @@ fn edit_json(doc: &mut Value, mut choice: usize, v: Value, remove: bool) {
         if len == 0 {
             break;
         }
-        let k = choice % (len + 1);
-        choice /= len + 1;
-        if k == len {
+        // Mostly down to a leaf; below the top two levels, one time in eight replace a
+        // whole container.
+        if depth >= 2 && choice.is_multiple_of(8) {
             break;
         }
+        choice /= 8;
+        depth += 1;
+        let k = choice % len;
+        choice /= len;
         if remove
             && choice.is_multiple_of(2)
             && let Value::Object(m) = node
@@ -478,4 +487,50 @@ fn scenarios_with_overflowing_or_non_finite_values_are_refused_naming_the_field(
     let swap = "name = \"s\"\ndt = 0.1\nduration_s = 1.0\n[swap]\nagents = 4\ncircle_radius = 5.0\ncenter = [1e308, 0.0]\n";
     let e = riskshare::scenario::Scenario::from_toml_str(swap, "<t>").expect_err("swap");
     assert_eq!(e.field, "swap", "{e}");
+}
+
+/// Guards the mutation tests against being vacuous: mutated scenarios and snapshots must
+/// be accepted often enough for "what is accepted is valid" to be exercised, and refused
+/// often enough for the error paths to be.
+#[test]
+fn mutations_give_both_accepted_and_refused_documents() {
+    use proptest::strategy::ValueTree;
+    use proptest::test_runner::TestRunner;
+    let mut runner = TestRunner::deterministic();
+    let scenario_edits = (any::<bool>(), prop::collection::vec(text_edit(), 1..4));
+    let snapshot_edits = prop::collection::vec(
+        (any::<usize>(), json_value(), prop::bool::weighted(0.2)),
+        1..4,
+    );
+    let (mut scn_ok, mut snap_ok) = (0, 0);
+    for _ in 0..500 {
+        let (ramp, edits) = scenario_edits
+            .new_tree(&mut runner)
+            .expect("tree")
+            .current();
+        let text = edit_text(if ramp { RAMP } else { SWAP6 }, &edits);
+        scn_ok += usize::from(riskshare::scenario::Scenario::from_toml_str(&text, "<t>").is_ok());
+        let mut doc = snapshot();
+        for (choice, v, remove) in snapshot_edits
+            .new_tree(&mut runner)
+            .expect("tree")
+            .current()
+        {
+            edit_json(&mut doc, choice, v, remove);
+        }
+        snap_ok += usize::from(
+            riskshare::snapshot::Snapshot::from_json(&doc.to_string())
+                .is_ok_and(|s| s.resolve().is_ok()),
+        );
+    }
+    assert!(
+        (50..=475).contains(&scn_ok),
+        "scenarios accepted {scn_ok}/500"
+    );
+    // Most edits break a snapshot's types; about 8% stay valid, which over the 1000
+    // cases of the mutation test is some 80 accepted snapshots stepped and checked.
+    assert!(
+        (25..=475).contains(&snap_ok),
+        "snapshots accepted {snap_ok}/500"
+    );
 }
