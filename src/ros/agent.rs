@@ -51,6 +51,7 @@ use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert::{self, OdomState};
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
 use crate::scenario::Scenario;
+use crate::validate::{InputError, RejectCounter};
 use anyhow::Context as _;
 use ros2_client::{Gid, NodeOptions, ParameterValue, Publisher};
 use std::path::PathBuf;
@@ -816,6 +817,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     tracing::info!(agent = %me_name, index = me, mode = ?args.mode, "agent up");
 
     let start = Instant::now();
+    let mut rejects = RejectCounter::new(REJECT_WARN_PERIOD);
     let mut last_stale_report: Option<Instant> = None;
     let shutdown = shutdown_signal();
     tokio::pin!(shutdown);
@@ -833,7 +835,9 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 None => break Err(anyhow::anyhow!("all subscriptions closed")),
                 Some(Event::Odom(j, msg)) => match convert::odom_state(&msg) {
                     Ok(st) => core.on_odom(j, st, Instant::now()),
-                    Err(e) => tracing::warn!("odometry of {}: {e:#}", names[j]),
+                    // Refused and counted; the agent keeps its last good sample of j
+                    // (and stops when its own goes stale).
+                    Err(e) => warn_rejected(&node, &mut rejects, &format!("/{}/odom", names[j]), &e),
                 },
                 Some(Event::Spec(j, msg, gid)) => {
                     if j == me {
@@ -853,7 +857,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                     } else {
                         match convert::spec_from_msg(&msg) {
                             Ok(spec) => core.on_spec(j, spec),
-                            Err(e) => tracing::warn!("{e:#}"),
+                            Err(e) => warn_rejected(&node, &mut rejects, &format!("/{}/spec", names[j]), &e),
                         }
                     }
                 }
@@ -926,6 +930,23 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     drop(node);
     drop(context);
     outcome
+}
+
+/// At most one warning per topic per this period about refused messages.
+pub const REJECT_WARN_PERIOD: Duration = Duration::from_secs(5);
+
+/// Counts a refused message and, at most once per [`REJECT_WARN_PERIOD`] per topic,
+/// says so on `/rosout` and stderr.
+fn warn_rejected(
+    node: &ros2_client::Node,
+    rejects: &mut RejectCounter,
+    topic: &str,
+    e: &InputError,
+) {
+    if let Some(line) = rejects.reject(topic, e, Instant::now()) {
+        ros2_client::rosout!(*node, ros2_client::log::LogLevel::Warn, "{}", line);
+        tracing::warn!("{line}");
+    }
 }
 
 #[cfg(test)]

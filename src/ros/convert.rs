@@ -75,10 +75,9 @@ pub struct OdomState {
 
 /// Reads an agent's state from odometry; refuses non-finite numbers and absurd
 /// magnitudes (see [`crate::validate::odometry_state`], the one place that decides).
-pub fn odom_state(msg: &Odometry) -> anyhow::Result<OdomState> {
+pub fn odom_state(msg: &Odometry) -> Result<OdomState, crate::validate::InputError> {
     let (position, velocity) =
-        crate::validate::odometry_state(msg, &crate::validate::Limits::default())
-            .map_err(|e| anyhow::anyhow!("odometry refused: {e}"))?;
+        crate::validate::odometry_state(msg, &crate::validate::Limits::default())?;
     Ok(OdomState {
         stamp_nanos: msg.header.stamp.to_nanos(),
         position,
@@ -105,9 +104,8 @@ pub fn spec_msg(name: &str, spec: &AgentSpec, stamp: Time) -> AgentSpecMsg {
 
 /// The specification carried by an `AgentSpec` message, validated by
 /// [`crate::validate::agent_spec`] (the one place that decides).
-pub fn spec_from_msg(msg: &AgentSpecMsg) -> anyhow::Result<AgentSpec> {
+pub fn spec_from_msg(msg: &AgentSpecMsg) -> Result<AgentSpec, crate::validate::InputError> {
     crate::validate::agent_spec(msg)
-        .map_err(|e| anyhow::anyhow!("invalid AgentSpec from {:?}: {e}", msg.name))
 }
 
 /// The velocity command an agent sends: `header.stamp` = the stamp of the observation

@@ -145,6 +145,10 @@ pub struct SimStats {
     /// `cmd_vel` and `risk` samples ignored for their stamp: newer than the current step
     /// (a clock running ahead) or older than the one already held (out of order).
     pub rejected_stamps: u64,
+    /// `cmd_vel` samples refused for their content (non-finite velocity).
+    pub rejected_commands: u64,
+    /// `cmd_vel` samples outside the agent's box, applied clamped into it.
+    pub clamped_commands: u64,
     /// Realtime: how many applied commands answered the current step (index 0), the
     /// one before (1), two before (2), or older (3): a late command is held and applied
     /// one step later rather than lost.
@@ -288,6 +292,10 @@ struct Dds {
 
 struct Sim {
     names: Vec<String>,
+    /// Each agent's velocity bound: commands are applied clamped into its box.
+    u_max: Vec<f64>,
+    /// Refused and clamped commands, with rate-limited warnings.
+    rejects: crate::validate::RejectCounter,
     links: Vec<AgentLink>,
     /// Stamp (ns) of the step published last (0 before step 0).
     current_stamp: u64,
@@ -299,8 +307,23 @@ struct Sim {
 impl Sim {
     fn handle(&mut self, ev: Event) {
         match ev {
-            Event::Cmd(j, msg, at) => match convert::command_from_msg(&msg) {
-                Ok((stamp, u)) => {
+            Event::Cmd(j, msg, at) => match crate::validate::command(&msg, self.u_max[j]) {
+                Ok(checked) => {
+                    let (stamp, u) = (msg.header.stamp.to_nanos(), checked.velocity);
+                    if checked.clamped {
+                        // Outside the agent's box (a faulty or hostile publisher): applied
+                        // clamped into the box, counted, reported at a limited rate.
+                        let topic = format!("/{}/cmd_vel", self.names[j]);
+                        self.rejects
+                            .record(&topic, crate::validate::Reason::Clamped);
+                        if self.rejects.should_warn(&topic, Instant::now()) {
+                            tracing::warn!(
+                                "cmd_vel of {} outside its box (u_max {}): clamped",
+                                self.names[j],
+                                self.u_max[j]
+                            );
+                        }
+                    }
                     let link = &mut self.links[j];
                     let held = link.cmd.map(|(s, _, _)| s);
                     if stamp_acceptable(stamp, held, self.current_stamp) {
@@ -320,7 +343,12 @@ impl Sim {
                         );
                     }
                 }
-                Err(e) => tracing::warn!("cmd_vel of {}: {e:#}", self.names[j]),
+                Err(e) => {
+                    let topic = format!("/{}/cmd_vel", self.names[j]);
+                    if let Some(line) = self.rejects.reject(&topic, &e, Instant::now()) {
+                        tracing::warn!("{line}");
+                    }
+                }
             },
             Event::Risk(j, msg) => {
                 let stamp = msg.header.stamp.to_nanos();
@@ -561,6 +589,8 @@ pub async fn run_sim(
 
     let mut sim = Sim {
         names: names.clone(),
+        u_max: scn.agents.iter().map(|a| a.spec.u_max).collect(),
+        rejects: crate::validate::RejectCounter::new(crate::ros::agent::REJECT_WARN_PERIOD),
         links: vec![AgentLink::default(); names.len()],
         current_stamp: 0,
         rejected_stamps: 0,
@@ -796,6 +826,19 @@ pub async fn run_sim(
             .fold(0.0, f64::max),
         max_step_interval_ms: max_step_interval.as_secs_f64() * 1e3,
         rejected_stamps: sim.rejected_stamps,
+        rejected_commands: sim.rejects.total()
+            - sim
+                .rejects
+                .counts()
+                .filter(|(_, r, _)| *r == crate::validate::Reason::Clamped)
+                .map(|(_, _, n)| n)
+                .sum::<u64>(),
+        clamped_commands: sim
+            .rejects
+            .counts()
+            .filter(|(_, r, _)| *r == crate::validate::Reason::Clamped)
+            .map(|(_, _, n)| n)
+            .sum(),
         applied_command_age_steps: applied_age.to_vec(),
         zero_commands: expired,
         latency_us: latency_stats(&mut latencies),
