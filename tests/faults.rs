@@ -683,6 +683,22 @@ async fn clock_anomalies_inside() {
         "a command older than the held one was applied: moved {} m",
         b.x - a.x
     );
+    // 4. A hostile 1e6 m/s command with a genuine stamp: applied clamped into the box
+    //    (u_max 1 m/s per axis, dt 0.1 s): 0.6 s at 50 steps/s is at most 30 steps of
+    //    at most sqrt(2) * 0.1 m each.
+    let (a, b) = phase(
+        &odom_sub,
+        &cmd_pub,
+        &mut latest,
+        |k| k,
+        Vec2::new(1e6, -1e6),
+    )
+    .await;
+    assert!(
+        (b - a).norm() < 30.0 * 0.1 * 2f64.sqrt() + 0.5,
+        "an out-of-box command moved the agent {} m",
+        (b - a).norm()
+    );
     let sim_pid = children.0[0].id().to_string();
     let _ = Command::new("kill").args(["-INT", &sim_pid]).status();
     let waited = Instant::now();
@@ -695,10 +711,11 @@ async fn clock_anomalies_inside() {
     }
     let stats: SimStats = read_json(&stats_path);
     eprintln!(
-        "clock anomalies: {} cmd_vel stamps rejected",
-        stats.rejected_stamps
+        "clock anomalies: {} cmd_vel stamps rejected; {} out-of-box commands clamped",
+        stats.rejected_stamps, stats.clamped_commands
     );
     assert!(stats.rejected_stamps > 0, "{stats:?}");
+    assert!(stats.clamped_commands > 0, "{stats:?}");
     drop(cmd_pub);
     drop(node);
 }
