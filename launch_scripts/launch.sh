@@ -4,7 +4,7 @@
 #
 #   launch_scripts/launch.sh SCENARIO [--mode lockstep|realtime] [--out BAG] [--seed S]
 #                            [--controller risk|equal] [--agents N] [--rate HZ]
-#                            [-- EXTRA SIM ARGS...]
+#                            [--keystore DIR] [-- EXTRA SIM ARGS...]
 #
 # The simulator's JSON summary is the only stdout; every log goes to stderr. Exits
 # non-zero if any process failed. Uses the release binaries: run `cargo build --release`
@@ -17,11 +17,11 @@ bin="${RISKSHARE_BIN:-$here/../target/release}"
 sim="$bin/riskshare-sim"
 agent="$bin/riskshare-agent"
 
-usage() { sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; }
+usage() { sed -n '2,13p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; }
 
 if [[ $# -lt 1 || "$1" == "-h" || "$1" == "--help" ]]; then usage; exit 2; fi
 scenario="$1"; shift
-mode=lockstep; controller=risk; seed=""; out=""; agents=""; rate=""; extra=()
+mode=lockstep; controller=risk; seed=""; out=""; agents=""; rate=""; keystore=""; extra=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --mode) mode="${2:?--mode needs a value}"; shift 2 ;;
@@ -30,6 +30,7 @@ while [[ $# -gt 0 ]]; do
     --out) out="${2:?--out needs a value}"; shift 2 ;;
     --agents) agents="${2:?--agents needs a value}"; shift 2 ;;
     --rate) rate="${2:?--rate needs a value}"; shift 2 ;;
+    --keystore) keystore="${2:?--keystore needs a value}"; shift 2 ;;
     --) shift; extra=("$@"); break ;;
     *) echo "launch.sh: unknown option $1" >&2; usage; exit 2 ;;
   esac
@@ -44,6 +45,9 @@ if [[ ! -f "$scenario" ]]; then echo "launch.sh: no scenario file $scenario" >&2
 common=(--scenario "$scenario")
 [[ -n "$agents" ]] && common+=(--agents "$agents")
 [[ -n "$seed" ]] && common+=(--seed "$seed")
+node_common=()
+# DDS Security (launch_scripts/make_keystore.sh); the nodes need --features security.
+[[ -n "$keystore" ]] && node_common+=(--keystore "$keystore")
 
 names="$("$sim" "${common[@]}" --list-agents)" || { echo "launch.sh: cannot read the agents of $scenario" >&2; exit 2; }
 
@@ -66,14 +70,14 @@ trap on_signal INT TERM
 sim_args=("${common[@]}" --mode "$mode" --controller "$controller")
 [[ -n "$out" ]] && sim_args+=(--out "$out")
 [[ -n "$rate" ]] && sim_args+=(--rate "$rate")
-"$sim" "${sim_args[@]}" "${extra[@]}" &
+"$sim" "${sim_args[@]}" "${node_common[@]}" "${extra[@]}" &
 sim_pid=$!
 pids+=("$sim_pid")
 
 agent_pids=()
 while IFS= read -r name; do
   [[ -z "$name" ]] && continue
-  "$agent" "${common[@]}" --name "$name" --mode "$mode" --allocation "$controller" >/dev/null &
+  "$agent" "${common[@]}" "${node_common[@]}" --name "$name" --mode "$mode" --allocation "$controller" >/dev/null &
   agent_pids+=("$!")
   pids+=("$!")
 done <<< "$names"

@@ -118,6 +118,10 @@ pub struct AgentArgs {
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
+    /// DDS Security keystore (`launch_scripts/make_keystore.sh`); this node uses
+    /// `KEYSTORE/enclaves/<node name>`. Off by default; needs `--features security`.
+    #[arg(long)]
+    pub keystore: Option<PathBuf>,
 }
 
 /// Default of `--exit-after-stale` (s): long enough to ride out a simulator that pauses
@@ -533,6 +537,18 @@ impl AgentCore {
         }
     }
 
+    /// The stamp a `STATUS_STALE` report (zero command) must carry if one is due at
+    /// `now`: the own odometry has gone silent for `stale_timeout`. Never before the first
+    /// own sample: a report then could only be stamped 0, and a lockstep simulator would
+    /// take it for this agent's answer to step 0 (seen with DDS Security, whose key
+    /// exchange delays the first odometry past `stale_timeout`).
+    pub fn stale_report_stamp(&self, now: Instant) -> Option<u64> {
+        let limit = Duration::from_secs_f64(self.settings.stale_timeout_s);
+        self.latest[self.me]
+            .filter(|s| now.saturating_duration_since(s.received) > limit)
+            .map(|s| s.state.stamp_nanos)
+    }
+
     /// How long (wall time) the own odometry has been silent at `now`; `None` before the
     /// first sample (a simulator that has not started yet is not one that died).
     pub fn own_silence(&self, now: Instant) -> Option<Duration> {
@@ -668,7 +684,10 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         (args.exit_after_stale > 0.0).then(|| Duration::from_secs_f64(args.exit_after_stale));
     let mut core = AgentCore::new(scn.clone(), &args.name, args.mode, settings.clone())?;
 
-    let cfg = RosContextConfig::from_env(args.discovery)?;
+    let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    if let Some(keystore) = &args.keystore {
+        cfg.enclave = Some(ros::context::enclave_dir(keystore, &args.name)?);
+    }
     let context = ros::make_context(&cfg, names.len() + 1)?;
 
     // Parameters: validated by `Settings::with`; accepted changes land in `pending`.
@@ -815,7 +834,6 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     );
     tracing::info!(agent = %me_name, index = me, mode = ?args.mode, "agent up");
 
-    let start = Instant::now();
     let mut last_stale_report: Option<Instant> = None;
     let shutdown = shutdown_signal();
     tokio::pin!(shutdown);
@@ -894,11 +912,10 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             }
             answers += 1;
             last_stale_report = None;
-        } else if core.own_stale(now, start)
+        } else if let Some(stamp) = core.stale_report_stamp(now)
             && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
         {
             // Own odometry stale: stop, and say so.
-            let stamp = core.own_stamp();
             let stop = Decision::stop(Vec2::zeros());
             let _ = risk_pub.publish(convert::risk_msg(&me_name, stamp, &stop, &names, 0.0));
             let _ = cmd_pub.publish(convert::command_msg(Vec2::zeros(), stamp));
@@ -1129,6 +1146,33 @@ circle_radius = 2.0
         assert_eq!(
             core.try_answer(t).map(|a| a.stamp_nanos),
             Some(crate::world::stamp_nanos(6, s.dt))
+        );
+    }
+
+    #[test]
+    fn no_stale_report_before_the_first_own_odometry_then_one_with_its_stamp() {
+        let s = scn();
+        let mut core = AgentCore::new(
+            s.clone(),
+            &s.agents[0].name,
+            AgentMode::Lockstep,
+            settings(&s),
+        )
+        .unwrap();
+        let t = Instant::now();
+        assert_eq!(
+            core.stale_report_stamp(t + Duration::from_secs(5)),
+            None,
+            "a report stamped 0 would answer step 0 of a lockstep run"
+        );
+        core.on_odom(0, st(7, s.dt, Vec2::zeros()), t);
+        assert_eq!(
+            core.stale_report_stamp(t + Duration::from_millis(100)),
+            None
+        );
+        assert_eq!(
+            core.stale_report_stamp(t + Duration::from_secs(1)),
+            Some(crate::world::stamp_nanos(7, s.dt))
         );
     }
 

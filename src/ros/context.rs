@@ -68,6 +68,61 @@ pub struct RosContextConfig {
     pub domain_id: u16,
     /// Where discovery may reach.
     pub discovery: DiscoveryRange,
+    /// DDS Security: the node's enclave directory (SROS2 layout, see
+    /// `launch_scripts/make_keystore.sh`); `None` = no security (the default).
+    pub enclave: Option<std::path::PathBuf>,
+}
+
+/// The files of an SROS2 enclave, as RustDDS's builtin security plugins read them.
+pub const ENCLAVE_FILES: [&str; 6] = [
+    "identity_ca.cert.pem",
+    "cert.pem",
+    "key.pem",
+    "permissions_ca.cert.pem",
+    "governance.p7s",
+    "permissions.p7s",
+];
+
+/// The enclave of node `node` in the keystore `keystore` (`KEYSTORE/enclaves/NODE`),
+/// checked for every file DDS Security needs.
+pub fn enclave_dir(keystore: &std::path::Path, node: &str) -> anyhow::Result<std::path::PathBuf> {
+    let dir = keystore.join("enclaves").join(node);
+    for f in ENCLAVE_FILES {
+        let p = dir.join(f);
+        if !p.is_file() {
+            bail!(
+                "keystore {}: no {} for node {node:?} (make one with \
+                 launch_scripts/make_keystore.sh)",
+                keystore.display(),
+                p.display()
+            );
+        }
+    }
+    Ok(dir)
+}
+
+#[cfg(feature = "security")]
+fn secure(
+    builder: DomainParticipantBuilder,
+    enclave: &std::path::Path,
+) -> anyhow::Result<DomainParticipantBuilder> {
+    use ros2_client::dds::rustdds::DomainParticipantSecurityConfigFiles;
+    // make_keystore.sh writes unencrypted keys (RustDDS cannot read encrypted ones).
+    Ok(builder.builtin_security(
+        DomainParticipantSecurityConfigFiles::with_ros_default_names(enclave, String::new()),
+    ))
+}
+
+#[cfg(not(feature = "security"))]
+fn secure(
+    _builder: DomainParticipantBuilder,
+    enclave: &std::path::Path,
+) -> anyhow::Result<DomainParticipantBuilder> {
+    bail!(
+        "DDS Security requested (enclave {}), but this riskshare was built without it: \
+         rebuild with `cargo build --release --features security`",
+        enclave.display()
+    )
 }
 
 impl RosContextConfig {
@@ -125,6 +180,7 @@ impl RosContextConfig {
         Ok(Self {
             domain_id,
             discovery,
+            enclave: None,
         })
     }
 }
@@ -160,6 +216,10 @@ pub fn make_context(
         }
         DiscoveryRange::Subnet => builder,
     };
+    let builder = match &cfg.enclave {
+        Some(dir) => secure(builder, dir)?,
+        None => builder,
+    };
     let participant = builder.build().with_context(|| {
         format!(
             "cannot create the DDS participant (domain {}, discovery {})",
@@ -169,6 +229,7 @@ pub fn make_context(
     tracing::info!(
         domain = cfg.domain_id,
         discovery = %cfg.discovery,
+        secure = cfg.enclave.is_some(),
         participant_id = participant.participant_id(),
         "DDS participant created"
     );

@@ -115,6 +115,10 @@ pub struct SimArgs {
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
+    /// DDS Security keystore (`launch_scripts/make_keystore.sh`); this node uses
+    /// `KEYSTORE/enclaves/<node name>`. Off by default; needs `--features security`.
+    #[arg(long)]
+    pub keystore: Option<PathBuf>,
 }
 
 /// Run statistics (`--stats`).
@@ -478,7 +482,10 @@ pub async fn run_sim(
         None => None,
     };
 
-    let cfg = RosContextConfig::from_env(args.discovery)?;
+    let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    if let Some(keystore) = &args.keystore {
+        cfg.enclave = Some(ros::context::enclave_dir(keystore, "riskshare_sim")?);
+    }
     let context = ros::make_context(&cfg, names.len() + 1)?;
     let mut node = context
         .new_node(
