@@ -98,6 +98,7 @@ async fn replay_and_receive(
     let cfg = RosContextConfig {
         domain_id: 0,
         discovery: DiscoveryRange::Loopback,
+        enclave: None,
     };
     let context = ros::make_context(&cfg, 2).expect("context");
     let mut node = context
