@@ -238,8 +238,17 @@ mod tests {
     fn invalid_spec_from_the_network_is_refused_by_name() {
         let mut msg = spec_msg("agent_1", &spec(), Time::default());
         msg.radius = -1.0;
-        let err = spec_from_msg(&msg).unwrap_err().to_string();
-        assert!(err.contains("agent_1") && err.contains("radius"), "{err}");
+        let err = spec_from_msg(&msg).unwrap_err();
+        assert!(err.to_string().contains("radius"), "{err}");
+        // The nodes report it per topic, which names the agent.
+        let mut counter = crate::validate::RejectCounter::new(std::time::Duration::from_secs(5));
+        let line = counter
+            .reject("/agent_1/spec", &err, std::time::Instant::now())
+            .expect("first warning goes out");
+        assert!(
+            line.contains("agent_1") && line.contains("radius"),
+            "{line}"
+        );
     }
 
     #[test]
