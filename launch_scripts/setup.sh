@@ -14,6 +14,8 @@ fc-list 2>/dev/null | grep -qi dejavu || need_pkgs+=(fonts-dejavu-core)
 command -v ip >/dev/null 2>&1 || need_pkgs+=(iproute2)
 command -v unshare >/dev/null 2>&1 || need_pkgs+=(util-linux)
 command -v openssl >/dev/null 2>&1 || need_pkgs+=(openssl)
+# The `security` feature (DDS Security through RustDDS) builds against OpenSSL.
+pkg-config --exists openssl 2>/dev/null || need_pkgs+=(libssl-dev)
 # Message-loss tests inject loss with an iptables `statistic` rule where the kernel has
 # no sch_netem (tc qdisc netem).
 command -v iptables >/dev/null 2>&1 || need_pkgs+=(iptables)

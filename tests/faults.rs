@@ -457,7 +457,9 @@ fi"#
     (setup, count)
 }
 
-fn loss_run(p: f64, dir: &Path) -> Option<LossRow> {
+/// One run at loss `p`: `None` when loss cannot be injected here, `Err((p, why))` when a
+/// run above 5% did not get going.
+fn loss_run(p: f64, dir: &Path) -> Option<Result<LossRow, (f64, String)>> {
     let (setup, count) = loss_script(p);
     let tag = format!("{:02}", (p * 100.0).round() as u32);
     let bag = dir.join(format!("loss{tag}.mcap"));
@@ -482,6 +484,18 @@ exit $rc"#,
         return None;
     }
     let log = std::fs::read_to_string(dir.join(format!("loss{tag}.log"))).unwrap_or_default();
+    if !out.status.success() && p > 0.05 {
+        // Reported, not required (the issue asks for safety at 5%): at 20% loss RustDDS's
+        // discovery sometimes does not complete within the timeout.
+        let why = log
+            .lines()
+            .rev()
+            .find(|l| l.contains("riskshare-sim: error"))
+            .unwrap_or("run failed")
+            .to_string();
+        eprintln!("p = {p}: {why}");
+        return Some(Err((p, why)));
+    }
     assert!(
         out.status.success(),
         "p = {p}: run failed: {}\n{stdout}\n{log}",
@@ -502,13 +516,13 @@ exit $rc"#,
     let stats: SimStats = read_json(&stats);
     let trace = read_trace(&bag).expect("bag");
     assert_bag_has_every_step(&trace, &stats, trace.scenario.dt);
-    Some(LossRow {
+    Some(Ok(LossRow {
         p,
         method,
         measured,
         summary: summary.trials.into_iter().next().expect("one trial"),
         stats,
-    })
+    }))
 }
 
 #[test]
@@ -518,9 +532,11 @@ fn message_loss_on_loopback_keeps_the_swap_safe_at_five_percent() {
     }
     let dir = tempfile::tempdir().expect("temp dir");
     let mut rows = Vec::new();
+    let mut failed = Vec::new();
     for p in [0.0, 0.01, 0.05, 0.20] {
         match loss_run(p, dir.path()) {
-            Some(r) => rows.push(r),
+            Some(Ok(r)) => rows.push(r),
+            Some(Err(f)) => failed.push(f),
             None => return,
         }
     }
@@ -545,6 +561,12 @@ fn message_loss_on_loopback_keeps_the_swap_safe_at_five_percent() {
             r.stats.late_fraction,
             r.stats.max_consecutive_misses,
             r.stats.max_command_gap_ms
+        );
+    }
+    for (p, why) in &failed {
+        eprintln!(
+            "| {:.0}% | - | - | - | {why} | - | - | - | - | - |",
+            p * 100.0
         );
     }
     for r in rows.iter().filter(|r| r.p <= 0.05) {

@@ -14,3 +14,6 @@ cargo fmt --check
 cargo clippy --release --all-targets --locked -- -D warnings
 cargo build --release --locked --bins
 cargo test --release --locked
+# DDS Security (tests/security.rs) needs the nodes built with the `security` feature.
+cargo clippy --release --all-targets --locked --features security -- -D warnings
+cargo test --release --locked --features security --test security

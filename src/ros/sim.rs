@@ -655,13 +655,34 @@ pub async fn run_sim(
                 .filter(|(c, _)| **c < n_wait)
                 .map(|(_, n)| n.as_str())
                 .collect();
+            let writers_missing: Vec<String> = waited
+                .iter()
+                .flat_map(|&j| [(j, TopicKind::CmdVel), (j, TopicKind::Risk)])
+                .filter(|&(j, kind)| {
+                    sim.dds
+                        .node
+                        .publisher_count(&ros::topic_name(&names[j], kind))
+                        == 0
+                })
+                .map(|(j, kind)| ros::topic_name(&names[j], kind))
+                .collect();
             bail!(
-                "every agent published its spec but not all subscribed to the odometry within {} s \
-                 (odometry readers matched per topic: min {}, max {}, needed {n_wait}; lagging: {})",
+                "every agent published its spec, but discovery did not complete within {} s: \
+                 odometry readers matched per topic min {}, max {}, needed {n_wait} (lagging: \
+                 {}); agent writers not discovered: {}",
                 args.discovery_timeout,
                 counts.iter().min().copied().unwrap_or(0),
                 counts.iter().max().copied().unwrap_or(0),
-                lagging.join(", ")
+                if lagging.is_empty() {
+                    "none".to_string()
+                } else {
+                    lagging.join(", ")
+                },
+                if writers_missing.is_empty() {
+                    "none".to_string()
+                } else {
+                    writers_missing.join(", ")
+                }
             );
         }
         bail!(
