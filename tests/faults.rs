@@ -35,6 +35,14 @@ fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
 }
 
+/// The DDS tests of this file run one at a time: each starts up to 51 processes on a
+/// 2-core machine, and running them side by side (the test harness's default) starves
+/// them all (missed discovery, late commands) and measures nothing.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn skipped() {
     eprintln!(
         "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
@@ -186,6 +194,7 @@ fn longest_stale_run(trace: &Trace, j: usize) -> (usize, usize) {
 
 #[test]
 fn a_killed_agent_stays_a_stopped_body_the_others_avoid_it_and_it_rejoins_after_restart() {
+    let _serial = serial();
     if !netns_available() {
         return;
     }
@@ -416,6 +425,7 @@ async fn killed_simulator_inside() {
 
 #[test]
 fn a_killed_simulator_leaves_a_readable_bag_and_its_agents_stop_then_exit_cleanly() {
+    let _serial = serial();
     run_inside(
         "a_killed_simulator_leaves_a_readable_bag_and_its_agents_stop_then_exit_cleanly",
         killed_simulator_inside,
@@ -527,6 +537,7 @@ exit $rc"#,
 
 #[test]
 fn message_loss_on_loopback_keeps_the_swap_safe_at_five_percent() {
+    let _serial = serial();
     if !netns_available() {
         return;
     }
@@ -744,6 +755,7 @@ async fn clock_anomalies_inside() {
 
 #[test]
 fn commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator() {
+    let _serial = serial();
     run_inside(
         "commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator",
         clock_anomalies_inside,
@@ -755,6 +767,7 @@ fn commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator() {
 /// numbers docs/failures.md reports.
 #[test]
 fn fifty_agent_processes_in_realtime_at_20_hz_stay_safe() {
+    let _serial = serial();
     if !netns_available() {
         return;
     }

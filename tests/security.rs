@@ -29,6 +29,12 @@ fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
+/// One DDS test at a time (each starts several processes on a 2-core machine).
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn skipped() {
     eprintln!(
         "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
@@ -151,6 +157,7 @@ async fn secured_swap_inside() {
 
 #[test]
 fn a_secured_swap_run_completes_and_equals_the_in_process_run() {
+    let _serial = serial();
     run_inside(
         "a_secured_swap_run_completes_and_equals_the_in_process_run",
         secured_swap_inside,
@@ -320,6 +327,7 @@ async fn hostile_inside() {
 
 #[test]
 fn without_a_valid_certificate_or_with_another_agents_nobody_reads_odometry_or_steers_an_agent() {
+    let _serial = serial();
     run_inside(
         "without_a_valid_certificate_or_with_another_agents_nobody_reads_odometry_or_steers_an_agent",
         hostile_inside,
