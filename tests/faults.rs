@@ -35,6 +35,14 @@ fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
 }
 
+/// The DDS tests of this file run one at a time: each starts up to 51 processes on a
+/// 2-core machine, and running them side by side (the test harness's default) starves
+/// them all (missed discovery, late commands) and measures nothing.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn skipped() {
     eprintln!(
         "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
@@ -186,6 +194,7 @@ fn longest_stale_run(trace: &Trace, j: usize) -> (usize, usize) {
 
 #[test]
 fn a_killed_agent_stays_a_stopped_body_the_others_avoid_it_and_it_rejoins_after_restart() {
+    let _serial = serial();
     if !netns_available() {
         return;
     }
@@ -416,6 +425,7 @@ async fn killed_simulator_inside() {
 
 #[test]
 fn a_killed_simulator_leaves_a_readable_bag_and_its_agents_stop_then_exit_cleanly() {
+    let _serial = serial();
     run_inside(
         "a_killed_simulator_leaves_a_readable_bag_and_its_agents_stop_then_exit_cleanly",
         killed_simulator_inside,
@@ -457,7 +467,9 @@ fi"#
     (setup, count)
 }
 
-fn loss_run(p: f64, dir: &Path) -> Option<LossRow> {
+/// One run at loss `p`: `None` when loss cannot be injected here, `Err((p, why))` when a
+/// run above 5% did not get going.
+fn loss_run(p: f64, dir: &Path) -> Option<Result<LossRow, (f64, String)>> {
     let (setup, count) = loss_script(p);
     let tag = format!("{:02}", (p * 100.0).round() as u32);
     let bag = dir.join(format!("loss{tag}.mcap"));
@@ -482,6 +494,18 @@ exit $rc"#,
         return None;
     }
     let log = std::fs::read_to_string(dir.join(format!("loss{tag}.log"))).unwrap_or_default();
+    if !out.status.success() && p > 0.05 {
+        // Reported, not required (the issue asks for safety at 5%): at 20% loss RustDDS's
+        // discovery sometimes does not complete within the timeout.
+        let why = log
+            .lines()
+            .rev()
+            .find(|l| l.contains("riskshare-sim: error"))
+            .unwrap_or("run failed")
+            .to_string();
+        eprintln!("p = {p}: {why}");
+        return Some(Err((p, why)));
+    }
     assert!(
         out.status.success(),
         "p = {p}: run failed: {}\n{stdout}\n{log}",
@@ -502,25 +526,28 @@ exit $rc"#,
     let stats: SimStats = read_json(&stats);
     let trace = read_trace(&bag).expect("bag");
     assert_bag_has_every_step(&trace, &stats, trace.scenario.dt);
-    Some(LossRow {
+    Some(Ok(LossRow {
         p,
         method,
         measured,
         summary: summary.trials.into_iter().next().expect("one trial"),
         stats,
-    })
+    }))
 }
 
 #[test]
 fn message_loss_on_loopback_keeps_the_swap_safe_at_five_percent() {
+    let _serial = serial();
     if !netns_available() {
         return;
     }
     let dir = tempfile::tempdir().expect("temp dir");
     let mut rows = Vec::new();
+    let mut failed = Vec::new();
     for p in [0.0, 0.01, 0.05, 0.20] {
         match loss_run(p, dir.path()) {
-            Some(r) => rows.push(r),
+            Some(Ok(r)) => rows.push(r),
+            Some(Err(f)) => failed.push(f),
             None => return,
         }
     }
@@ -545,6 +572,12 @@ fn message_loss_on_loopback_keeps_the_swap_safe_at_five_percent() {
             r.stats.late_fraction,
             r.stats.max_consecutive_misses,
             r.stats.max_command_gap_ms
+        );
+    }
+    for (p, why) in &failed {
+        eprintln!(
+            "| {:.0}% | - | - | - | {why} | - | - | - | - | - |",
+            p * 100.0
         );
     }
     for r in rows.iter().filter(|r| r.p <= 0.05) {
@@ -722,6 +755,7 @@ async fn clock_anomalies_inside() {
 
 #[test]
 fn commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator() {
+    let _serial = serial();
     run_inside(
         "commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator",
         clock_anomalies_inside,
@@ -733,6 +767,7 @@ fn commands_stamped_in_the_future_or_the_past_are_ignored_by_the_simulator() {
 /// numbers docs/failures.md reports.
 #[test]
 fn fifty_agent_processes_in_realtime_at_20_hz_stay_safe() {
+    let _serial = serial();
     if !netns_available() {
         return;
     }
