@@ -102,7 +102,8 @@ fn swap6_over_dds_and_in_process_record_the_same_odometry() {
 }
 
 /// Starts a realtime swap (20 steps/s, about 9 s of stepping) with one agent process
-/// per agent, sends `signal` to the simulator after 4 s, and checks the bag it leaves.
+/// per agent, sends `signal` to the simulator 4 s after it starts stepping, and checks
+/// the bag it leaves.
 fn interrupted_sim_leaves_a_complete_bag(signal: &str) {
     if !netns_available() {
         return;
@@ -113,13 +114,15 @@ fn interrupted_sim_leaves_a_complete_bag(signal: &str) {
     let summary = dir.path().join("summary.json");
     let out = in_netns(&format!(
         r#"B="$RISKSHARE_BIN"; S=scenarios/swap6.toml
-"$B/riskshare-sim" --scenario $S --mode realtime --rate 20 --out {bag} --stats {stats} > {summary} &
+RUST_LOG=info "$B/riskshare-sim" --scenario $S --mode realtime --rate 20 --out {bag} --stats {stats} > {summary} 2> {bag}.log &
 sim=$!
 agents=()
 for n in $("$B/riskshare-sim" --scenario $S --list-agents); do
   "$B/riskshare-agent" --scenario $S --name "$n" --mode realtime >/dev/null 2>&1 &
   agents+=($!)
 done
+# Interrupt 4 s into the stepping (discovery can take a while on a loaded machine).
+for _ in $(seq 600); do grep -q "all agents discovered" {bag}.log 2>/dev/null && break; sleep 0.1; done
 sleep 4
 kill -{signal} $sim
 wait $sim; rc=$?
