@@ -825,6 +825,13 @@ pub async fn run_sim(
     }
     drop(sink);
     let steps = world.step_index();
+    // Clamped commands were applied (inside the box); the rest of the counter was refused.
+    let clamped_commands: u64 = sim
+        .rejects
+        .counts()
+        .filter(|(_, r, _)| *r == crate::validate::Reason::Clamped)
+        .map(|(_, _, n)| n)
+        .sum();
     let stats = SimStats {
         mode: format!("{:?}", args.mode).to_lowercase(),
         agents: n,
@@ -854,19 +861,8 @@ pub async fn run_sim(
             .fold(0.0, f64::max),
         max_step_interval_ms: max_step_interval.as_secs_f64() * 1e3,
         rejected_stamps: sim.rejected_stamps,
-        rejected_commands: sim.rejects.total()
-            - sim
-                .rejects
-                .counts()
-                .filter(|(_, r, _)| *r == crate::validate::Reason::Clamped)
-                .map(|(_, _, n)| n)
-                .sum::<u64>(),
-        clamped_commands: sim
-            .rejects
-            .counts()
-            .filter(|(_, r, _)| *r == crate::validate::Reason::Clamped)
-            .map(|(_, _, n)| n)
-            .sum(),
+        rejected_commands: sim.rejects.total() - clamped_commands,
+        clamped_commands,
         applied_command_age_steps: applied_age.to_vec(),
         zero_commands: expired,
         latency_us: latency_stats(&mut latencies),
