@@ -4,7 +4,13 @@
 #
 #   launch_scripts/launch.sh SCENARIO [--mode lockstep|realtime] [--out BAG] [--seed S]
 #                            [--controller risk|equal] [--agents N] [--rate HZ]
-#                            [--keystore DIR] [-- EXTRA SIM ARGS...]
+#                            [--keystore DIR] [--pin-cpus] [-- EXTRA SIM ARGS...]
+#
+# --pin-cpus pins each process to one CPU (taskset), round robin over the CPUs this
+# shell may use: the simulator on the first, agent_k (the k-th agent, from 0) on the
+# (k+1)-th modulo their number. A node's DDS thread and its executor then wake each other on one CPU, which
+# cuts realtime latency when there are many more processes than CPUs (README, "DDS
+# benchmark"); leave it off on a machine that runs other work.
 #
 # The simulator's JSON summary is the only stdout; every log goes to stderr. Exits
 # non-zero if any process failed. Uses the release binaries: run `cargo build --release`
@@ -17,11 +23,11 @@ bin="${RISKSHARE_BIN:-$here/../target/release}"
 sim="$bin/riskshare-sim"
 agent="$bin/riskshare-agent"
 
-usage() { sed -n '2,13p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; }
+usage() { sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; }
 
 if [[ $# -lt 1 || "$1" == "-h" || "$1" == "--help" ]]; then usage; exit 2; fi
 scenario="$1"; shift
-mode=lockstep; controller=risk; seed=""; out=""; agents=""; rate=""; keystore=""; extra=()
+mode=lockstep; controller=risk; seed=""; out=""; agents=""; rate=""; keystore=""; pin=0; extra=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --mode) mode="${2:?--mode needs a value}"; shift 2 ;;
@@ -31,6 +37,7 @@ while [[ $# -gt 0 ]]; do
     --agents) agents="${2:?--agents needs a value}"; shift 2 ;;
     --rate) rate="${2:?--rate needs a value}"; shift 2 ;;
     --keystore) keystore="${2:?--keystore needs a value}"; shift 2 ;;
+    --pin-cpus) pin=1; shift ;;
     --) shift; extra=("$@"); break ;;
     *) echo "launch.sh: unknown option $1" >&2; usage; exit 2 ;;
   esac
@@ -51,6 +58,32 @@ node_common=()
 
 names="$("$sim" "${common[@]}" --list-agents)" || { echo "launch.sh: cannot read the agents of $scenario" >&2; exit 2; }
 
+# The CPUs this shell may run on (Cpus_allowed_list, e.g. "0-3,6"), for --pin-cpus.
+cpus=()
+if [[ $pin -eq 1 ]]; then
+  command -v taskset >/dev/null || { echo "launch.sh: --pin-cpus needs taskset (util-linux)" >&2; exit 2; }
+  list="$(sed -n 's/^Cpus_allowed_list:[[:space:]]*//p' /proc/self/status)"
+  IFS=',' read -ra ranges <<< "$list"
+  for r in "${ranges[@]}"; do
+    if [[ "$r" == *-* ]]; then
+      for ((c = ${r%-*}; c <= ${r#*-}; c++)); do cpus+=("$c"); done
+    elif [[ -n "$r" ]]; then
+      cpus+=("$r")
+    fi
+  done
+  [[ ${#cpus[@]} -gt 0 ]] || { echo "launch.sh: --pin-cpus: cannot read the allowed CPUs" >&2; exit 2; }
+fi
+# `exec_pinned CMD...`, run in the background (`exec_pinned CMD &`): the background
+# subshell becomes CMD (on the next CPU round robin with --pin-cpus; taskset execs
+# CMD too), so `$!` is CMD's own PID and signals reach it.
+nproc_started=0
+exec_pinned() {
+  if [[ ${#cpus[@]} -gt 0 ]]; then
+    exec taskset -c "${cpus[$((nproc_started % ${#cpus[@]}))]}" "$@"
+  fi
+  exec "$@"
+}
+
 pids=()
 cleanup() {
   local p
@@ -70,15 +103,17 @@ trap on_signal INT TERM
 sim_args=("${common[@]}" --mode "$mode" --controller "$controller")
 [[ -n "$out" ]] && sim_args+=(--out "$out")
 [[ -n "$rate" ]] && sim_args+=(--rate "$rate")
-"$sim" "${sim_args[@]}" "${node_common[@]}" "${extra[@]}" &
+exec_pinned "$sim" "${sim_args[@]}" "${node_common[@]}" "${extra[@]}" &
 sim_pid=$!
+nproc_started=$((nproc_started + 1))
 pids+=("$sim_pid")
 
 agent_pids=()
 while IFS= read -r name; do
   [[ -z "$name" ]] && continue
-  "$agent" "${common[@]}" "${node_common[@]}" --name "$name" --mode "$mode" --allocation "$controller" >/dev/null &
+  exec_pinned "$agent" "${common[@]}" "${node_common[@]}" --name "$name" --mode "$mode" --allocation "$controller" >/dev/null &
   agent_pids+=("$!")
+  nproc_started=$((nproc_started + 1))
   pids+=("$!")
 done <<< "$names"
 

@@ -1,12 +1,14 @@
 """ROS 2 launch file: the riskshare simulator and one agent node per scenario agent.
 
     ros2 launch launch_scripts/riskshare.launch.py scenario:=scenarios/swap6.toml \
-        mode:=lockstep controller:=risk seed:=1
+        mode:=lockstep controller:=risk seed:=1 [pin_cpus:=true]
 
 The binaries are the release builds of this repository (`cargo build --release`), or
 set `bin_dir:=...`. Agent names come from `riskshare-sim --list-agents`. The
 simulator prints the JSON summary on stdout when the run ends; the launch shuts down
-with it.
+with it. `pin_cpus:=true` pins each process to one CPU round robin (`taskset -c`), as
+`launch.sh --pin-cpus` does: the simulator on the first allowed CPU, agent k on the
+(k+1)-th modulo their number.
 """
 
 import os
@@ -28,6 +30,11 @@ def _nodes(context, *args, **kwargs):
     controller = LaunchConfiguration("controller").perform(context)
     seed = LaunchConfiguration("seed").perform(context)
     bin_dir = LaunchConfiguration("bin_dir").perform(context)
+    pin = LaunchConfiguration("pin_cpus").perform(context).lower() in ("1", "true", "yes")
+    cpus = sorted(os.sched_getaffinity(0))
+
+    def prefix(i):
+        return f"taskset -c {cpus[i % len(cpus)]}" if pin else None
     common = ["--scenario", scenario]
     if seed:
         common += ["--seed", seed]
@@ -40,14 +47,16 @@ def _nodes(context, *args, **kwargs):
         cmd=[sim_bin, *common, "--mode", mode, "--controller", controller],
         name="riskshare_sim",
         output="screen",
+        prefix=prefix(0),
     )
     agents = [
         ExecuteProcess(
             cmd=[agent_bin, *common, "--name", n, "--mode", mode, "--allocation", controller],
             name=n,
             output="screen",
+            prefix=prefix(k + 1),
         )
-        for n in names
+        for k, n in enumerate(names)
     ]
     done = RegisterEventHandler(
         OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(reason="simulation finished"))])
@@ -62,6 +71,7 @@ def generate_launch_description():
             DeclareLaunchArgument("mode", default_value="lockstep"),
             DeclareLaunchArgument("controller", default_value="risk"),
             DeclareLaunchArgument("seed", default_value=""),
+            DeclareLaunchArgument("pin_cpus", default_value="false"),
             DeclareLaunchArgument("bin_dir", default_value=os.path.join(HERE, "..", "target", "release")),
             OpaqueFunction(function=_nodes),
         ]

@@ -99,6 +99,7 @@ async fn replay_and_receive(
         domain_id: 0,
         discovery: DiscoveryRange::Loopback,
         enclave: None,
+        multicast_fan_out: false,
     };
     let context = ros::make_context(&cfg, 2).expect("context");
     let mut node = context

@@ -6,46 +6,11 @@ use riskshare::metrics::RunSummary;
 use riskshare::ros::sim::StateLine;
 use riskshare::runner::{self, ControllerKind, StepRecord, StepSink};
 use riskshare::scenario::Scenario;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::PathBuf;
+use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin_dir() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_riskshare-sim"))
-        .parent()
-        .expect("binary directory")
-        .to_path_buf()
-}
-
-/// Whether we may create a network namespace; prints why not otherwise.
-fn netns_available() -> bool {
-    let ok = Command::new("unshare")
-        .args(["-n", "true"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !ok {
-        eprintln!(
-            "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
-             namespace (run as root) ***\n"
-        );
-    }
-    ok
-}
-
-/// Runs `script` (bash) inside a fresh network namespace with only `lo` up.
-fn in_netns(script: &str) -> Output {
-    Command::new("unshare")
-        .args(["-n", "bash", "-c"])
-        .arg(format!("ip link set lo up || exit 97\n{script}"))
-        .env("RISKSHARE_BIN", bin_dir())
-        .current_dir(root())
-        .output()
-        .expect("run unshare")
-}
+mod support;
+use support::{bin_dir, in_netns, netns_available, root};
 
 struct Capture(Vec<StateLine>);
 impl StepSink for Capture {
@@ -279,15 +244,28 @@ fn loopback_discovery_sends_nothing_on_a_non_loopback_interface() {
     // Inside the private namespace, a veth pair (both ends in the namespace) plays the
     // LAN: a run with the default (loopback) discovery must not transmit a single
     // packet on it. IPv6 is off on it so that the kernel's own autoconfiguration
-    // traffic does not count.
+    // traffic does not count. With `lo` as Linux leaves it (no MULTICAST flag), then
+    // with the flag, in lockstep and in realtime, where the simulator sends its
+    // odometry by loopback multicast: the namespace's multicast packet counter shows
+    // realtime sending at least one more per odometry sample than lockstep.
     let out = in_netns(
         r#"ip link add v0 type veth peer name v1 || exit 98
 sysctl -qw net.ipv6.conf.v0.disable_ipv6=1 net.ipv6.conf.v1.disable_ipv6=1
 ip addr add 192.0.2.1/24 dev v0 && ip link set v1 up && ip link set v0 up
 tx() { ip -s -j link show v0 | python3 -c 'import json,sys; print(json.load(sys.stdin)[0]["stats64"]["tx"]["packets"])'; }
-before=$(tx)
-launch_scripts/launch.sh scenarios/swap6.toml --agents 2 -- --max-steps 50 >/dev/null 2>&1 || exit 99
-echo "tx $before $(tx)""#,
+mcast() { awk '/^IpExt:/ { if (!h) { for (i = 1; i <= NF; i++) k[i] = $i; h = 1 } else { for (i = 1; i <= NF; i++) if (k[i] == "OutMcastPkts") print $i } }' /proc/net/netstat; }
+run() {
+  local label="$1"; shift
+  local t0 m0; t0=$(tx); m0=$(mcast)
+  launch_scripts/launch.sh scenarios/swap6.toml --agents 3 "$@" >/dev/null 2>/tmp/riskshare-fanout-$$.log \
+    || { tail -5 /tmp/riskshare-fanout-$$.log >&2; exit 99; }
+  echo "$label $(( $(tx) - t0 )) $(( $(mcast) - m0 )) $(grep -c 'sent once by loopback multicast' /tmp/riskshare-fanout-$$.log)"
+}
+run plain -- --max-steps 50
+ip link set lo multicast on
+run lockstep -- --max-steps 200
+run realtime --mode realtime --rate 50 -- --max-steps 200
+rm -f /tmp/riskshare-fanout-$$.log"#,
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     if out.status.code() == Some(98) {
@@ -300,15 +278,112 @@ echo "tx $before $(tx)""#,
         out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-    let counts: Vec<u64> = stdout
-        .split_whitespace()
-        .skip(1)
-        .map(|t| t.parse().expect("packet count"))
-        .collect();
-    assert_eq!(counts.len(), 2, "{stdout:?}");
+    // label -> [packets on v0, multicast packets sent, fan-out log lines]
+    let row = |label: &str| -> Vec<u64> {
+        let line = stdout
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(label))
+            .unwrap_or_else(|| panic!("no {label} row in {stdout:?}"));
+        line.split_whitespace()
+            .skip(1)
+            .map(|v| v.parse().expect("count"))
+            .collect()
+    };
+    let (plain, lock, rt) = (row("plain"), row("lockstep"), row("realtime"));
+    for (run, r) in [("plain lo", &plain), ("lockstep", &lock), ("realtime", &rt)] {
+        assert_eq!(
+            r[0], 0,
+            "packets sent on the non-loopback interface ({run})"
+        );
+    }
     assert_eq!(
-        counts[1] - counts[0],
-        0,
-        "packets sent on the non-loopback interface"
+        (plain[2], lock[2], rt[2]),
+        (0, 0, 1),
+        "fan-out reported: {stdout}"
     );
+    let extra = rt[1].saturating_sub(lock[1]);
+    assert!(
+        extra >= 3 * 200,
+        "realtime odometry did not go by loopback multicast: {extra} more multicast packets \
+         than lockstep for 3 agents x 200 steps ({stdout})"
+    );
+}
+
+#[test]
+fn launch_pins_one_cpu_per_process_round_robin_and_leaves_no_process_behind() {
+    if !netns_available() {
+        return;
+    }
+    // Every process launch.sh starts carries a marker in its environment; scanning
+    // /proc for it finds them (never by name). During a run with --pin-cpus each must
+    // be allowed exactly one CPU, the simulator the first allowed one, the agents round
+    // robin after it; after launch.sh returns, with or without pinning, none may be
+    // left.
+    let out = in_netns(
+        r#"mark="riskshare-launch-test-$$"
+ours() { for e in /proc/[0-9]*/environ; do tr '\0' '\n' < "$e" 2>/dev/null | grep -qx "RISKSHARE_MARK=$mark" && { p=${e#/proc/}; echo "${p%/environ}"; }; done; }
+allowed="$(sed -n 's/^Cpus_allowed_list:[[:space:]]*//p' /proc/self/status)"
+echo "allowed $allowed"
+RISKSHARE_MARK=$mark launch_scripts/launch.sh scenarios/swap6.toml --agents 3 --mode realtime --rate 50   --pin-cpus -- --max-steps 150 >/dev/null 2>/dev/null &
+lp=$!
+sleep 1.5
+for p in $(ours); do
+  [[ $p == $lp ]] && continue
+  echo "proc $(tr '\0' ' ' < /proc/$p/cmdline | awk '{print $1}' | xargs basename) $(sed -n 's/^Cpus_allowed_list:[[:space:]]*//p' /proc/$p/status)"
+done
+wait $lp || exit 99
+echo "left_pinned $(ours | wc -l)"
+RISKSHARE_MARK=$mark launch_scripts/launch.sh scenarios/swap6.toml --agents 3 -- --max-steps 50 >/dev/null 2>&1 || exit 99
+echo "left_unpinned $(ours | wc -l)""#,
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "run failed: {}\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let value = |key: &str| -> Vec<String> {
+        stdout
+            .lines()
+            .filter_map(|l| l.strip_prefix(&format!("{key} ")))
+            .map(str::to_string)
+            .collect()
+    };
+    let allowed = &value("allowed")[0];
+    let cpus: Vec<String> = allowed
+        .split(',')
+        .flat_map(|r| match r.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (u32, u32) = (a.parse().expect("cpu"), b.parse().expect("cpu"));
+                (a..=b).map(|c| c.to_string()).collect::<Vec<_>>()
+            }
+            None => vec![r.to_string()],
+        })
+        .collect();
+    let procs = value("proc");
+    let sims: Vec<&String> = procs
+        .iter()
+        .filter(|p| p.starts_with("riskshare-sim "))
+        .collect();
+    let mut agents: Vec<String> = procs
+        .iter()
+        .filter(|p| p.starts_with("riskshare-agent "))
+        .map(|p| p["riskshare-agent ".len()..].to_string())
+        .collect();
+    assert_eq!(sims.len(), 1, "{stdout}");
+    assert_eq!(agents.len(), 3, "{stdout}");
+    assert_eq!(
+        sims[0].as_str(),
+        format!("riskshare-sim {}", cpus[0]),
+        "{stdout}"
+    );
+    // The agents are on CPUs 1, 2, 3 modulo the count (the order /proc lists them in
+    // need not be the start order, so compare as multisets).
+    let mut want: Vec<String> = (1..=3).map(|i| cpus[i % cpus.len()].clone()).collect();
+    agents.sort();
+    want.sort();
+    assert_eq!(agents, want, "{stdout}");
+    assert_eq!(value("left_pinned"), vec!["0"], "{stdout}");
+    assert_eq!(value("left_unpinned"), vec!["0"], "{stdout}");
 }

@@ -14,39 +14,12 @@ use ros2_client::{
     Message, Name, Node, NodeOptions, Parameter, ParameterValue, QosProfile, ServiceMapping,
     ServiceTypeName, qos::History, service::Client,
 };
-use std::path::{Path, PathBuf};
+
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-const INSIDE: &str = "RISKSHARE_TEST_IN_NETNS";
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_riskshare-sim"))
-        .parent()
-        .expect("binary directory")
-        .join(name)
-}
-
-/// Runs `test` of this binary again inside a network namespace; returns whether it
-/// passed there, or `None` when namespaces are not permitted.
-fn rerun_in_netns(test: &str) -> Option<bool> {
-    let exe = std::env::current_exe().expect("test executable");
-    let status = Command::new("unshare")
-        .args(["-n", "sh", "-c", "ip link set lo up && exec \"$@\"", "sh"])
-        .arg(exe)
-        .args(["--exact", test, "--nocapture", "--test-threads=1"])
-        .env(INSIDE, "1")
-        .status();
-    match status {
-        Ok(s) if s.code() == Some(97) => None,
-        Ok(s) => Some(s.success()),
-        Err(_) => None,
-    }
-}
+mod support;
+use support::{bin_dir, rerun_in_netns, root};
 
 struct Kill(Vec<Child>);
 impl Drop for Kill {
@@ -116,7 +89,7 @@ async fn set(
 async fn inside() {
     let scn = root().join("scenarios/swap6.toml");
     let _children = Kill(vec![
-        Command::new(bin("riskshare-sim"))
+        Command::new(bin_dir().join("riskshare-sim"))
             .arg("--scenario")
             .arg(&scn)
             .args([
@@ -132,7 +105,7 @@ async fn inside() {
             .stdout(std::process::Stdio::null())
             .spawn()
             .expect("start sim"),
-        Command::new(bin("riskshare-agent"))
+        Command::new(bin_dir().join("riskshare-agent"))
             .arg("--scenario")
             .arg(&scn)
             .args(["--name", "agent_0", "--mode", "realtime", "--alpha", "0.9"])
@@ -244,7 +217,7 @@ async fn inside() {
 
 #[test]
 fn agent_parameters_are_readable_validated_settable_and_applied() {
-    if std::env::var_os(INSIDE).is_some() {
+    if support::inside() {
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .enable_all()
@@ -253,14 +226,5 @@ fn agent_parameters_are_readable_validated_settable_and_applied() {
         rt.block_on(inside());
         return;
     }
-    match rerun_in_netns("agent_parameters_are_readable_validated_settable_and_applied") {
-        Some(passed) => assert!(
-            passed,
-            "the test failed inside the network namespace (see its output above)"
-        ),
-        None => eprintln!(
-            "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
-             namespace (run as root) ***\n"
-        ),
-    }
+    rerun_in_netns("agent_parameters_are_readable_validated_settable_and_applied");
 }

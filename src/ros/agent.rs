@@ -726,7 +726,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let mut node = context
         .new_node(ros::node_name(&args.name)?, options)
         .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
-    ros::start_spinner(&mut node).await?;
+    let spinner = ros::start_spinner(&mut node).await?;
 
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
@@ -940,12 +940,10 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         }
     };
     tracing::info!(agent = %me_name, answers, "agent shutting down");
-    node.stop_spinner();
     ros::stop_tasks(tasks).await;
     // Endpoints before the node, the node before the participant.
     drop((cmd_pub, risk_pub, spec_pub));
-    drop(node);
-    drop(context);
+    ros::close_node(node, spinner, context).await;
     outcome
 }
 

@@ -34,6 +34,19 @@
 //! [`DiscoveryRange::Subnet`] builds the participant with RustDDS defaults (all
 //! interfaces, multicast), like any ROS 2 node with
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`.
+//!
+//! # Fan-out over loopback multicast
+//!
+//! The simulator publishes every agent's odometry to every agent: N writers x N
+//! readers. By default RustDDS sends a same-host reader its own
+//! unicast copy (`same_host_loopback`), i.e. N² datagrams per step from one thread.
+//! A participant made with [`RosContextConfig::multicast_fan_out`] turns that
+//! preference off when `lo` carries the `MULTICAST` flag: its writers then send one
+//! datagram per sample to the readers' advertised multicast locator (239.255.0.1) out
+//! of `lo`, which the kernel delivers to every participant of the domain on this host
+//! and to nothing beyond it. Readers that advertise no multicast locator (e.g. Cyclone
+//! DDS with `AllowMulticast false`) still get unicast. Without the flag, or with
+//! `--discovery subnet`, nothing changes.
 
 use anyhow::{Context as _, bail};
 use ros2_client::Context;
@@ -71,6 +84,10 @@ pub struct RosContextConfig {
     /// DDS Security: the node's enclave directory (SROS2 layout, see
     /// `launch_scripts/make_keystore.sh`); `None` = no security (the default).
     pub enclave: Option<std::path::PathBuf>,
+    /// Send samples that go to many same-host readers once, by loopback multicast,
+    /// when `lo` supports it (see the module docs); for the publisher of fan-out
+    /// topics (the realtime simulator). Off by [`Self::from_env`].
+    pub multicast_fan_out: bool,
 }
 
 /// The files of an SROS2 enclave, as RustDDS's builtin security plugins read them.
@@ -181,17 +198,20 @@ impl RosContextConfig {
             domain_id,
             discovery,
             enclave: None,
+            multicast_fan_out: false,
         })
     }
 }
 
-/// Whether the loopback interface carries the `MULTICAST` flag (Linux sysfs); `None`
-/// when that cannot be read.
+/// Whether the loopback interface of this process's network namespace carries the
+/// `MULTICAST` flag; `None` when it cannot be found. Read through netlink (netdev, as
+/// RustDDS does), not sysfs: inside `unshare -n` without a fresh `/sys` mount, sysfs
+/// still shows the host's interfaces.
 pub fn loopback_has_multicast() -> Option<bool> {
-    let text = std::fs::read_to_string("/sys/class/net/lo/flags").ok()?;
-    let flags = u32::from_str_radix(text.trim().trim_start_matches("0x"), 16).ok()?;
-    const IFF_MULTICAST: u32 = 0x1000;
-    Some(flags & IFF_MULTICAST != 0)
+    netdev::get_interfaces()
+        .into_iter()
+        .find(|i| i.is_loopback())
+        .map(|i| i.is_multicast())
 }
 
 /// Creates the ros2-client context for `cfg`. `expected_participants` (the number of
@@ -212,7 +232,13 @@ pub fn make_context(
                      `ip link set lo multicast on` (host-local) or use --discovery subnet."
                 );
             }
-            builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
+            let builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+            if cfg.multicast_fan_out && loopback_has_multicast() == Some(true) {
+                tracing::info!("fan-out topics sent once by loopback multicast");
+                builder.same_host_loopback(false)
+            } else {
+                builder
+            }
         }
         DiscoveryRange::Subnet => builder,
     };

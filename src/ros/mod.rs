@@ -177,18 +177,38 @@ where
 /// Starts `node`'s spinner (graph, `/clock`, parameter services) on the runtime, and
 /// gives it a moment to create its own readers before the caller creates one per agent:
 /// spin() does not retry, so its readers must not meet RustDDS's reader queue full (see
-/// [`subscribe_retrying`]).
-pub(crate) async fn start_spinner(node: &mut ros2_client::Node) -> anyhow::Result<()> {
+/// [`subscribe_retrying`]). Hand the returned task to [`close_node`].
+pub(crate) async fn start_spinner(
+    node: &mut ros2_client::Node,
+) -> anyhow::Result<tokio::task::JoinHandle<()>> {
     let spinner = node
         .spinner()
         .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    tokio::spawn(async move {
+    let task = tokio::spawn(async move {
         if let Err(e) = spinner.spin().await {
             tracing::error!("spinner stopped: {e:?}");
         }
     });
     tokio::time::sleep(Duration::from_millis(50)).await;
-    Ok(())
+    Ok(task)
+}
+
+/// Shuts a node down in order (drop its endpoints first): the node, whose drop tells the
+/// spinner to stop (once: a second request would find the spinner gone and log an
+/// error), then, once the spinner and the readers it holds are gone, the participant.
+pub(crate) async fn close_node(
+    node: ros2_client::Node,
+    spinner: tokio::task::JoinHandle<()>,
+    context: ros2_client::Context,
+) {
+    drop(node);
+    if tokio::time::timeout(Duration::from_secs(2), spinner)
+        .await
+        .is_err()
+    {
+        tracing::warn!("the node's spinner did not stop within 2 s");
+    }
+    drop(context);
 }
 
 /// Creates a subscription on `topic`, retrying for up to 10 s while RustDDS's queue of

@@ -492,14 +492,7 @@ pub async fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayStats> {
     let mut node = context
         .new_node(ros::node_name("riskshare_replay")?, NodeOptions::new())
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_replay: {e:?}"))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    let spin_task = tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            tracing::error!("spinner stopped: {e:?}");
-        }
-    });
+    let spinner = ros::start_spinner(&mut node).await?;
     let mut publishers: BTreeMap<String, AnyPublisher> = BTreeMap::new();
     for (topic, ty) in &selected {
         let qos = qos_for(topic, &index.topics[topic]);
@@ -531,18 +524,9 @@ pub async fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayStats> {
         per_pass,
     )
     .await;
-    // Endpoints, then the node (which stops its spinner), then, once the spinner and
-    // the readers it holds are gone, the participant.
     drop(publishers);
     drop(clock);
-    drop(node);
-    if tokio::time::timeout(Duration::from_secs(2), spin_task)
-        .await
-        .is_err()
-    {
-        tracing::warn!("the node's spinner did not stop within 2 s");
-    }
-    drop(context);
+    ros::close_node(node, spinner, context).await;
     outcome
 }
 

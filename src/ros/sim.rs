@@ -160,6 +160,11 @@ pub struct SimStats {
     /// Realtime: agent-steps integrated with a zero command (none yet, or expired after
     /// `--cmd-timeout`), among discovered agents.
     pub zero_commands: u64,
+    /// Agent-steps whose command answered the step but whose `RiskState` of that stamp
+    /// had not arrived when the step was integrated (recorded without diagnostics).
+    /// Always 0 in lockstep, which waits for both; in realtime the simulator reads the
+    /// answers best effort, and this counts what that lost or delayed.
+    pub missing_risk: u64,
     /// State-to-command latency: odometry published -> command of that stamp received.
     pub latency_us: LatencyStats,
     /// Whether the run was cut short by a signal.
@@ -384,10 +389,14 @@ impl Sim {
         }
     }
 
-    /// Receives events until `deadline` or until `done(self)` holds.
+    /// Receives events until `deadline` or until `done(self)` holds; `false` if the
+    /// deadline came first. `done` is checked after every batch of events and, when
+    /// `poll` is given, at least that often without any (a condition on DDS matching,
+    /// which changes without an event reaching us), and once more at the deadline.
     async fn pump_until(
         &mut self,
         deadline: Instant,
+        poll: Option<Duration>,
         done: impl Fn(&Sim) -> bool,
     ) -> anyhow::Result<bool> {
         loop {
@@ -398,10 +407,12 @@ impl Sim {
             if now >= deadline {
                 return Ok(false);
             }
-            match tokio::time::timeout(deadline - now, self.rx.recv()).await {
+            let wake = poll.map_or(deadline, |p| deadline.min(now + p));
+            match tokio::time::timeout(wake - now, self.rx.recv()).await {
                 Ok(Some(ev)) => self.handle(ev),
                 Ok(None) => bail!("all subscriptions closed"),
-                Err(_) => return Ok(false),
+                // Checked again at the top of the loop (the deadline included).
+                Err(_) => continue,
             }
             while let Ok(ev) = self.rx.try_recv() {
                 self.handle(ev);
@@ -411,12 +422,6 @@ impl Sim {
 
     fn publish_state(&self, world: &World) -> anyhow::Result<()> {
         let stamp = world.stamp_nanos();
-        self.dds
-            .clock
-            .publish(Clock {
-                clock: Time::from_nanos(stamp),
-            })
-            .map_err(|e| anyhow::anyhow!("cannot publish /clock: {e:?}"))?;
         for (j, s) in world.states().iter().enumerate() {
             self.dds.odom[j]
                 .publish(convert::odometry(
@@ -429,6 +434,14 @@ impl Sim {
                     anyhow::anyhow!("cannot publish odometry of {}: {e:?}", self.names[j])
                 })?;
         }
+        // `/clock` after the odometry: no agent needs it to answer, so it must not
+        // delay the samples they wait for.
+        self.dds
+            .clock
+            .publish(Clock {
+                clock: Time::from_nanos(stamp),
+            })
+            .map_err(|e| anyhow::anyhow!("cannot publish /clock: {e:?}"))?;
         Ok(())
     }
 
@@ -455,6 +468,9 @@ impl Sim {
 
 /// Buckets of [`SimStats::applied_command_age_steps`].
 const AGE_BUCKETS: usize = 4;
+
+/// How often discovery re-checks the DDS matching counts while no sample arrives.
+const DISCOVERY_POLL: Duration = Duration::from_millis(20);
 
 fn note_miss(link: &mut AgentLink) {
     link.consecutive_misses += 1;
@@ -511,6 +527,11 @@ pub async fn run_sim(
     };
 
     let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    // Realtime only: its odometry is best effort, and one multicast datagram per sample
+    // takes the N² unicast copies off the step's critical path. Lockstep keeps
+    // reliable unicast: with many agents, a shared multicast socket per participant
+    // overflows at lockstep rates and every loss then waits for a repair.
+    cfg.multicast_fan_out = args.mode == SimMode::Realtime;
     if let Some(keystore) = &args.keystore {
         cfg.enclave = Some(ros::context::enclave_dir(keystore, "riskshare_sim")?);
     }
@@ -523,7 +544,7 @@ pub async fn run_sim(
                 .start_parameter_services(true),
         )
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
-    ros::start_spinner(&mut node).await?;
+    let spinner = ros::start_spinner(&mut node).await?;
 
     let topic = |node: &Node,
                  n: &str,
@@ -535,6 +556,15 @@ pub async fn run_sim(
             &kind.qos(),
         )
         .map_err(|e| anyhow::anyhow!("{} topic of {n}: {e:?}", kind.base_name()))
+    };
+    // The agents' answers: reliable in lockstep (every one is waited for). In realtime
+    // a command is held until the next one, so a lost one is superseded a period
+    // later; a best-effort reader (compatible with the agents' reliable writers) spares
+    // each agent's answer an ACKNACK round on the step's critical path. Risk records
+    // that did not arrive are counted (`SimStats::missing_risk`).
+    let answer_qos = |kind: TopicKind| match args.mode {
+        SimMode::Lockstep => kind.qos(),
+        SimMode::Realtime => kind.qos().reliability_best_effort(),
     };
     let (tx, rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
@@ -549,7 +579,7 @@ pub async fn run_sim(
         let sub = ros::subscribe_retrying::<TwistStamped>(
             &mut node,
             &t,
-            TopicKind::CmdVel.qos(),
+            answer_qos(TopicKind::CmdVel),
             &format!("cmd_vel subscription of {n}"),
         )
         .await?;
@@ -563,7 +593,7 @@ pub async fn run_sim(
         let sub = ros::subscribe_retrying::<RiskStateMsg>(
             &mut node,
             &t,
-            TopicKind::Risk.qos(),
+            answer_qos(TopicKind::Risk),
             &format!("risk subscription of {n}"),
         )
         .await?;
@@ -623,7 +653,7 @@ pub async fn run_sim(
         "waiting for agents"
     );
     let discovered = tokio::select! {
-        r = sim.pump_until(deadline, |s| {
+        r = sim.pump_until(deadline, Some(DISCOVERY_POLL), |s| {
             waited.iter().all(|&j| s.links[j].spec_gid.is_some())
                 && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait)
                 && waited.iter().all(|&j| {
@@ -706,6 +736,7 @@ pub async fn run_sim(
     let mut last_pub: Option<Instant> = None;
     let mut applied_age = [0u64; AGE_BUCKETS];
     let mut expired: u64 = 0;
+    let mut missing_risk: u64 = 0;
     let step_nanos = scn.dt * 1e9;
     let mut max_step_interval = Duration::ZERO;
     let n = names.len();
@@ -728,7 +759,7 @@ pub async fn run_sim(
                         .filter(|&j| sim.links[j].consecutive_misses < 3)
                         .collect();
                     let got = tokio::select! {
-                        r = sim.pump_until(t_pub + step_timeout, |s| {
+                        r = sim.pump_until(t_pub + step_timeout, None, |s| {
                             live.iter().all(|&j| {
                                 s.links[j].cmd.is_some_and(|c| c.0 == k)
                                     && s.links[j].risk.as_ref().is_some_and(|r| r.header.stamp.to_nanos() == k)
@@ -761,7 +792,7 @@ pub async fn run_sim(
                     next_tick += period;
                     let tick = next_tick;
                     let got = tokio::select! {
-                        r = sim.pump_until(tick, |_| false) => Some(r?),
+                        r = sim.pump_until(tick, None, |_| false) => Some(r?),
                         _ = &mut shutdown => None,
                     };
                     if got.is_none() {
@@ -783,6 +814,13 @@ pub async fn run_sim(
                                 latencies
                                     .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
                                 sim.links[j].consecutive_misses = 0;
+                                if sim.links[j]
+                                    .risk
+                                    .as_ref()
+                                    .is_none_or(|r| r.header.stamp.to_nanos() != k)
+                                {
+                                    missing_risk += 1;
+                                }
                             } else if sim.links[j].spec_gid.is_some() {
                                 misses += 1;
                                 note_miss(&mut sim.links[j]);
@@ -865,6 +903,7 @@ pub async fn run_sim(
         clamped_commands,
         applied_command_age_steps: applied_age.to_vec(),
         zero_commands: expired,
+        missing_risk,
         latency_us: latency_stats(&mut latencies),
         interrupted,
     };
@@ -891,9 +930,15 @@ pub async fn run_sim(
         controller: ControllerKind::from(args.controller).name().into(),
         trials: vec![metrics.finish(seed)],
     };
-    sim.dds.node.stop_spinner();
     ros::stop_tasks(tasks).await;
-    drop(sim);
+    let Dds {
+        odom,
+        clock,
+        node,
+        context,
+    } = sim.dds;
+    drop((odom, clock));
+    ros::close_node(node, spinner, context).await;
     Ok(summary)
 }
 
