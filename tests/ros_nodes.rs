@@ -293,7 +293,7 @@ rm -f /tmp/riskshare-fanout-$$.log"#,
     for (run, r) in [("plain lo", &plain), ("lockstep", &lock), ("realtime", &rt)] {
         assert_eq!(
             r[0], 0,
-            "packets sent on the non-loopback interface ({run})"
+            "packets sent on the non-loopback interface ({run}): {stdout}"
         );
     }
     assert_eq!(
