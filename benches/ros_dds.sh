@@ -8,6 +8,8 @@
 # odometry goes out once per sample by loopback multicast (src/ros/context.rs).
 # Needs root and `cargo build --release`. Prints a Markdown table.
 #   benches/ros_dds.sh [STEPS]   (lockstep steps per run, default 1000)
+# RT_REPS (default 3): realtime runs per configuration, one row each (the spread is
+# part of the result).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 repo="$(cd "$here/.." && pwd)"
@@ -23,12 +25,12 @@ out="$(mktemp -d)"
 field() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, d))" "$@"; }
 row() {
   local label="$1" n="$2" pin="$3" s="$4"
-  printf "| %s | %s | %s | %s | %.2f | %.0f | %s | %.0f | %.0f |\n" "$label" "$n" "$pin" "$(field "$s" steps)" \
-    "$(field "$s" wall_s)" "$(field "$s" steps_per_s)" "$(field "$s" misses)" \
+  printf "| %s | %s | %s | %s | %.2f | %.0f | %s | %s | %.0f | %.0f |\n" "$label" "$n" "$pin" "$(field "$s" steps)" \
+    "$(field "$s" wall_s)" "$(field "$s" steps_per_s)" "$(field "$s" misses)" "$(field "$s" missing_risk)" \
     "$(field "$s" "latency_us['p50']")" "$(field "$s" "latency_us['p99']")"
 }
-echo "| run | agents | pinned | steps | wall (s) | steps/s | misses | latency p50 (us) | p99 (us) |"
-echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+echo "| run | agents | pinned | steps | wall (s) | steps/s | misses | lost risk | latency p50 (us) | p99 (us) |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for n in 6 12 24; do
   "$repo/launch_scripts/launch.sh" "$repo/scenarios/swap6.toml" --agents "$n" --mode lockstep \
     -- --max-steps "$steps" --stats "$out/lock$n.json" >/dev/null 2>"$out/lock$n.log" \
@@ -37,9 +39,11 @@ for n in 6 12 24; do
 done
 for pin in no yes; do
   flag=(); [[ $pin == yes ]] && flag=(--pin-cpus)
-  "$repo/launch_scripts/launch.sh" "$repo/scenarios/swap6.toml" --agents 12 --mode realtime --rate 50 \
-    "${flag[@]}" -- --max-steps 500 --stats "$out/rt12$pin.json" >/dev/null 2>"$out/rt12$pin.log" \
-    || { echo "realtime 12 failed" >&2; grep -v rustdds "$out/rt12$pin.log" | tail -5 >&2; exit 1; }
-  row "realtime 50 Hz" 12 "$pin" "$out/rt12$pin.json"
+  for ((r = 1; r <= ${RT_REPS:-3}; r++)); do
+    "$repo/launch_scripts/launch.sh" "$repo/scenarios/swap6.toml" --agents 12 --mode realtime --rate 50 \
+      "${flag[@]}" -- --max-steps 500 --stats "$out/rt12$pin.json" >/dev/null 2>"$out/rt12$pin.log" \
+      || { echo "realtime 12 failed" >&2; grep -v rustdds "$out/rt12$pin.log" | tail -5 >&2; exit 1; }
+    row "realtime 50 Hz" 12 "$pin" "$out/rt12$pin.json"
+  done
 done
 rm -rf "$out"
