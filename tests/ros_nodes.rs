@@ -247,7 +247,8 @@ fn loopback_discovery_sends_nothing_on_a_non_loopback_interface() {
     // traffic does not count. With `lo` as Linux leaves it (no MULTICAST flag), then
     // with the flag, in lockstep and in realtime, where the simulator sends its
     // odometry by loopback multicast: the namespace's multicast packet counter shows
-    // realtime sending at least one more per odometry sample than lockstep.
+    // realtime sending at least one more per odometry sample (3 agents x its steps,
+    // from its --stats) than lockstep.
     let out = in_netns(
         r#"ip link add v0 type veth peer name v1 || exit 98
 sysctl -qw net.ipv6.conf.v0.disable_ipv6=1 net.ipv6.conf.v1.disable_ipv6=1
@@ -257,15 +258,16 @@ mcast() { awk '/^IpExt:/ { if (!h) { for (i = 1; i <= NF; i++) k[i] = $i; h = 1 
 run() {
   local label="$1"; shift
   local t0 m0; t0=$(tx); m0=$(mcast)
-  launch_scripts/launch.sh scenarios/swap6.toml --agents 3 "$@" >/dev/null 2>/tmp/riskshare-fanout-$$.log \
-    || { tail -5 /tmp/riskshare-fanout-$$.log >&2; exit 99; }
-  echo "$label $(( $(tx) - t0 )) $(( $(mcast) - m0 )) $(grep -c 'sent once by loopback multicast' /tmp/riskshare-fanout-$$.log)"
+  launch_scripts/launch.sh scenarios/swap6.toml --agents 3 "$@" --stats /tmp/riskshare-fanout-$$.json \
+    >/dev/null 2>/tmp/riskshare-fanout-$$.log || { tail -5 /tmp/riskshare-fanout-$$.log >&2; exit 99; }
+  local steps; steps=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["steps"])' /tmp/riskshare-fanout-$$.json)
+  echo "$label $(( $(tx) - t0 )) $(( $(mcast) - m0 )) $(grep -c 'sent once by loopback multicast' /tmp/riskshare-fanout-$$.log) $steps"
 }
 run plain -- --max-steps 50
 ip link set lo multicast on
 run lockstep -- --max-steps 200
 run realtime --mode realtime --rate 50 -- --max-steps 200
-rm -f /tmp/riskshare-fanout-$$.log"#,
+rm -f /tmp/riskshare-fanout-$$.log /tmp/riskshare-fanout-$$.json"#,
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     if out.status.code() == Some(98) {
@@ -278,7 +280,7 @@ rm -f /tmp/riskshare-fanout-$$.log"#,
         out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-    // label -> [packets on v0, multicast packets sent, fan-out log lines]
+    // label -> [packets on v0, multicast packets sent, fan-out log lines, steps]
     let row = |label: &str| -> Vec<u64> {
         let line = stdout
             .lines()
@@ -302,10 +304,12 @@ rm -f /tmp/riskshare-fanout-$$.log"#,
         "fan-out reported: {stdout}"
     );
     let extra = rt[1].saturating_sub(lock[1]);
+    assert!(rt[3] >= 50, "realtime run too short: {stdout}");
     assert!(
-        extra >= 3 * 200,
+        extra >= 3 * rt[3],
         "realtime odometry did not go by loopback multicast: {extra} more multicast packets \
-         than lockstep for 3 agents x 200 steps ({stdout})"
+         than lockstep for 3 agents x {} steps ({stdout})",
+        rt[3]
     );
 }
 
