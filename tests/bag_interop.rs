@@ -15,6 +15,9 @@ use std::process::Command;
 
 const MANIFEST: &str = env!("CARGO_MANIFEST_DIR");
 
+mod support;
+use support::check_bag as check;
+
 /// The venv's python, creating the venv from tests/interop/requirements.txt if missing.
 fn python() -> Option<PathBuf> {
     if std::env::var("RISKSHARE_SKIP_PY").is_ok_and(|v| v == "1") {
@@ -60,21 +63,6 @@ fn python() -> Option<PathBuf> {
         std::fs::write(&stamp, wanted).expect("stamp");
     }
     Some(py)
-}
-
-fn check(py: &Path, bag: &Path) -> serde_json::Value {
-    let out = Command::new(py)
-        .arg(Path::new(MANIFEST).join("tests/interop/check_bag.py"))
-        .arg(bag)
-        .output()
-        .expect("check_bag.py runs");
-    assert!(
-        out.status.success(),
-        "check_bag.py {} failed:\n{}",
-        bag.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("check_bag.py prints JSON")
 }
 
 #[test]

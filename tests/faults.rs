@@ -12,115 +12,17 @@ use riskshare::msgs::{Odometry, RiskStateMsg, TwistStamped};
 use riskshare::ros::sim::SimStats;
 use riskshare::ros::{self, RosContextConfig, TopicKind, convert};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Set in the environment of a test re-executed inside the namespace.
-const INSIDE: &str = "RISKSHARE_FAULTS_IN_NETNS";
 /// The scenario of every run here.
 const SWAP6: &str = "scenarios/swap6.toml";
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin_dir() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_riskshare-sim"))
-        .parent()
-        .expect("binary directory")
-        .to_path_buf()
-}
+mod support;
+use support::{bin_dir, in_netns, netns_available, run_inside, serial};
 
 fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
-}
-
-/// The DDS tests of this file run one at a time: each starts up to 51 processes on a
-/// 2-core machine, and running them side by side (the test harness's default) starves
-/// them all (missed discovery, late commands) and measures nothing.
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn skipped() {
-    eprintln!(
-        "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
-         namespace (run as root) ***\n"
-    );
-}
-
-/// Whether we may create a network namespace; prints why not otherwise.
-fn netns_available() -> bool {
-    let ok = Command::new("unshare")
-        .args(["-n", "true"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !ok {
-        skipped();
-    }
-    ok
-}
-
-/// Runs `script` (bash) inside a fresh network namespace with only `lo` up.
-fn in_netns(script: &str) -> Output {
-    Command::new("unshare")
-        .args(["-n", "bash", "-c"])
-        .arg(format!("ip link set lo up || exit 97\n{script}"))
-        .env("RISKSHARE_BIN", bin_dir())
-        .current_dir(root())
-        .output()
-        .expect("run unshare")
-}
-
-/// Runs `test` of this binary again inside a network namespace; `None` when namespaces
-/// are not permitted.
-fn rerun_in_netns(test: &str) -> Option<bool> {
-    let exe = std::env::current_exe().expect("test executable");
-    let status = Command::new("unshare")
-        .args([
-            "-n",
-            "sh",
-            "-c",
-            "ip link set lo up || exit 97; exec \"$@\"",
-            "sh",
-        ])
-        .arg(exe)
-        .args(["--exact", test, "--nocapture", "--test-threads=1"])
-        .env(INSIDE, "1")
-        .current_dir(root())
-        .status();
-    match status {
-        Ok(s) if s.code() == Some(97) => None,
-        Ok(s) => Some(s.success()),
-        Err(_) => None,
-    }
-}
-
-/// The body of a test that must run inside the namespace: there it runs `body` on a
-/// tokio runtime, outside it re-executes itself.
-fn run_inside<F, Fut>(test: &str, body: F)
-where
-    F: FnOnce() -> Fut,
-    Fut: std::future::Future<Output = ()>,
-{
-    if std::env::var_os(INSIDE).is_some() {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .expect("runtime");
-        rt.block_on(body());
-        return;
-    }
-    match rerun_in_netns(test) {
-        Some(passed) => assert!(
-            passed,
-            "the test failed inside the network namespace (see its output above)"
-        ),
-        None => skipped(),
-    }
 }
 
 /// Children killed (SIGKILL, by PID) and reaped when dropped, so that a failing
@@ -673,7 +575,7 @@ async fn clock_anomalies_inside() {
                 let s = convert::odom_state(&m).expect("odometry");
                 *latest = Some((s.stamp_nanos, s.position));
                 cmd_pub
-                    .publish(convert::command_msg(u, stamp_of(s.stamp_nanos)))
+                    .publish(convert::command(stamp_of(s.stamp_nanos), u))
                     .expect("publish");
             }
             tokio::time::sleep(Duration::from_millis(2)).await;

@@ -19,7 +19,7 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 mod support;
-use support::{bin_dir, rerun_in_netns, root};
+use support::{bin_dir, root, run_inside};
 
 struct Kill(Vec<Child>);
 impl Drop for Kill {
@@ -217,14 +217,8 @@ async fn inside() {
 
 #[test]
 fn agent_parameters_are_readable_validated_settable_and_applied() {
-    if support::inside() {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .expect("runtime");
-        rt.block_on(inside());
-        return;
-    }
-    rerun_in_netns("agent_parameters_are_readable_validated_settable_and_applied");
+    run_inside(
+        "agent_parameters_are_readable_validated_settable_and_applied",
+        inside,
+    );
 }

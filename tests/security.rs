@@ -15,70 +15,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const INSIDE: &str = "RISKSHARE_SECURITY_IN_NETNS";
 const SWAP6: &str = "scenarios/swap6.toml";
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin_dir() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_riskshare-sim"))
-        .parent()
-        .expect("binary directory")
-        .to_path_buf()
-}
-
-/// One DDS test at a time (each starts several processes on a 2-core machine).
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn skipped() {
-    eprintln!(
-        "\n*** SKIPPED: `unshare -n` is not permitted here; DDS tests need a private network \
-         namespace (run as root) ***\n"
-    );
-}
-
-fn run_inside<F, Fut>(test: &str, body: F)
-where
-    F: FnOnce() -> Fut,
-    Fut: std::future::Future<Output = ()>,
-{
-    if std::env::var_os(INSIDE).is_some() {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .expect("runtime");
-        rt.block_on(body());
-        return;
-    }
-    let exe = std::env::current_exe().expect("test executable");
-    let status = Command::new("unshare")
-        .args([
-            "-n",
-            "sh",
-            "-c",
-            "ip link set lo up || exit 97; exec \"$@\"",
-            "sh",
-        ])
-        .arg(exe)
-        .args(["--exact", test, "--nocapture", "--test-threads=1"])
-        .env(INSIDE, "1")
-        .current_dir(root())
-        .status();
-    match status {
-        Ok(s) if s.code() == Some(97) => skipped(),
-        Ok(s) => assert!(
-            s.success(),
-            "the test failed inside the network namespace (see its output above)"
-        ),
-        Err(_) => skipped(),
-    }
-}
+mod support;
+use support::{bin_dir, root, run_inside, serial};
 
 struct Children(Vec<Child>);
 impl Drop for Children {
@@ -227,7 +167,7 @@ async fn attempt(p: &Participant, secs: f64, u: Vec2) -> Vec<(u64, Vec2)> {
     let until = Instant::now() + Duration::from_secs_f64(secs);
     while Instant::now() < until {
         if let Some(cmd) = &p.cmd {
-            let _ = cmd.publish(convert::command_msg(u, 0));
+            let _ = cmd.publish(convert::command(0, u));
         }
         while let Ok(Some((m, _))) = p.odom.take() {
             let s = convert::odom_state(&m).expect("odometry");

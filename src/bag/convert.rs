@@ -138,7 +138,8 @@ pub fn risk_state(
 }
 
 /// The decision a `RiskState` describes; `index_of` maps an agent name to its scenario
-/// index.
+/// index. Refuses mismatched neighbour arrays, unknown codes and names, and non-finite
+/// command or nominal velocities.
 pub fn decision_from_risk_state(
     msg: &RiskStateMsg,
     index_of: impl Fn(&str) -> Option<usize>,
@@ -166,9 +167,20 @@ pub fn decision_from_risk_state(
                 .ok_or_else(|| format!("RiskState of {}: unknown neighbour {id:?}", msg.name))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    let finite = |v: &Vector3, what: &str| {
+        let u = vec2(v);
+        if u.x.is_finite() && u.y.is_finite() {
+            Ok(u)
+        } else {
+            Err(format!(
+                "RiskState of {}: {what} is not finite: ({}, {})",
+                msg.name, u.x, u.y
+            ))
+        }
+    };
     Ok(Decision {
-        command: vec2(&msg.command),
-        nominal: vec2(&msg.nominal),
+        command: finite(&msg.command, "command")?,
+        nominal: finite(&msg.nominal, "nominal")?,
         risk: msg.risk,
         neighbours,
         status,

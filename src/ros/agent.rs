@@ -818,7 +818,11 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let started = wall_time();
     let publish_spec = |core: &AgentCore| -> anyhow::Result<()> {
         spec_pub
-            .publish(convert::spec_msg(&me_name, core.own_spec(), started))
+            .publish(convert::spec_msg(
+                &me_name,
+                started.to_nanos(),
+                core.own_spec(),
+            ))
             .map_err(|e| anyhow::anyhow!("cannot publish spec: {e:?}"))
     };
     publish_spec(&core)?;
@@ -899,12 +903,11 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         let now = Instant::now();
         if let Some(ans) = core.try_answer(now) {
             // The command first: it is what the simulator waits for.
-            if let Err(e) =
-                cmd_pub.publish(convert::command_msg(ans.decision.command, ans.stamp_nanos))
+            if let Err(e) = cmd_pub.publish(convert::command(ans.stamp_nanos, ans.decision.command))
             {
                 tracing::warn!("cannot publish cmd_vel: {e:?}");
             }
-            let risk = convert::risk_msg(
+            let risk = convert::risk_state(
                 &me_name,
                 ans.stamp_nanos,
                 &ans.decision,
@@ -921,8 +924,8 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         {
             // Own odometry stale: stop, and say so.
             let stop = Decision::stop(Vec2::zeros());
-            let _ = risk_pub.publish(convert::risk_msg(&me_name, stamp, &stop, &names, 0.0));
-            let _ = cmd_pub.publish(convert::command_msg(Vec2::zeros(), stamp));
+            let _ = risk_pub.publish(convert::risk_state(&me_name, stamp, &stop, &names, 0.0));
+            let _ = cmd_pub.publish(convert::command(stamp, Vec2::zeros()));
             if last_stale_report.is_none() && answers > 0 {
                 tracing::warn!("own odometry stale: commanding zero");
             }

@@ -32,7 +32,7 @@ use std::time::Duration;
 pub use context::{DiscoveryRange, RosContextConfig, make_context};
 
 /// The `world` frame every pose and twist is expressed in.
-pub const WORLD_FRAME: &str = "world";
+pub use crate::bag::convert::WORLD_FRAME;
 
 /// The five kinds of riskshare topics, with their ROS 2 type and QoS.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

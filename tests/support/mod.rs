@@ -73,6 +73,34 @@ pub fn rerun_in_netns(test: &str) -> bool {
     true
 }
 
+/// The body of a test that must run inside the namespace: there (the re-run) it runs
+/// `body` on a multi-thread tokio runtime; outside, it re-executes the test there
+/// ([`rerun_in_netns`]).
+pub fn run_inside<F, Fut>(test: &str, body: F)
+where
+    F: FnOnce() -> Fut,
+    Fut: std::future::Future<Output = ()>,
+{
+    if inside() {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .expect("runtime");
+        rt.block_on(body());
+        return;
+    }
+    rerun_in_netns(test);
+}
+
+/// Serialises the DDS tests of one test binary: each starts several (up to 51)
+/// processes on a 2-core machine, and running them side by side (the harness's default)
+/// starves them all (missed discovery, late commands) and measures nothing.
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Runs `script` (bash) inside a fresh network namespace with only `lo` up, from the
 /// crate root, with `RISKSHARE_BIN` naming the binaries.
 pub fn in_netns(script: &str) -> Output {
