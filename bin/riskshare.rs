@@ -66,6 +66,11 @@ enum Command {
         /// directory holding one `<scenario>_<controller>_seed<S>.mcap` per trial.
         #[arg(long, value_name = "BAG")]
         out: Option<PathBuf>,
+        /// How each pairwise constraint is split between its agents: `world`
+        /// (method.md's rule) or `relative` (around the observed velocities); default:
+        /// the scenario's `method.split` (itself `world` by default).
+        #[arg(long, value_enum)]
+        split: Option<riskshare::model::Split>,
     },
     /// Metrics (the `run` summary JSON) and figures (PNG + report.md) from bags alone.
     Report(riskshare::report::ReportArgs),
@@ -124,6 +129,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             trace,
             out,
             observation_loss,
+            split,
         } => cmd_run(
             &scenario,
             RunOutputs {
@@ -133,6 +139,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 agents,
                 trace,
                 out,
+                split,
                 options: runner::RunOptions { observation_loss },
             },
         ),
@@ -177,6 +184,7 @@ struct RunOutputs {
     agents: Option<usize>,
     trace: Option<PathBuf>,
     out: Option<PathBuf>,
+    split: Option<riskshare::model::Split>,
     options: runner::RunOptions,
 }
 
@@ -188,9 +196,13 @@ fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
         agents,
         trace,
         out,
+        split,
         options,
     } = o;
-    let scn = load_scenario(path, agents)?;
+    let mut scn = load_scenario(path, agents)?;
+    if let Some(split) = split {
+        scn.method = scn.method.clone().with_split(split);
+    }
     if !(0.0..1.0).contains(&options.observation_loss) {
         return Err(bad(format!(
             "--observation-loss must lie in [0, 1), got {}",

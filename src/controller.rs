@@ -8,7 +8,9 @@
 //! it is the one per-agent policy that the in-process runner, `riskshare step` and the
 //! agent node all call.
 
-use crate::model::{AgentObs, Allocation, Decision, MethodParams, NeighbourShare, QpStatus, Vec2};
+use crate::model::{
+    AgentObs, Allocation, Decision, MethodParams, NeighbourShare, QpStatus, Split, Vec2,
+};
 use crate::qp::{self, ClarabelOutcome, HalfPlane, QpProblem};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
 use crate::scenario::Scenario;
@@ -235,8 +237,11 @@ pub fn decide_with(
 }
 
 /// Agent `agents[me]`'s risk evaluation and split constraints: returns its aggregated
-/// risk and its neighbours (risk, share), and leaves one row `-2 d_ij^T u_i <= w_ij b_ij`
-/// per neighbour, same order, in [`Workspace::rows`].
+/// risk and its neighbours (risk, share), and leaves one row per neighbour, same order,
+/// in [`Workspace::rows`]: `-2 d_ij^T u_i <= w_ij b_ij` ([`Split::World`]), or
+/// `-2 d_ij^T u_i <= w_ij (b_ij + 2 d_ij^T (v_i - v_j)) - 2 d_ij^T v_i`
+/// ([`Split::Relative`]); either way the two agents' rows of a pair sum to the
+/// centralized row.
 pub fn constraints(
     agents: &[AgentObs],
     me: usize,
@@ -281,10 +286,14 @@ pub fn constraints(
         let other = &agents[ws.visible[k]];
         let w = risk::share(risk_me, ws.risks[k], params.allocation);
         let d = this.position - other.position;
-        ws.rows.push(HalfPlane {
-            a: -2.0 * d,
-            b: w * ws.bounds[k],
-        });
+        let b = match params.split {
+            Split::World => w * ws.bounds[k],
+            Split::Relative => {
+                w * (ws.bounds[k] + 2.0 * d.dot(&(this.velocity - other.velocity)))
+                    - 2.0 * d.dot(&this.velocity)
+            }
+        };
+        ws.rows.push(HalfPlane { a: -2.0 * d, b });
         neighbours.push(NeighbourShare {
             id: other.id,
             risk: ws.risks[k],

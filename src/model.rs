@@ -92,6 +92,34 @@ impl std::fmt::Display for Allocation {
     }
 }
 
+/// The frame in which a pairwise constraint is split between its two agents.
+///
+/// Both rules give rows whose sum over the pair is exactly the centralized row
+/// `-2 d_ij^T (u_i - u_j) <= b_ij` (so the paper's Theorem 1 holds for either); they
+/// differ in what each agent's half asks of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// `-2 d_ij^T u_i <= w_ij b_ij`, method.md's rule (the default).
+    #[default]
+    World,
+    /// Around the observed velocities:
+    /// `-2 d_ij^T (u_i - v_i) <= w_ij (b_ij + 2 d_ij^T (v_i - v_j))`. Each agent is
+    /// asked to change its own velocity by its share of what the pair must change, so
+    /// traffic that moves together (equal velocities) is not throttled; an opt-in
+    /// alternative (README, "On method.md"), not method.md's rule.
+    Relative,
+}
+
+impl std::fmt::Display for Split {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Split::World => "world",
+            Split::Relative => "relative",
+        })
+    }
+}
+
 /// Parameters of the method shared by all agents of a run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MethodParams {
@@ -103,6 +131,8 @@ pub struct MethodParams {
     pub allocation: Allocation,
     /// Optional sensing range (m): beyond it an agent neither observes nor counts another.
     pub sensing_range: Option<f64>,
+    /// How each pairwise constraint is split (default [`Split::World`], method.md).
+    pub split: Split,
     /// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`, cached (see [`crate::risk::cvar_factor`]).
     k_alpha: f64,
 }
@@ -121,6 +151,7 @@ impl MethodParams {
             c,
             allocation,
             sensing_range: None,
+            split: Split::World,
             k_alpha: crate::risk::cvar_factor(alpha),
         })
     }
@@ -129,6 +160,20 @@ impl MethodParams {
     pub fn with_sensing_range(mut self, range_m: Option<f64>) -> Self {
         self.sensing_range = range_m;
         self
+    }
+
+    /// The same parameters with another split rule.
+    pub fn with_split(mut self, split: Split) -> Self {
+        self.split = split;
+        self
+    }
+
+    /// The same parameters with another alpha (and its cached `k_alpha`) and `c`;
+    /// everything else kept. Same checks as [`Self::new`].
+    pub fn with_alpha_c(self, alpha: f64, c: f64) -> Result<Self, String> {
+        Ok(Self::new(alpha, c, self.allocation)?
+            .with_sensing_range(self.sensing_range)
+            .with_split(self.split))
     }
 
     /// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`.

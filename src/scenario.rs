@@ -279,6 +279,8 @@ struct RawMethod {
     allocation: Allocation,
     #[serde(default)]
     sensing_range: Option<f64>,
+    #[serde(default)]
+    split: crate::model::Split,
 }
 
 fn default_alpha() -> f64 {
@@ -295,6 +297,7 @@ impl Default for RawMethod {
             c: default_c(),
             allocation: Allocation::Risk,
             sensing_range: None,
+            split: crate::model::Split::World,
         }
     }
 }
@@ -681,7 +684,9 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
     if let Some(r) = raw.method.sensing_range {
         positive(r, "method.sensing_range")?;
     }
-    method = method.with_sensing_range(raw.method.sensing_range);
+    method = method
+        .with_sensing_range(raw.method.sensing_range)
+        .with_split(raw.method.split);
     let n = &raw.nominal;
     let nominal = NominalParams {
         gain: positive(n.gain, "nominal.gain")?,

@@ -49,6 +49,9 @@ pub struct SnapshotParams {
     /// Optional sensing range (m).
     #[serde(default)]
     pub sensing_range: Option<f64>,
+    /// `world` (default, method.md) or `relative`: see [`crate::model::Split`].
+    #[serde(default)]
+    pub split: crate::model::Split,
 }
 
 /// One agent of a snapshot.
@@ -178,7 +181,9 @@ impl Snapshot {
         {
             return Err(err("params.sensing_range", "must be finite and > 0"));
         }
-        params = params.with_sensing_range(p.sensing_range);
+        params = params
+            .with_sensing_range(p.sensing_range)
+            .with_split(p.split);
         if self.agents.is_empty() {
             return Err(err("agents", "needs at least one agent"));
         }

@@ -1,10 +1,13 @@
 //! Property tests of the method's invariants (method.md): shares sum to one, the two
-//! agents' split rows sum to the centralized row, the exact solver's answer is feasible
+//! agents' split rows sum to the centralized row (for method.md's world-frame split and
+//! for the opt-in split around observed velocities), the exact solver's answer is feasible
 //! and optimal (against Clarabel), and no command is ever non-finite or outside the box.
 
 use proptest::prelude::*;
 use riskshare::controller::{Workspace, constraints, decide};
-use riskshare::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Vec2};
+use riskshare::model::{
+    AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Split, Vec2,
+};
 use riskshare::qp::{
     ClarabelOutcome, HalfPlane, agent_problem, is_feasible, solve_clarabel, solve_exact,
 };
@@ -45,18 +48,25 @@ fn agents_strategy(extent: f64) -> impl Strategy<Value = Vec<AgentObs>> {
 }
 
 fn params_strategy() -> impl Strategy<Value = MethodParams> {
-    (0.5..0.9999f64, 0.0..10.0f64, any::<bool>()).prop_map(|(alpha, c, eq)| {
-        MethodParams::new(
-            alpha,
-            c,
-            if eq {
-                Allocation::Equal
+    (0.5..0.9999f64, 0.0..10.0f64, any::<bool>(), any::<bool>()).prop_map(
+        |(alpha, c, eq, relative)| {
+            MethodParams::new(
+                alpha,
+                c,
+                if eq {
+                    Allocation::Equal
+                } else {
+                    Allocation::Risk
+                },
+            )
+            .expect("valid parameters")
+            .with_split(if relative {
+                Split::Relative
             } else {
-                Allocation::Risk
-            },
-        )
-        .expect("valid parameters")
-    })
+                Split::World
+            })
+        },
+    )
 }
 
 proptest! {
@@ -163,6 +173,55 @@ proptest! {
             prop_assert!(d.status == QpStatus::Optimal || d.status == QpStatus::Relaxed);
         }
     }
+}
+
+#[test]
+fn relative_split_lets_a_follower_keep_the_leaders_speed_where_the_world_split_brakes_it() {
+    // Two agents in one lane, 4 m apart, both at 1 m/s forward, each wanting to keep
+    // going: the pair's constraint is slack (b > 0) and the gap does not close.
+    let spec = AgentSpec {
+        radius: 0.5,
+        gamma: 1.0,
+        u_max: 2.0,
+        noise_mean: Vec2::zeros(),
+        noise_cov: Mat2::identity() * 1e-3,
+    };
+    let at = |id, x: f64| AgentObs {
+        id,
+        position: Vec2::new(x, 0.0),
+        velocity: Vec2::new(1.0, 0.0),
+        spec: spec.clone(),
+    };
+    let agents = vec![at(0, 0.0), at(1, 4.0)];
+    let nominal = Vec2::new(1.0, 0.0);
+    let base = MethodParams::new(0.95, 1.0, Allocation::Risk).expect("params");
+    let world = decide(&agents, 0, nominal, &base);
+    let relative = decide(
+        &agents,
+        0,
+        nominal,
+        &base.clone().with_split(Split::Relative),
+    );
+    // World frame: the follower's half, -2 d^T u_0 <= w b, caps its forward speed at
+    // w b / (2 |d|) whatever the leader does.
+    let terms = pair_terms(&agents[0], &agents[1], &base);
+    let cap = 0.5 * terms.bound / (2.0 * 4.0);
+    assert!(
+        cap < 1.0,
+        "the example must make the world-frame row bind (cap {cap})"
+    );
+    assert!(
+        (world.command.x - cap).abs() < 1e-9,
+        "{:?} vs cap {cap}",
+        world.command
+    );
+    // Around the observed velocities: keeping 1 m/s changes nothing the pair needs.
+    assert!(
+        (relative.command - nominal).norm() < 1e-12,
+        "{:?}",
+        relative.command
+    );
+    assert_eq!(relative.status, QpStatus::Optimal);
 }
 
 #[test]

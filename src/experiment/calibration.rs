@@ -183,7 +183,10 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         .into_par_iter()
         .map(|(kind, alpha, seed)| {
             let mut s = scn.clone();
-            s.method = crate::model::MethodParams::new(alpha, s.method.c, s.method.allocation)
+            s.method = s
+                .method
+                .clone()
+                .with_alpha_c(alpha, s.method.c)
                 .map_err(|e| anyhow::anyhow!(e))?;
             let mut sink = CalibrationSink::new(&s);
             run_trial(&s, kind, seed, &mut sink)?;

@@ -19,6 +19,7 @@ pub mod paper;
 pub mod processes;
 pub mod scale;
 pub mod sensitivity;
+pub mod split;
 
 use crate::metrics::TrialSummary;
 use crate::runner::{ControllerKind, NullSink, RunOptions, run_trial_with};
@@ -42,7 +43,9 @@ pub enum Study {
     Sensitivity,
     /// Violations and completion against the observation-loss probability.
     Loss,
-    /// All five, in that order.
+    /// method.md's world-frame split against the split around observed velocities.
+    Split,
+    /// All six, in that order.
     All,
 }
 
@@ -219,12 +222,14 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
             Study::Calibration,
             Study::Sensitivity,
             Study::Loss,
+            Study::Split,
         ],
         Study::Paper => &[Study::Paper],
         Study::Scale => &[Study::Scale],
         Study::Calibration => &[Study::Calibration],
         Study::Sensitivity => &[Study::Sensitivity],
         Study::Loss => &[Study::Loss],
+        Study::Split => &[Study::Split],
     };
     for study in studies {
         let t = std::time::Instant::now();
@@ -234,6 +239,7 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
             Study::Calibration => calibration::run(&ctx)?,
             Study::Sensitivity => sensitivity::run(&ctx)?,
             Study::Loss => loss::run(&ctx)?,
+            Study::Split => split::run(&ctx)?,
             Study::All => {}
         }
         eprintln!(
@@ -266,6 +272,10 @@ fn write_index(ctx: &Ctx, study: Study, elapsed_s: f64) -> Result<()> {
         ),
         ("sensitivity.md", "c, gamma and the right-hand rule"),
         ("loss.md", "violations and completion under message loss"),
+        (
+            "split.md",
+            "method.md's world-frame split against the split around observed velocities",
+        ),
     ] {
         if ctx.out.join(file).exists() {
             md.push_str(&format!("- [{file}]({file}): {what}\n"));

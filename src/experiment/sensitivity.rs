@@ -3,7 +3,6 @@
 
 use super::charts::{Axes, line_chart};
 use super::{Ctx, Job, JobResult, fmt_opt, mean, run_jobs};
-use crate::model::MethodParams;
 use crate::runner::ControllerKind;
 use crate::scenario::{RightHand, Scenario};
 use anyhow::Result;
@@ -94,7 +93,10 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     let mut settings = Vec::new();
     let with = |c: f64, gamma: f64| -> Result<Scenario> {
         let mut s = base.clone();
-        s.method = MethodParams::new(s.method.alpha, c, s.method.allocation)
+        s.method = s
+            .method
+            .clone()
+            .with_alpha_c(s.method.alpha, c)
             .map_err(|e| anyhow::anyhow!(e))?;
         for a in s.agents.iter_mut() {
             a.spec.gamma = gamma;

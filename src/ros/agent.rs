@@ -46,7 +46,7 @@
 //! exits with an error. (The older one logs a warning and carries on.)
 
 use crate::controller::{self, Workspace};
-use crate::model::{AgentObs, AgentSpec, Allocation, Decision, Mat2, MethodParams, Vec2};
+use crate::model::{AgentObs, AgentSpec, Allocation, Decision, Mat2, MethodParams, Split, Vec2};
 use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert::{self, OdomState};
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
@@ -101,6 +101,10 @@ pub struct AgentArgs {
     /// Sensing range in m, 0 = unlimited (parameter `sensing_range`).
     #[arg(long)]
     pub sensing_range: Option<f64>,
+    /// How pairwise constraints are split: `world` (method.md) or `relative` (around
+    /// the observed velocities); parameter `split`; default: the scenario's.
+    #[arg(long, value_enum)]
+    pub split: Option<Split>,
     /// Seconds after which odometry is stale (parameter `stale_timeout`).
     #[arg(long, default_value_t = 0.5)]
     pub stale_timeout: f64,
@@ -194,6 +198,8 @@ pub struct Settings {
     pub allocation: Allocation,
     /// Sensing range (m); `None` = unlimited (parameter value 0).
     pub sensing_range: Option<f64>,
+    /// Split rule (`world` or `relative`).
+    pub split: Split,
     /// Own CBF gain (1/s), > 0.
     pub gamma: f64,
     /// Odometry staleness limit (s), > 0.
@@ -203,11 +209,12 @@ pub struct Settings {
 }
 
 /// The parameter names, as `ros2 param list` shows them.
-pub const PARAMETERS: [&str; 7] = [
+pub const PARAMETERS: [&str; 8] = [
     "alpha",
     "c",
     "allocation",
     "sensing_range",
+    "split",
     "gamma",
     "stale_timeout",
     "gather_timeout",
@@ -218,7 +225,8 @@ impl Settings {
     pub fn method(&self) -> anyhow::Result<MethodParams> {
         Ok(MethodParams::new(self.alpha, self.c, self.allocation)
             .map_err(|e| anyhow::anyhow!(e))?
-            .with_sensing_range(self.sensing_range))
+            .with_sensing_range(self.sensing_range)
+            .with_split(self.split))
     }
 
     /// The settings with parameter `name` set to `value`, or why not.
@@ -246,6 +254,17 @@ impl Settings {
                     other => {
                         return Err(format!(
                             "allocation must be \"risk\" or \"equal\", got {other:?}"
+                        ));
+                    }
+                }
+            }
+            "split" => {
+                s.split = match value {
+                    ParameterValue::String(t) if t == "world" => Split::World,
+                    ParameterValue::String(t) if t == "relative" => Split::Relative,
+                    other => {
+                        return Err(format!(
+                            "split must be \"world\" or \"relative\", got {other:?}"
                         ));
                     }
                 }
@@ -298,6 +317,7 @@ impl Settings {
                 "sensing_range",
                 ParameterValue::Double(self.sensing_range.unwrap_or(0.0)),
             ),
+            ("split", ParameterValue::String(self.split.to_string())),
             ("gamma", ParameterValue::Double(self.gamma)),
             (
                 "stale_timeout",
@@ -576,6 +596,7 @@ pub fn initial_settings(scn: &Scenario, me: usize, args: &AgentArgs) -> Settings
             Some(r) => Some(r),
             None => scn.method.sensing_range,
         },
+        split: args.split.unwrap_or(scn.method.split),
         gamma: args.gamma.unwrap_or(scn.agents[me].spec.gamma),
         stale_timeout_s: args.stale_timeout,
         gather_timeout_s: args.gather_timeout,
@@ -1000,6 +1021,7 @@ circle_radius = 2.0
             c: s.method.c,
             allocation: s.method.allocation,
             sensing_range: None,
+            split: Split::World,
             gamma: 1.0,
             stale_timeout_s: 0.5,
             gather_timeout_s: 0.005,
