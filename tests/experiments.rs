@@ -79,6 +79,7 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
         "calibration.md",
         "sensitivity.md",
         "loss.md",
+        "split.md",
         "scale_decision_time.png",
         "calibration.png",
         "sensitivity_c.png",
@@ -93,6 +94,36 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
             .iter()
             .any(|r| r["sensing_range_m"].is_number())
     );
+}
+
+#[test]
+fn the_relative_split_lets_the_ramp_merge_flow_without_violation() {
+    let dir = tempfile::tempdir().expect("tmp");
+    experiment(&["split", "--quick"], dir.path());
+    let rows = json(&dir.path().join("split.json"));
+    let find = |scenario: &str, split: &str, controller: &str| -> Value {
+        rows.as_array()
+            .expect("rows")
+            .iter()
+            .find(|r| {
+                r["scenario"] == scenario && r["split"] == split && r["controller"] == controller
+            })
+            .unwrap_or_else(|| panic!("no row {scenario}/{split}/{controller}"))
+            .clone()
+    };
+    for scenario in ["ramp_merge", "swap6"] {
+        let world = find(scenario, "world", "risk");
+        let relative = find(scenario, "relative", "risk");
+        assert_eq!(relative["violations"], 0, "{relative}");
+        assert_eq!(relative["completed"], relative["trials"], "{relative}");
+        // Splitting around the observed velocities throttles the co-moving traffic
+        // less than method.md's world-frame split (README, "On method.md").
+        let dev = |r: &Value| r["mean_deviation"].as_f64().expect("deviation");
+        assert!(
+            dev(&relative) < dev(&world),
+            "{scenario}: {relative} vs {world}"
+        );
+    }
 }
 
 #[test]

@@ -157,7 +157,7 @@ async fn inside() {
     let values = get(
         &node,
         &getter,
-        &["alpha", "allocation", "gamma", "sensing_range"],
+        &["alpha", "allocation", "gamma", "sensing_range", "split"],
     )
     .await;
     assert_eq!(
@@ -167,6 +167,7 @@ async fn inside() {
             ParameterValue::String("risk".into()),
             ParameterValue::Double(1.0),
             ParameterValue::Double(0.0),
+            ParameterValue::String("world".into()),
         ]
     );
     // Validated: an out-of-range value is refused with the reason, and not applied.
@@ -185,6 +186,29 @@ async fn inside() {
     )
     .await;
     assert!(!ok, "allocation = both accepted");
+    let (ok, reason) = set(
+        &node,
+        &setter,
+        "split",
+        ParameterValue::String("sideways".into()),
+    )
+    .await;
+    assert!(
+        !ok && reason.contains("split"),
+        "split = sideways: {reason:?}"
+    );
+    let (ok, reason) = set(
+        &node,
+        &setter,
+        "split",
+        ParameterValue::String("relative".into()),
+    )
+    .await;
+    assert!(ok, "{reason}");
+    assert_eq!(
+        get(&node, &getter, &["split"]).await,
+        vec![ParameterValue::String("relative".into())]
+    );
     // Settable.
     let (ok, reason) = set(
         &node,

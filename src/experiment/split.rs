@@ -35,7 +35,7 @@ pub struct SplitRow {
     pub min_distance_m: f64,
     /// Smallest safety margin (distance minus radii) over all trials (m).
     pub min_margin_m: f64,
-    /// Relaxed (infeasible) QP solutions summed over trials.
+    /// Steps on which some agent relaxed its (infeasible) QP, summed over trials.
     pub relaxed_steps: u64,
 }
 
@@ -66,7 +66,7 @@ fn row(scenario: &str, split: &str, kind: ControllerKind, mine: &[&JobResult]) -
 
 fn table(rows: &[SplitRow]) -> String {
     let mut md = String::from(
-        "| scenario | split | controller | completed | mean completion (s) | mean deviation (m/s) | mean intervention (s) | violations | min distance (m) | min margin (m) | relaxed QPs |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | split | controller | completed | mean completion (s) | mean deviation (m/s) | mean intervention (s) | violations | min distance (m) | min margin (m) | relaxed steps |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         md.push_str(&format!(
