@@ -6,7 +6,7 @@ use riskshare::metrics::RunSummary;
 use riskshare::ros::sim::StateLine;
 use riskshare::runner::{self, ControllerKind, StepRecord, StepSink};
 use riskshare::scenario::Scenario;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod support;
@@ -27,16 +27,38 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn lockstep_run_equals_in_process(controller: &str, kind: ControllerKind, max_steps: Option<u64>) {
-    let dump = tmp(&format!("states-{controller}.jsonl"));
-    let graph = tmp(&format!("graph-{controller}.json"));
+    lockstep_scenario_equals_in_process(
+        &root().join("scenarios/swap6.toml"),
+        controller,
+        kind,
+        max_steps,
+    );
+}
+
+fn lockstep_scenario_equals_in_process(
+    scenario: &Path,
+    controller: &str,
+    kind: ControllerKind,
+    max_steps: Option<u64>,
+) {
+    let tag = format!(
+        "{controller}-{}",
+        scenario
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("scn")
+    );
+    let dump = tmp(&format!("states-{tag}.jsonl"));
+    let graph = tmp(&format!("graph-{tag}.json"));
     let extra = match max_steps {
         Some(m) => format!(" --max-steps {m}"),
         None => String::new(),
     };
-    let bag = tmp(&format!("run-{controller}.mcap"));
+    let bag = tmp(&format!("run-{tag}.mcap"));
     let out = in_netns(&format!(
-        "launch_scripts/launch.sh scenarios/swap6.toml --mode lockstep --controller {controller} \
+        "launch_scripts/launch.sh {} --mode lockstep --controller {controller} \
          --out {} -- --dump-states {} --graph-dump {}{extra}",
+        scenario.display(),
         bag.display(),
         dump.display(),
         graph.display()
@@ -54,7 +76,7 @@ fn lockstep_run_equals_in_process(controller: &str, kind: ControllerKind, max_st
         )
     });
 
-    let mut scn = Scenario::from_file(&root().join("scenarios/swap6.toml")).expect("scenario");
+    let mut scn = Scenario::from_file(scenario).expect("scenario");
     if let Some(m) = max_steps {
         scn.max_steps = m;
     }
@@ -81,7 +103,7 @@ fn lockstep_run_equals_in_process(controller: &str, kind: ControllerKind, max_st
     assert_eq!(summary.trials[0].violations, 0);
 
     // The bag the simulator recorded scores the same as the live run.
-    let report_dir = tmp(&format!("report-{controller}"));
+    let report_dir = tmp(&format!("report-{tag}"));
     let rep = Command::new(bin_dir().join("riskshare"))
         .arg("report")
         .arg("--out")
@@ -153,6 +175,28 @@ fn lockstep_with_equal_shares_reproduces_the_in_process_equal_run() {
         return;
     }
     lockstep_run_equals_in_process("equal", ControllerKind::Equal, None);
+}
+
+#[test]
+fn agents_over_dds_follow_the_scenarios_relative_split_exactly() {
+    if !netns_available() {
+        return;
+    }
+    // The agents take `method.split` from the scenario file, as `riskshare run` does.
+    let text = std::fs::read_to_string(root().join("scenarios/swap6.toml")).expect("swap6");
+    assert!(
+        text.contains("[method]\n"),
+        "swap6.toml has a [method] table"
+    );
+    let relative = tmp("swap6_relative.toml");
+    std::fs::write(
+        &relative,
+        text.replacen("[method]\n", "[method]\nsplit = \"relative\"\n", 1),
+    )
+    .expect("write scenario");
+    let scn = Scenario::from_file(&relative).expect("scenario");
+    assert_eq!(scn.method.split, riskshare::model::Split::Relative);
+    lockstep_scenario_equals_in_process(&relative, "risk", ControllerKind::Risk, None);
 }
 
 #[test]
