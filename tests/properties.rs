@@ -175,17 +175,22 @@ proptest! {
     }
 }
 
+/// A specification with gain 1, zero-mean noise of variance 1e-3 per axis.
+fn quiet_spec(radius: f64, u_max: f64) -> AgentSpec {
+    AgentSpec {
+        radius,
+        gamma: 1.0,
+        u_max,
+        noise_mean: Vec2::zeros(),
+        noise_cov: Mat2::identity() * 1e-3,
+    }
+}
+
 #[test]
 fn relative_split_lets_a_follower_keep_the_leaders_speed_where_the_world_split_brakes_it() {
     // Two agents in one lane, 4 m apart, both at 1 m/s forward, each wanting to keep
     // going: the pair's constraint is slack (b > 0) and the gap does not close.
-    let spec = AgentSpec {
-        radius: 0.5,
-        gamma: 1.0,
-        u_max: 2.0,
-        noise_mean: Vec2::zeros(),
-        noise_cov: Mat2::identity() * 1e-3,
-    };
+    let spec = quiet_spec(0.5, 2.0);
     let at = |id, x: f64| AgentObs {
         id,
         position: Vec2::new(x, 0.0),
@@ -243,13 +248,7 @@ fn cvar_factor_matches_the_standard_normal_tables() {
 #[test]
 fn riskier_agent_takes_the_smaller_share() {
     // Agent 0 is boxed in between 1 and 2; agent 3 is far away from everyone but 0's pair.
-    let spec = AgentSpec {
-        radius: 0.3,
-        gamma: 1.0,
-        u_max: 1.0,
-        noise_mean: Vec2::zeros(),
-        noise_cov: Mat2::identity() * 1e-3,
-    };
+    let spec = quiet_spec(0.3, 1.0);
     let at = |id, x: f64, y: f64| AgentObs {
         id,
         position: Vec2::new(x, y),
