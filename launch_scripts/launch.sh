@@ -84,6 +84,13 @@ exec_pinned() {
   exec "$@"
 }
 
+if [[ $pin -eq 0 && "$mode" == realtime ]]; then
+  nagents=$(grep -c . <<< "$names")
+  if (( nagents + 1 > $(nproc) )); then
+    echo "launch.sh: $((nagents + 1)) processes on $(nproc) CPUs in realtime mode: --pin-cpus lowers the latency (README, DDS benchmark)" >&2
+  fi
+fi
+
 pids=()
 cleanup() {
   local p
