@@ -243,9 +243,27 @@ async fn hostile_inside() {
         "agent_0 may publish its own cmd_vel: {:?}",
         own.cmd_error
     );
+    // Its secured discovery (authentication, then matching) can take seconds on a
+    // loaded machine: wait for its first odometry before the 4 s of commands.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut first_seen = None;
+    while first_seen.is_none() && Instant::now() < deadline {
+        if let Ok(Some((m, _))) = own.odom.take() {
+            first_seen = Some(convert::odom_state(&m).expect("odometry").position);
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let sim_log = || std::fs::read_to_string(dir.path().join("sim.log")).unwrap_or_default();
+    let first_seen = first_seen.unwrap_or_else(|| {
+        panic!(
+            "agent_0's own participant read no odometry within 30 s; simulator log:\n{}",
+            sim_log()
+        )
+    });
     let seen = attempt(&own, 4.0, Vec2::new(1.0, 0.0)).await;
-    let first = seen.first().expect("agent_0 reads its own odometry").1;
-    let last = seen.last().expect("odometry").1;
+    // Where agent_0 was before its own commands, and where they took it.
+    let first = first_seen;
+    let last = seen.last().map_or(first, |s| s.1);
     eprintln!(
         "agent_0 start {start:?}; seen by agent_1 at {before:?}; at the positive control's start \
          {first:?}, end {last:?}"
