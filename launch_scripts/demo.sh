@@ -17,8 +17,7 @@ echo "demo: building (cargo build --release)" >&2
 cargo build --release --locked --bins >&2
 
 # The nodes log at info by default; keep the demo's output to warnings and the summary.
-# (RustDDS logs harmless errors, e.g. "Inconsistent topic update" for /clock, which
-# ros2-client reads as builtin_interfaces/Time; RUST_LOG=info shows everything.)
+# (RUST_LOG=info shows everything the nodes and the DDS libraries log.)
 export RUST_LOG="${RUST_LOG:-warn,rustdds=off,ros2_client=off}"
 
 bag="$out/swap6.mcap"

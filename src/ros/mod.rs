@@ -254,8 +254,10 @@ pub(crate) async fn stop_tasks(tasks: Vec<tokio::task::JoinHandle<()>>) {
     }
 }
 
-/// Sets up `tracing` on stderr (human-readable; `RUST_LOG` filters, default `info`).
+/// Human-readable logs on stderr (`RUST_LOG` overrides the default filter), with one
+/// known-harmless library error dropped (see [`is_known_noise`]).
 pub fn init_tracing() {
+    use tracing_subscriber::{Layer as _, layer::SubscriberExt as _, util::SubscriberInitExt as _};
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
         // RustDDS logs a harmless "leave_multicast_group: No such device" at every exit
         // where lo has no multicast (network namespaces): silence that module only.
@@ -264,15 +266,93 @@ pub fn init_tracing() {
              ros2_client::distributions=error",
         )
     });
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
+        .with_filter(filter);
+    let _ = tracing_subscriber::registry()
+        .with(KnownNoise)
+        .with(fmt)
         .try_init();
+}
+
+/// Whether a log message is the one known-harmless library error: every node's
+/// ros2-client spinner subscribes to `/clock` as `builtin_interfaces/Time`, while the
+/// simulator publishes the standard `rosgraph_msgs/Clock`, and RustDDS's discovery
+/// reports the two type names of `/clock` as an inconsistent topic at every run.
+pub fn is_known_noise(message: &str) -> bool {
+    message.starts_with("Inconsistent topic update")
+        && message.contains("builtin_interfaces::msg::dds_::Time_")
+        && message.contains("rosgraph_msgs::msg::dds_::Clock_")
+}
+
+/// Drops the events [`is_known_noise`] recognises (error level only: nothing else is
+/// formatted for the check).
+struct KnownNoise;
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for KnownNoise {
+    fn event_enabled(
+        &self,
+        event: &tracing::Event<'_>,
+        _: tracing_subscriber::layer::Context<'_, S>,
+    ) -> bool {
+        if *event.metadata().level() != tracing::Level::ERROR {
+            return true;
+        }
+        struct Message(String);
+        impl tracing::field::Visit for Message {
+            fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+                if field.name() == "message" {
+                    self.0 = format!("{value:?}");
+                }
+            }
+            fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+                if field.name() == "message" {
+                    self.0 = value.to_string();
+                }
+            }
+        }
+        let mut m = Message(String::new());
+        event.record(&mut m);
+        !is_known_noise(&m.0)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_the_clock_type_inconsistency_is_dropped_from_the_logs() {
+        use std::sync::{Arc, Mutex};
+        use tracing_subscriber::layer::SubscriberExt as _;
+        struct Count(Arc<Mutex<Vec<String>>>);
+        impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for Count {
+            fn on_event(
+                &self,
+                event: &tracing::Event<'_>,
+                _: tracing_subscriber::layer::Context<'_, S>,
+            ) {
+                if let Ok(mut v) = self.0.lock() {
+                    v.push(event.metadata().level().to_string());
+                }
+            }
+        }
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let subscriber = tracing_subscriber::registry()
+            .with(KnownNoise)
+            .with(Count(Arc::clone(&seen)));
+        tracing::subscriber::with_default(subscriber, || {
+            let clock = "\"builtin_interfaces::msg::dds_::Time_\" new type: \"rosgraph_msgs::msg::dds_::Clock_\"";
+            tracing::error!("Inconsistent topic update from GUID {{..}}: type was: {clock}");
+            tracing::error!(
+                "Inconsistent topic update from GUID {{..}}: type was: \"a::Odometry_\" new type: \"b::Pose_\""
+            );
+            tracing::error!("something else broke");
+            tracing::warn!("Inconsistent topic update {clock}");
+        });
+        let seen = seen.lock().expect("lock").clone();
+        assert_eq!(seen, vec!["ERROR", "ERROR", "WARN"], "{seen:?}");
+    }
 
     #[test]
     fn dds_type_names_are_the_ros2_ones() {
