@@ -83,6 +83,7 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
         "scale_decision_time.png",
         "calibration.png",
         "sensitivity_c.png",
+        "split_ramp_speed.png",
     ] {
         assert!(dir.path().join(f).exists(), "{f} missing");
     }

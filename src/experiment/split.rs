@@ -3,9 +3,10 @@
 //! the ramp merge, the six-agent swap and a crowded swap, with the centralized QP as
 //! the reference both decentralized rules approximate.
 
+use super::charts::{Axes, Series, line_chart};
 use super::{Ctx, Job, JobResult, fmt_opt, mean, run_jobs};
 use crate::model::Split;
-use crate::runner::ControllerKind;
+use crate::runner::{ControllerKind, StepRecord, StepSink, run_trial};
 use crate::scenario::Scenario;
 use anyhow::Result;
 use serde::Serialize;
@@ -88,10 +89,63 @@ fn table(rows: &[SplitRow]) -> String {
     md
 }
 
+/// Records the mean speed of all agents at every step.
+struct MeanSpeed(Vec<(f64, f64)>);
+
+impl StepSink for MeanSpeed {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        let n = rec.states.len().max(1) as f64;
+        let v: f64 = rec.states.iter().map(|s| s.velocity.norm()).sum::<f64>() / n;
+        self.0.push((rec.time_s, v));
+        Ok(())
+    }
+}
+
+/// The ramp merge's mean speed against time for the first trial, under each split and
+/// the centralized QP: where the world-frame split brakes the traffic.
+fn ramp_speed_chart(ctx: &Ctx, ramp: &Scenario) -> Result<()> {
+    let mut series: Vec<Series> = Vec::new();
+    // Centralized first, so the relative split (which follows it) is drawn on top.
+    for (name, kind, split) in [
+        ("centralized", ControllerKind::Centralized, Split::World),
+        (
+            "risk-aware, world split (method.md)",
+            ControllerKind::Risk,
+            Split::World,
+        ),
+        (
+            "risk-aware, relative split",
+            ControllerKind::Risk,
+            Split::Relative,
+        ),
+    ] {
+        let mut s = ramp.clone();
+        s.method = s.method.clone().with_split(split);
+        let mut sink = MeanSpeed(Vec::new());
+        run_trial(&s, kind, s.seed, &mut sink)?;
+        series.push((name.into(), sink.0));
+    }
+    line_chart(
+        &ctx.path("split_ramp_speed.png")?,
+        &Axes {
+            title: format!(
+                "Ramp merge (seed {}): mean speed of the three vehicles",
+                ramp.seed
+            ),
+            x_label: "time (s)".into(),
+            y_label: "mean speed (m/s)".into(),
+            log_x: false,
+            log_y: false,
+        },
+        &series,
+    )
+}
+
 /// Runs the split study.
 pub fn run(ctx: &Ctx) -> Result<()> {
     let q = ctx.quick;
     let ramp = ctx.scenario("ramp_merge.toml")?;
+    ramp_speed_chart(ctx, &ramp)?;
     let swap = ctx.scenario("swap6.toml")?;
     let crowded = swap
         .with_agents(if q { 12 } else { 24 })
@@ -166,5 +220,6 @@ pub fn run(ctx: &Ctx) -> Result<()> {
          ones after it; every other parameter as in the scenario files.\n\n",
     );
     md.push_str(&table(&rows));
+    md.push_str("\n![ramp merge mean speed under each split](split_ramp_speed.png)\n");
     ctx.write("split.md", &md)
 }
