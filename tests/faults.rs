@@ -223,14 +223,7 @@ async fn killed_simulator_inside() {
             ros2_client::NodeOptions::new().enable_rosout(false),
         )
         .expect("node");
-    let topic = |kind: TopicKind| {
-        node.create_topic(
-            &ros::topic_ros_name("agent_0", kind).expect("name"),
-            kind.type_name(),
-            &kind.qos(),
-        )
-        .expect("topic")
-    };
+    let topic = |kind| ros::create_topic(&node, "agent_0", kind).expect("topic");
     let (risk_t, cmd_t) = (topic(TopicKind::Risk), topic(TopicKind::CmdVel));
     let risk_sub = node
         .create_subscription::<RiskStateMsg>(&risk_t, Some(TopicKind::Risk.qos()))
@@ -270,7 +263,12 @@ async fn killed_simulator_inside() {
             }
         }
         while let Ok(Some((m, _))) = cmd_sub.take() {
-            last_cmd = Some(convert::command_from_msg(&m).expect("finite command").1);
+            // f64::MAX: no box, so the command is read as sent (finite, or refused).
+            last_cmd = Some(
+                riskshare::validate::command(&m, f64::MAX)
+                    .expect("finite command")
+                    .velocity,
+            );
         }
         for (i, slot) in exited.iter_mut().enumerate() {
             if slot.is_none()
@@ -533,14 +531,7 @@ async fn clock_anomalies_inside() {
     // The spinner keeps the node's view of the graph (matched readers) current.
     let spinner = node.spinner().expect("spinner");
     tokio::spawn(spinner.spin());
-    let topic = |kind: TopicKind| {
-        node.create_topic(
-            &ros::topic_ros_name("agent_0", kind).expect("name"),
-            kind.type_name(),
-            &kind.qos(),
-        )
-        .expect("topic")
-    };
+    let topic = |kind| ros::create_topic(&node, "agent_0", kind).expect("topic");
     let (odom_t, cmd_t) = (topic(TopicKind::Odom), topic(TopicKind::CmdVel));
     let odom_sub = node
         .create_subscription::<Odometry>(&odom_t, Some(TopicKind::Odom.qos()))

@@ -142,13 +142,7 @@ async fn inside() {
             qos,
         )
         .expect("set client");
-    let spec_topic = node
-        .create_topic(
-            &ros::topic_ros_name("agent_0", TopicKind::Spec).unwrap(),
-            TopicKind::Spec.type_name(),
-            &TopicKind::Spec.qos(),
-        )
-        .expect("spec topic");
+    let spec_topic = ros::create_topic(&node, "agent_0", TopicKind::Spec).expect("spec topic");
     let spec_sub = node
         .create_subscription::<AgentSpecMsg>(&spec_topic, Some(TopicKind::Spec.qos()))
         .expect("spec subscription");

@@ -123,26 +123,13 @@ fn participant(name: &str, enclave: Option<PathBuf>) -> Participant {
             ros2_client::NodeOptions::new().enable_rosout(false),
         )
         .expect("node");
-    let topic = |node: &mut ros2_client::Node, kind: TopicKind| {
-        node.create_topic(
-            &ros::topic_ros_name("agent_0", kind).expect("name"),
-            kind.type_name(),
-            &kind.qos(),
-        )
-        .expect("topic")
-    };
-    let odom_t = topic(&mut node, TopicKind::Odom);
+    let odom_t = ros::create_topic(&node, "agent_0", TopicKind::Odom).expect("topic");
     let odom = node
         .create_subscription::<Odometry>(&odom_t, Some(TopicKind::Odom.qos()))
         .expect("odom subscription");
     // RustDDS's access control may refuse the topic or the writer locally already.
-    let cmd_t = node
-        .create_topic(
-            &ros::topic_ros_name("agent_0", TopicKind::CmdVel).expect("name"),
-            TopicKind::CmdVel.type_name(),
-            &TopicKind::CmdVel.qos(),
-        )
-        .map_err(|e| format!("topic: {e:?}"));
+    let cmd_t =
+        ros::create_topic(&node, "agent_0", TopicKind::CmdVel).map_err(|e| format!("{e:#}"));
     let (cmd, cmd_error) = match cmd_t.and_then(|t| {
         node.create_publisher::<TwistStamped>(&t, Some(TopicKind::CmdVel.qos()))
             .map_err(|e| format!("writer: {e:?}"))

@@ -766,20 +766,9 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         );
     }
     for (j, n) in names.iter().enumerate() {
-        let t = node
-            .create_topic(
-                &ros::topic_ros_name(n, TopicKind::Odom)?,
-                TopicKind::Odom.type_name(),
-                &TopicKind::Odom.qos(),
-            )
-            .map_err(|e| anyhow::anyhow!("odom topic of {n}: {e:?}"))?;
-        let sub = ros::subscribe_retrying::<Odometry>(
-            &mut node,
-            &t,
-            odom_qos.clone(),
-            &format!("odom subscription of {n}"),
-        )
-        .await?;
+        let sub =
+            ros::subscribe_retrying::<Odometry>(&mut node, n, TopicKind::Odom, odom_qos.clone())
+                .await?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -789,18 +778,11 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         if !spec_topics && j != me {
             continue;
         }
-        let t = node
-            .create_topic(
-                &ros::topic_ros_name(n, TopicKind::Spec)?,
-                TopicKind::Spec.type_name(),
-                &TopicKind::Spec.qos(),
-            )
-            .map_err(|e| anyhow::anyhow!("spec topic of {n}: {e:?}"))?;
         let sub = ros::subscribe_retrying::<AgentSpecMsg>(
             &mut node,
-            &t,
+            n,
+            TopicKind::Spec,
             TopicKind::Spec.qos(),
-            &format!("spec subscription of {n}"),
         )
         .await?;
         tasks.push(ros::forward(
@@ -813,28 +795,12 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     drop(tx);
 
     let me_name = args.name.clone();
-    let mk_pub = |node: &mut ros2_client::Node,
-                  kind: TopicKind|
-     -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
-        node.create_topic(
-            &ros::topic_ros_name(&me_name, kind)?,
-            kind.type_name(),
-            &kind.qos(),
-        )
-        .map_err(|e| anyhow::anyhow!("{} topic: {e:?}", kind.base_name()))
-    };
-    let spec_topic = mk_pub(&mut node, TopicKind::Spec)?;
-    let spec_pub: Publisher<AgentSpecMsg> = node
-        .create_publisher(&spec_topic, Some(TopicKind::Spec.qos()))
-        .map_err(|e| anyhow::anyhow!("spec publisher: {e:?}"))?;
-    let cmd_topic = mk_pub(&mut node, TopicKind::CmdVel)?;
-    let cmd_pub: Publisher<TwistStamped> = node
-        .create_publisher(&cmd_topic, Some(TopicKind::CmdVel.qos()))
-        .map_err(|e| anyhow::anyhow!("cmd_vel publisher: {e:?}"))?;
-    let risk_topic = mk_pub(&mut node, TopicKind::Risk)?;
-    let risk_pub: Publisher<RiskStateMsg> = node
-        .create_publisher(&risk_topic, Some(TopicKind::Risk.qos()))
-        .map_err(|e| anyhow::anyhow!("risk publisher: {e:?}"))?;
+    let spec_pub: Publisher<AgentSpecMsg> =
+        ros::create_publisher(&mut node, &me_name, TopicKind::Spec)?;
+    let cmd_pub: Publisher<TwistStamped> =
+        ros::create_publisher(&mut node, &me_name, TopicKind::CmdVel)?;
+    let risk_pub: Publisher<RiskStateMsg> =
+        ros::create_publisher(&mut node, &me_name, TopicKind::Risk)?;
 
     let started = wall_time();
     let publish_spec = |core: &AgentCore| -> anyhow::Result<()> {

@@ -224,7 +224,8 @@ pub fn make_context(
     let builder = DomainParticipantBuilder::new(cfg.domain_id);
     let builder = match cfg.discovery {
         DiscoveryRange::Loopback => {
-            if expected_participants > 12 && loopback_has_multicast() == Some(false) {
+            let lo_multicast = loopback_has_multicast();
+            if expected_participants > 12 && lo_multicast == Some(false) {
                 tracing::warn!(
                     "{expected_participants} DDS participants expected on loopback, but `lo` has \
                      no MULTICAST flag: RustDDS probes only 12 localhost participant slots, so \
@@ -233,7 +234,7 @@ pub fn make_context(
                 );
             }
             let builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
-            if cfg.multicast_fan_out && loopback_has_multicast() == Some(true) {
+            if cfg.multicast_fan_out && lo_multicast == Some(true) {
                 tracing::info!("fan-out topics sent once by loopback multicast");
                 builder.same_host_loopback(false)
             } else {

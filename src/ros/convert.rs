@@ -4,18 +4,9 @@
 //! same on the wire and in a bag.
 
 use crate::model::{AgentSpec, Decision, Vec2};
-use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, TwistStamped};
-use anyhow::ensure;
+use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg};
 
 pub use crate::bag::convert::{command, odometry, risk_state, spec_msg};
-
-fn finite2(x: f64, y: f64, what: &str) -> anyhow::Result<Vec2> {
-    ensure!(
-        x.is_finite() && y.is_finite(),
-        "{what} is not finite: ({x}, {y})"
-    );
-    Ok(Vec2::new(x, y))
-}
 
 /// An agent's state as read from odometry: (stamp in ns, position, velocity).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,15 +35,6 @@ pub fn odom_state(msg: &Odometry) -> Result<OdomState, crate::validate::InputErr
 /// [`crate::validate::agent_spec`] (the one place that decides).
 pub fn spec_from_msg(msg: &AgentSpecMsg) -> Result<AgentSpec, crate::validate::InputError> {
     crate::validate::agent_spec(msg)
-}
-
-/// Reads a velocity command: (stamp in ns, planar velocity); refuses non-finite values.
-pub fn command_from_msg(msg: &TwistStamped) -> anyhow::Result<(u64, Vec2)> {
-    let l = &msg.twist.linear;
-    Ok((
-        msg.header.stamp.to_nanos(),
-        finite2(l.x, l.y, "cmd_vel linear velocity")?,
-    ))
 }
 
 /// Rebuilds a [`Decision`] from an agent's `RiskState` received over DDS
@@ -139,10 +121,15 @@ mod tests {
         let mut msg = odometry("a", 0, Vec2::zeros(), Vec2::zeros());
         msg.pose.pose.position.x = f64::NAN;
         assert!(odom_state(&msg).is_err());
+        // Commands are read by crate::validate::command, the one place that decides.
         let mut cmd = command(7, Vec2::new(0.1, 0.2));
-        assert_eq!(command_from_msg(&cmd).unwrap(), (7, Vec2::new(0.1, 0.2)));
+        assert_eq!(cmd.header.stamp.to_nanos(), 7);
+        assert_eq!(
+            crate::validate::command(&cmd, f64::MAX).unwrap().velocity,
+            Vec2::new(0.1, 0.2)
+        );
         cmd.twist.linear.y = f64::INFINITY;
-        assert!(command_from_msg(&cmd).is_err());
+        assert!(crate::validate::command(&cmd, f64::MAX).is_err());
     }
 
     #[test]

@@ -211,18 +211,43 @@ pub(crate) async fn close_node(
     drop(context);
 }
 
-/// Creates a subscription on `topic`, retrying for up to 10 s while RustDDS's queue of
-/// readers waiting for its event loop is full. That queue holds 100 readers, and a node
-/// creates one or more per agent: with 50 agent processes starting at once on two
-/// cores, the event loop falls behind and creation fails with "sending on a full
-/// channel" (seen in the 50-agent load test), a transient condition, not an error.
+/// The `kind` topic of `agent` (`/clock` ignores `agent`) on `node`, with its ROS 2
+/// type and QoS.
+pub fn create_topic(
+    node: &ros2_client::Node,
+    agent: &str,
+    kind: TopicKind,
+) -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
+    node.create_topic(&topic_ros_name(agent, kind)?, kind.type_name(), &kind.qos())
+        .map_err(|e| anyhow::anyhow!("{} topic of {agent}: {e:?}", kind.base_name()))
+}
+
+/// A publisher on the `kind` topic of `agent`, with the topic's QoS.
+pub fn create_publisher<M: serde::Serialize>(
+    node: &mut ros2_client::Node,
+    agent: &str,
+    kind: TopicKind,
+) -> anyhow::Result<ros2_client::Publisher<M>> {
+    let topic = create_topic(node, agent, kind)?;
+    node.create_publisher(&topic, Some(kind.qos()))
+        .map_err(|e| anyhow::anyhow!("{} publisher of {agent}: {e:?}", kind.base_name()))
+}
+
+/// Creates a subscription with `qos` on the `kind` topic of `agent`, retrying for up to
+/// 10 s while RustDDS's queue of readers waiting for its event loop is full. That queue
+/// holds 100 readers, and a node creates one or more per agent: with 50 agent processes
+/// starting at once on two cores, the event loop falls behind and creation fails with
+/// "sending on a full channel" (seen in the 50-agent load test), a transient condition,
+/// not an error.
 pub(crate) async fn subscribe_retrying<M: 'static>(
     node: &mut ros2_client::Node,
-    topic: &ros2_client::dds::rustdds::Topic,
+    agent: &str,
+    kind: TopicKind,
     qos: QosProfile,
-    what: &str,
 ) -> anyhow::Result<ros2_client::Subscription<M>> {
     use ros2_client::CreateError;
+    let topic = &create_topic(node, agent, kind)?;
+    let what = format!("{} subscription of {agent}", kind.base_name());
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     let mut retries = 0u32;
     loop {

@@ -283,6 +283,15 @@ struct AgentLink {
     max_command_gap: Duration,
 }
 
+impl AgentLink {
+    /// The agent's `RiskState` answering the step stamped `k`, if it has arrived.
+    fn risk_of(&self, k: u64) -> Option<&RiskStateMsg> {
+        self.risk
+            .as_ref()
+            .filter(|r| r.header.stamp.to_nanos() == k)
+    }
+}
+
 /// Whether a sample stamped `stamp` may replace the one held (`held`, its stamp) while
 /// the simulator is at step stamp `current`: never from the future (a sender whose clock
 /// runs ahead would otherwise shadow every genuine sample until time caught up), never
@@ -448,20 +457,18 @@ impl Sim {
     /// The decision of agent `j` at stamp `k` with the command actually applied.
     fn decision(&self, j: usize, k: u64, applied: Vec2, scn: &Scenario) -> Decision {
         let index_of = |n: &str| scn.agent_index(n);
-        match &self.links[j].risk {
-            Some(r) if r.header.stamp.to_nanos() == k => {
-                match convert::decision_from_risk(r, index_of) {
-                    Ok(mut d) => {
-                        d.command = applied;
-                        d
-                    }
-                    Err(e) => {
-                        tracing::warn!("{e:#}");
-                        missing_decision(applied)
-                    }
+        match self.links[j].risk_of(k) {
+            Some(r) => match convert::decision_from_risk(r, index_of) {
+                Ok(mut d) => {
+                    d.command = applied;
+                    d
                 }
-            }
-            _ => missing_decision(applied),
+                Err(e) => {
+                    tracing::warn!("{e:#}");
+                    missing_decision(applied)
+                }
+            },
+            None => missing_decision(applied),
         }
     }
 }
@@ -546,17 +553,6 @@ pub async fn run_sim(
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
     let spinner = ros::start_spinner(&mut node).await?;
 
-    let topic = |node: &Node,
-                 n: &str,
-                 kind: TopicKind|
-     -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
-        node.create_topic(
-            &ros::topic_ros_name(n, kind)?,
-            kind.type_name(),
-            &kind.qos(),
-        )
-        .map_err(|e| anyhow::anyhow!("{} topic of {n}: {e:?}", kind.base_name()))
-    };
     // The agents' answers: reliable in lockstep (every one is waited for). In realtime
     // a command is held until the next one, so a lost one is superseded a period
     // later; a best-effort reader (compatible with the agents' reliable writers) spares
@@ -570,17 +566,16 @@ pub async fn run_sim(
     let mut tasks = Vec::new();
     let mut odom = Vec::with_capacity(names.len());
     for (j, n) in names.iter().enumerate() {
-        let t = topic(&node, n, TopicKind::Odom)?;
-        odom.push(
-            node.create_publisher::<Odometry>(&t, Some(TopicKind::Odom.qos()))
-                .map_err(|e| anyhow::anyhow!("odom publisher of {n}: {e:?}"))?,
-        );
-        let t = topic(&node, n, TopicKind::CmdVel)?;
+        odom.push(ros::create_publisher::<Odometry>(
+            &mut node,
+            n,
+            TopicKind::Odom,
+        )?);
         let sub = ros::subscribe_retrying::<TwistStamped>(
             &mut node,
-            &t,
+            n,
+            TopicKind::CmdVel,
             answer_qos(TopicKind::CmdVel),
-            &format!("cmd_vel subscription of {n}"),
         )
         .await?;
         tasks.push(ros::forward(
@@ -589,12 +584,11 @@ pub async fn run_sim(
             move |m, _| Event::Cmd(j, m, Instant::now()),
             Event::Bad,
         ));
-        let t = topic(&node, n, TopicKind::Risk)?;
         let sub = ros::subscribe_retrying::<RiskStateMsg>(
             &mut node,
-            &t,
+            n,
+            TopicKind::Risk,
             answer_qos(TopicKind::Risk),
-            &format!("risk subscription of {n}"),
         )
         .await?;
         tasks.push(ros::forward(
@@ -603,12 +597,11 @@ pub async fn run_sim(
             move |m, _| Event::Risk(j, m),
             Event::Bad,
         ));
-        let t = topic(&node, n, TopicKind::Spec)?;
         let sub = ros::subscribe_retrying::<AgentSpecMsg>(
             &mut node,
-            &t,
+            n,
+            TopicKind::Spec,
             TopicKind::Spec.qos(),
-            &format!("spec subscription of {n}"),
         )
         .await?;
         tasks.push(ros::forward(
@@ -619,10 +612,7 @@ pub async fn run_sim(
         ));
     }
     drop(tx);
-    let clock_topic = topic(&node, "", TopicKind::Clock)?;
-    let clock = node
-        .create_publisher::<Clock>(&clock_topic, Some(TopicKind::Clock.qos()))
-        .map_err(|e| anyhow::anyhow!("/clock publisher: {e:?}"))?;
+    let clock = ros::create_publisher::<Clock>(&mut node, "", TopicKind::Clock)?;
 
     let mut sim = Sim {
         names: names.clone(),
@@ -762,7 +752,7 @@ pub async fn run_sim(
                         r = sim.pump_until(t_pub + step_timeout, None, |s| {
                             live.iter().all(|&j| {
                                 s.links[j].cmd.is_some_and(|c| c.0 == k)
-                                    && s.links[j].risk.as_ref().is_some_and(|r| r.header.stamp.to_nanos() == k)
+                                    && s.links[j].risk_of(k).is_some()
                             })
                         }) => Some(r?),
                         _ = &mut shutdown => None,
@@ -814,11 +804,7 @@ pub async fn run_sim(
                                 latencies
                                     .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
                                 sim.links[j].consecutive_misses = 0;
-                                if sim.links[j]
-                                    .risk
-                                    .as_ref()
-                                    .is_none_or(|r| r.header.stamp.to_nanos() != k)
-                                {
+                                if sim.links[j].risk_of(k).is_none() {
                                     missing_risk += 1;
                                 }
                             } else if sim.links[j].spec_gid.is_some() {
