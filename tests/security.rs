@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 const SWAP6: &str = "scenarios/swap6.toml";
 
 mod support;
-use support::{bin_dir, root, run_inside, serial};
+use support::{bin_dir, output_within, root, run_inside, serial};
 
 struct Children(Vec<Child>);
 impl Drop for Children {
@@ -59,17 +59,22 @@ async fn secured_swap_inside() {
     make_keystore(&ks, &[SWAP6]);
     let bag = dir.path().join("run.mcap");
     let stats = dir.path().join("stats.json");
-    let out = Command::new(root().join("launch_scripts/launch.sh"))
-        .args([SWAP6, "--mode", "lockstep", "--keystore"])
-        .arg(&ks)
-        .arg("--out")
-        .arg(&bag)
-        .args(["--", "--discovery-timeout", "60", "--stats"])
-        .arg(&stats)
-        .env("RISKSHARE_BIN", bin_dir())
-        .current_dir(root())
-        .output()
-        .expect("launch.sh");
+    let out = output_within(
+        Command::new(root().join("launch_scripts/launch.sh"))
+            .args([SWAP6, "--mode", "lockstep", "--keystore"])
+            .arg(&ks)
+            .arg("--out")
+            .arg(&bag)
+            .args(["--", "--discovery-timeout", "60", "--stats"])
+            .arg(&stats)
+            .env("RISKSHARE_BIN", bin_dir())
+            .current_dir(root()),
+        Duration::from_secs(300),
+    )
+    .expect(
+        "the secured run did not end within 300 s (a wedged DDS process: see \
+         tests/support output_within)",
+    );
     assert!(
         out.status.success(),
         "secured run failed: {}\n{}",

@@ -46,13 +46,18 @@ pub fn netns_available() -> bool {
 /// Runs test `test` of the current test binary again inside a fresh network namespace
 /// and asserts that it ran there and passed. Returns `false` (after a loud message)
 /// when namespaces are not permitted.
+///
+/// The re-run is also PID 1 of its own PID namespace: when it ends, the kernel kills
+/// every process it started, so a wedged DDS process (see [`output_within`]) can neither
+/// outlive the test nor hold its output pipes open.
 pub fn rerun_in_netns(test: &str) -> bool {
     if !netns_available() {
         return false;
     }
     let exe = std::env::current_exe().expect("test executable");
     let out = Command::new("unshare")
-        .args(["-n", "sh", "-c", "ip link set lo up && exec \"$@\"", "sh"])
+        .args(["-n", "-p", "-f", "--mount-proc"])
+        .args(["sh", "-c", "ip link set lo up && exec \"$@\"", "sh"])
         .arg(exe)
         .args(["--exact", test, "--nocapture", "--test-threads=1"])
         .env(INSIDE, "1")
@@ -99,6 +104,47 @@ where
 pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Runs `cmd` with its output captured, for at most `limit`: `None` (after killing it)
+/// if it has not exited by then. For runs that a library deadlock can wedge forever:
+/// RustDDS 0.15.1's secure discovery can block its discovery thread on a full
+/// notification channel while holding the discovery database's write lock, which the
+/// event loop that drains the channel waits for (seen once in `tests/security.rs`).
+/// Whatever the killed process started stays behind until the PID namespace of
+/// [`rerun_in_netns`] ends.
+pub fn output_within(cmd: &mut Command, limit: std::time::Duration) -> Option<Output> {
+    use std::io::Read;
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let drain = |mut r: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            let _ = r.read_to_end(&mut buf);
+            buf
+        })
+    };
+    let out = drain(Box::new(child.stdout.take().expect("stdout")));
+    let err = drain(Box::new(child.stderr.take().expect("stderr")));
+    let deadline = std::time::Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            return Some(Output {
+                status,
+                stdout: out.join().expect("stdout reader"),
+                stderr: err.join().expect("stderr reader"),
+            });
+        }
+        if std::time::Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
 }
 
 /// Runs `script` (bash) inside a fresh network namespace with only `lo` up, from the
