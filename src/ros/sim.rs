@@ -476,8 +476,10 @@ impl Sim {
 /// Buckets of [`SimStats::applied_command_age_steps`].
 const AGE_BUCKETS: usize = 4;
 
-/// How often discovery re-checks the DDS matching counts while no sample arrives.
-const DISCOVERY_POLL: Duration = Duration::from_millis(20);
+/// How often discovery re-checks the DDS matching counts while no sample arrives. Not
+/// faster: every check reads RustDDS's discovery database (`publisher_count` clones its
+/// discovered writers under the database lock), which secure discovery also needs.
+const DISCOVERY_POLL: Duration = Duration::from_millis(250);
 
 fn note_miss(link: &mut AgentLink) {
     link.consecutive_misses += 1;
