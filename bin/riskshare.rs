@@ -5,6 +5,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use riskshare::bag::{self, BagOptions};
 use riskshare::metrics::RunSummary;
+use riskshare::model::{Allocation, MethodParams, Relaxation, Split, parse_choice};
 use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink, Tee};
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
@@ -15,8 +16,9 @@ use std::process::ExitCode;
 /// Risk-aware decentralized safe control with dynamic responsibility allocation.
 ///
 /// Every agent evaluates a CVaR-based, CBF-inspired risk for itself and every neighbour,
-/// splits each pairwise safety constraint by responsibility shares w_ij = R_j/(R_i+R_j),
-/// and solves a small QP for its velocity. See README.md for the method and defaults.
+/// splits each pairwise safety constraint by responsibility shares (the paper's
+/// R_j/(R_i+R_j), gated by the pair's own loss so that no share is 0 or 1), and solves a
+/// small QP for its velocity. See README.md for the method and defaults.
 #[derive(Parser, Debug)]
 #[command(name = "riskshare", version, about, long_about)]
 struct Cli {
@@ -29,9 +31,12 @@ enum Command {
     /// One decision for every agent of a snapshot: JSON in (file or `-` for stdin), JSON out.
     ///
     /// Input: {"params": {gamma, radius, alpha, c, noise_mean?, noise_cov, u_max,
-    /// allocation}, "agents": [{id, position, velocity, nominal, gamma?, radius?, u_max?,
-    /// noise_mean?, noise_cov?}]}. Output, in input order: {"agents": [{id, risk, shares,
-    /// command, status}]}. Bad input: one line on stderr naming the field, exit status 2.
+    /// allocation? (gated|paper|equal), share_gate?, split? (relclip|world|relative),
+    /// relaxation? (staged|uniform), sensing_range?}, "agents": [{id, position, velocity,
+    /// nominal, gamma?, radius?, u_max?, noise_mean?, noise_cov?}]}. Output, in input
+    /// order: {"agents": [{id, risk, shares, command, status}]}, status
+    /// optimal|relaxed|relaxed_all. Bad input: one line on stderr naming the field, exit
+    /// status 2.
     Step {
         /// Snapshot JSON file, or `-` for standard input.
         snapshot: PathBuf,
@@ -66,11 +71,8 @@ enum Command {
         /// directory holding one `<scenario>_<controller>_seed<S>.mcap` per trial.
         #[arg(long, value_name = "BAG")]
         out: Option<PathBuf>,
-        /// How each pairwise constraint is split between its agents: `world`
-        /// (method.md's rule) or `relative` (around the observed velocities); default:
-        /// the scenario's `method.split` (itself `world` by default).
-        #[arg(long, value_enum)]
-        split: Option<riskshare::model::Split>,
+        #[command(flatten)]
+        method: MethodOverrides,
     },
     /// Metrics (the `run` summary JSON) and figures (PNG + report.md) from bags alone.
     Report(riskshare::report::ReportArgs),
@@ -80,6 +82,52 @@ enum Command {
     Experiment(riskshare::experiment::ExperimentArgs),
     /// Republish a bag onto ROS 2 (DDS) with its recorded timing and /clock.
     Replay(riskshare::ros::replay::ReplayArgs),
+}
+
+/// Overrides of the scenario's `[method]` for the risk-aware controllers.
+#[derive(clap::Args, Debug, Clone, Copy)]
+struct MethodOverrides {
+    /// Share rule: `gated` (pair-gated risk shares, the default), `paper` (R_j/(R_i+R_j),
+    /// the first edition) or `equal`; default: the scenario's `method.allocation`.
+    /// `--controller equal` always uses `equal`.
+    #[arg(long, value_parser = parse_choice::<Allocation>)]
+    allocation: Option<Allocation>,
+    /// The gate l0 (m^2/s) of the `gated` rule: a pair whose loss reaches it gets the
+    /// paper's share; default: the scenario's `method.share_gate` (0.1).
+    #[arg(long, value_name = "L0")]
+    share_gate: Option<f64>,
+    /// How each pairwise constraint is split between its agents: `relclip` (around the
+    /// observed velocities, clipped so that stopping stays feasible; the default),
+    /// `world` (the first edition) or `relative`; default: the scenario's `method.split`.
+    #[arg(long, value_parser = parse_choice::<Split>)]
+    split: Option<Split>,
+    /// What an infeasible QP gives up: `staged` (rows of pairs inside their buffer last;
+    /// the default) or `uniform` (every row alike, the first edition); default: the
+    /// scenario's `method.relaxation`.
+    #[arg(long, value_parser = parse_choice::<Relaxation>)]
+    relaxation: Option<Relaxation>,
+}
+
+impl MethodOverrides {
+    /// The scenario's method with these overrides applied.
+    fn apply(self, method: MethodParams) -> anyhow::Result<MethodParams> {
+        let mut m = method;
+        if let Some(a) = self.allocation {
+            m = m.with_allocation(a);
+        }
+        if let Some(s) = self.split {
+            m = m.with_split(s);
+        }
+        if let Some(r) = self.relaxation {
+            m = m.with_relaxation(r);
+        }
+        if let Some(g) = self.share_gate {
+            m = m
+                .with_share_gate(g)
+                .map_err(|e| bad(format!("--share-gate: {e}")))?;
+        }
+        Ok(m)
+    }
 }
 
 /// Bad input: the message is printed as one line and the exit status is 2.
@@ -129,7 +177,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             trace,
             out,
             observation_loss,
-            split,
+            method,
         } => cmd_run(
             &scenario,
             RunOutputs {
@@ -139,7 +187,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 agents,
                 trace,
                 out,
-                split,
+                method,
                 options: runner::RunOptions { observation_loss },
             },
         ),
@@ -184,7 +232,7 @@ struct RunOutputs {
     agents: Option<usize>,
     trace: Option<PathBuf>,
     out: Option<PathBuf>,
-    split: Option<riskshare::model::Split>,
+    method: MethodOverrides,
     options: runner::RunOptions,
 }
 
@@ -196,13 +244,11 @@ fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
         agents,
         trace,
         out,
-        split,
+        method,
         options,
     } = o;
     let mut scn = load_scenario(path, agents)?;
-    if let Some(split) = split {
-        scn.method = scn.method.clone().with_split(split);
-    }
+    scn.method = method.apply(scn.method)?;
     if !(0.0..1.0).contains(&options.observation_loss) {
         return Err(bad(format!(
             "--observation-loss must lie in [0, 1), got {}",

@@ -9,7 +9,8 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, Allocation, Decision, MethodParams, NeighbourShare, QpStatus, Split, Vec2,
+    AgentObs, Decision, MethodParams, NeighbourShare, QpStatus, Relaxation, Split,
+    Vec2,
 };
 use crate::qp::{self, ClarabelOutcome, HalfPlane, QpProblem};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
@@ -30,7 +31,9 @@ pub struct Workspace {
     visible: Vec<usize>,
     risks: Vec<f64>,
     bounds: Vec<f64>,
+    losses: Vec<f64>,
     rows: Vec<HalfPlane>,
+    row_bounds: Vec<f64>,
     row: Vec<f64>,
     flat: Flat,
 }
@@ -39,6 +42,11 @@ impl Workspace {
     /// The rows left by the last [`constraints`] (or decision): one per neighbour.
     pub fn rows(&self) -> &[HalfPlane] {
         &self.rows
+    }
+
+    /// The pair bound `b_ij` of each row of [`Self::rows`], same order.
+    pub fn row_bounds(&self) -> &[f64] {
+        &self.row_bounds
     }
 }
 
@@ -80,15 +88,18 @@ impl Flat {
         fill(&mut self.gamma, agents, visible, |a| a.spec.gamma);
     }
 
-    /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b`: the quadratic
-    /// part of a decision, written so that the compiler can keep it branch-free.
+    /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b` closer than the
+    /// interaction range (`reach2` = its square; infinite with full observation): the
+    /// quadratic part of a decision, written so that the compiler can keep it
+    /// branch-free.
     ///
-    /// Also sets `bounds[k]` to `b_{me,k}` for every `k != me`.
+    /// Also sets `bounds[k]` to `b_{me,k}` and `losses[k]` to `L_{me,k}` for every
+    /// `k != me`.
     fn accumulate_losses(
         &self,
-        (k_alpha, c): (f64, f64),
+        (k_alpha, c, reach2): (f64, f64, f64),
         me: usize,
-        (risks, bounds): (&mut [f64], &mut [f64]),
+        (risks, bounds, losses): (&mut [f64], &mut [f64], &mut [f64]),
         row: &mut Vec<f64>,
     ) {
         let n = self.px.len();
@@ -96,13 +107,21 @@ impl Flat {
             // Few pairs: the plain double loop beats setting up the streaming one.
             for a in 0..n {
                 for b in a + 1..n {
-                    let (_, _, bound, loss) = pair_scalars(self.pair(a, b), k_alpha, c);
+                    let p = self.pair(a, b);
+                    let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
+                    let loss = if p.dx * p.dx + p.dy * p.dy <= reach2 {
+                        loss
+                    } else {
+                        0.0
+                    };
                     risks[a] += loss;
                     risks[b] += loss;
                     if a == me {
                         bounds[b] = bound;
+                        losses[b] = loss;
                     } else if b == me {
                         bounds[a] = bound;
+                        losses[a] = loss;
                     }
                 }
             }
@@ -131,7 +150,7 @@ impl Flat {
             );
             let (rho, gamma) = (tail(&self.rho, a, m), tail(&self.gamma, a, m));
             let out = &mut risks[a + 1..][..m];
-            let losses = &mut row[..m];
+            let pair_losses = &mut row[..m];
             for j in 0..m {
                 let p = PairInputs {
                     dx: self.px[a] - px[j],
@@ -147,21 +166,33 @@ impl Flat {
                     gain: self.gamma[a].min(gamma[j]),
                 };
                 let loss = pair_scalars(p, k_alpha, c).3;
-                losses[j] = loss;
+                let loss = if p.dx * p.dx + p.dy * p.dy <= reach2 {
+                    loss
+                } else {
+                    0.0
+                };
+                pair_losses[j] = loss;
                 out[j] += loss;
             }
             // Four partial sums: no single chain of dependent additions.
             let mut lanes = [0.0; 4];
-            for chunk in losses.chunks(4) {
+            for chunk in pair_losses.chunks(4) {
                 for (lane, l) in lanes.iter_mut().zip(chunk) {
                     *lane += l;
                 }
             }
             risks[a] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
         }
-        for (k, bound) in bounds.iter_mut().enumerate().take(n) {
+        for k in 0..n {
             if k != me {
-                *bound = pair_scalars(self.pair(me, k), k_alpha, c).2;
+                let p = self.pair(me, k);
+                let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
+                bounds[k] = bound;
+                losses[k] = if p.dx * p.dx + p.dy * p.dy <= reach2 {
+                    loss
+                } else {
+                    0.0
+                };
             }
         }
     }
@@ -199,9 +230,11 @@ pub fn decide(agents: &[AgentObs], me: usize, nominal: Vec2, params: &MethodPara
 
 /// One agent's decision: agent `agents[me]` filters `nominal` given what it observes.
 ///
-/// `agents` holds everyone the agent observes, itself included. With a sensing range,
-/// agents farther than the range from `agents[me]` are neither counted in any risk nor
-/// constrained against. The command is always finite and inside the agent's box.
+/// `agents` holds everyone the agent observes, itself included. With a sensing range
+/// `r_s`, the agent observes the agents within `r_s` and interacts with those within
+/// `r_s / 2` (method.md, second edition, section 3): only pairs closer than `r_s / 2`
+/// count in any risk, and it keeps a row only for its neighbours closer than `r_s / 2`.
+/// The command is always finite and inside the agent's box.
 pub fn decide_with(
     agents: &[AgentObs],
     me: usize,
@@ -220,12 +253,22 @@ pub fn decide_with(
                 .then(|| qp::clamp_box(Vec2::new(x[0], x[1]), u_max))
         }
     };
-    let (command, status) = match exact {
-        Some(u) => (u, QpStatus::Optimal),
-        None => (
+    let (command, status) = match (exact, params.relaxation) {
+        (Some(u), _) => (u, QpStatus::Optimal),
+        (None, Relaxation::Uniform) => (
             qp::solve_relaxed(nominal, &ws.rows, u_max),
-            QpStatus::Relaxed,
+            QpStatus::RelaxedAll,
         ),
+        (None, Relaxation::Staged) => {
+            let (u, stage) = qp::solve_relaxed_staged(nominal, &ws.rows, &ws.row_bounds, u_max);
+            (
+                u,
+                match stage {
+                    qp::RelaxStage::KeptBufferRows => QpStatus::Relaxed,
+                    qp::RelaxStage::AllRows => QpStatus::RelaxedAll,
+                },
+            )
+        }
     };
     Decision {
         command: finite_or_zero(command, u_max),
@@ -233,15 +276,15 @@ pub fn decide_with(
         risk: risk_me,
         neighbours,
         status,
+        method: Some(*params),
     }
 }
 
 /// Agent `agents[me]`'s risk evaluation and split constraints: returns its aggregated
-/// risk and its neighbours (risk, share), and leaves one row per neighbour, same order,
-/// in [`Workspace::rows`]: `-2 d_ij^T u_i <= w_ij b_ij` ([`Split::World`]), or
-/// `-2 d_ij^T u_i <= w_ij (b_ij + 2 d_ij^T (v_i - v_j)) - 2 d_ij^T v_i`
-/// ([`Split::Relative`]); either way the two agents' rows of a pair sum to the
-/// centralized row.
+/// risk and its neighbours (risk, share, bound, allowance), and leaves one row per
+/// neighbour, same order, in [`Workspace::rows`]: `-2 d_ij^T u_i <= w_ij b_ij + theta_ij`
+/// with `theta_ij` of the [`Split`]. For every split the two agents' rows of a pair sum
+/// to the centralized row `-2 d_ij^T (u_i - u_j) <= b_ij`.
 pub fn constraints(
     agents: &[AgentObs],
     me: usize,
@@ -263,41 +306,71 @@ pub fn constraints(
     }
     let n = ws.visible.len();
     let me_v = ws.visible.iter().position(|&k| k == me).unwrap_or_default();
-    ws.risks.clear();
-    ws.risks.resize(n, 0.0);
-    ws.bounds.clear();
-    ws.bounds.resize(n, 0.0);
+    for v in [&mut ws.risks, &mut ws.bounds, &mut ws.losses] {
+        v.clear();
+        v.resize(n, 0.0);
+    }
     ws.flat.load(agents, &ws.visible);
-    let (k_alpha, c) = (params.k_alpha(), params.c);
-    // Every unordered pair once (L_ab = L_ba), and the bounds of the pairs with `me`.
+    let reach = params.interaction_range();
+    let reach2 = reach * reach;
+    // Every unordered pair once (L_ab = L_ba), and the bounds and losses of the pairs
+    // with `me`.
     ws.flat.accumulate_losses(
-        (k_alpha, c),
+        (params.k_alpha(), params.c, reach2),
         me_v,
-        (&mut ws.risks, &mut ws.bounds),
+        (&mut ws.risks, &mut ws.bounds, &mut ws.losses),
         &mut ws.row,
     );
     let risk_me = ws.risks[me_v];
     let mut neighbours = Vec::with_capacity(n.saturating_sub(1));
     ws.rows.clear();
+    ws.row_bounds.clear();
     for k in 0..n {
         if k == me_v {
             continue;
         }
         let other = &agents[ws.visible[k]];
-        let w = risk::share(risk_me, ws.risks[k], params.allocation);
         let d = this.position - other.position;
-        let b = match params.split {
-            Split::World => w * ws.bounds[k],
+        // The same expression as the loss gate, so that both agents of a pair agree on
+        // whether it interacts (`d` only flips sign).
+        if d.x * d.x + d.y * d.y > reach2 {
+            continue;
+        }
+        let w = risk::share(
+            risk_me,
+            ws.risks[k],
+            ws.losses[k],
+            params.allocation,
+            params.share_gate,
+        );
+        let b = ws.bounds[k];
+        let allowance = match params.split {
+            Split::World => w * b,
             Split::Relative => {
-                w * (ws.bounds[k] + 2.0 * d.dot(&(this.velocity - other.velocity)))
+                w * (b + 2.0 * d.dot(&(this.velocity - other.velocity)))
                     - 2.0 * d.dot(&this.velocity)
             }
+            Split::RelClip => {
+                if b >= 0.0 {
+                    let theta = -2.0 * d.dot(&((1.0 - w) * this.velocity + w * other.velocity));
+                    // max/min rather than clamp: never a panic, whatever the input.
+                    w * b + theta.max(-w * b).min((1.0 - w) * b)
+                } else {
+                    w * b
+                }
+            }
         };
-        ws.rows.push(HalfPlane { a: -2.0 * d, b });
+        ws.rows.push(HalfPlane {
+            a: -2.0 * d,
+            b: allowance,
+        });
+        ws.row_bounds.push(b);
         neighbours.push(NeighbourShare {
             id: other.id,
             risk: ws.risks[k],
             share: w,
+            bound: b,
+            allowance,
         });
     }
     (risk_me, neighbours)
@@ -334,9 +407,10 @@ pub fn act_with(
 /// The centralized baseline: one QP over all `2N` velocities,
 /// `min sum_i |u_i - ubar_i|^2` s.t. `-2 d_ij^T (u_i - u_j) <= b_ij` for every pair and
 /// every box (method.md). When infeasible, the pairwise rows are relaxed as in the
-/// per-agent case and every decision is marked `relaxed`.
+/// per-agent case (by `params.relaxation`) and every decision carries the stage.
 ///
-/// Risks are reported for diagnostics; there are no shares.
+/// Risks are reported for diagnostics; there are no shares. The centralized QP sees
+/// everything: every pair has its row, whatever the sensing range.
 pub fn centralized_decide(
     agents: &[AgentObs],
     nominals: &[Vec2],
@@ -349,6 +423,8 @@ pub fn centralized_decide(
         problem.targets[2 * i + 1] = nom.y;
     }
     let mut risks = vec![0.0; n];
+    // The normalized pair bound of every pair row, for the staged relaxation.
+    let mut row_bounds = Vec::new();
     for a in 0..n {
         for b in a + 1..n {
             let t = pair_terms(&agents[a], &agents[b], params);
@@ -357,6 +433,7 @@ pub fn centralized_decide(
             let norm = 2.0 * t.d.norm();
             if norm < 1e-14 {
                 problem.push_row(&[], t.bound);
+                row_bounds.push(t.bound);
                 continue;
             }
             // -2 d^T (u_a - u_b) <= b, normalized by |2 d|.
@@ -370,6 +447,7 @@ pub fn centralized_decide(
                 ],
                 t.bound / norm,
             );
+            row_bounds.push(t.bound / norm);
         }
     }
     let pair_rows = problem.rhs.len();
@@ -379,8 +457,28 @@ pub fn centralized_decide(
     let (mut outcome, mut x) = qp::solve_clarabel(&problem);
     let mut status = QpStatus::Optimal;
     if outcome != ClarabelOutcome::Solved {
-        status = QpStatus::Relaxed;
-        (outcome, x) = qp::solve_clarabel(&qp::relax_rows(&problem, pair_rows));
+        match params.relaxation {
+            Relaxation::Uniform => {
+                status = QpStatus::RelaxedAll;
+                (outcome, x) = qp::solve_clarabel(&qp::relax_rows(&problem, pair_rows));
+            }
+            Relaxation::Staged => {
+                // Stage 1: rows inside the buffer stay hard.
+                let soft: Vec<(usize, f64)> = (0..pair_rows)
+                    .filter(|&r| row_bounds[r] >= 0.0)
+                    .map(|r| (r, qp::urgency_cost(row_bounds[r])))
+                    .collect();
+                status = QpStatus::Relaxed;
+                (outcome, x) = qp::solve_clarabel(&qp::relax_rows_weighted(&problem, &soft));
+                if outcome != ClarabelOutcome::Solved {
+                    status = QpStatus::RelaxedAll;
+                    let all: Vec<(usize, f64)> = (0..pair_rows)
+                        .map(|r| (r, qp::urgency_cost(row_bounds[r])))
+                        .collect();
+                    (outcome, x) = qp::solve_clarabel(&qp::relax_rows_weighted(&problem, &all));
+                }
+            }
+        }
     }
     (0..n)
         .map(|i| {
@@ -396,6 +494,7 @@ pub fn centralized_decide(
                 risk: risks[i],
                 neighbours: Vec::new(),
                 status,
+                method: Some(*params),
             }
         })
         .collect()
@@ -407,11 +506,4 @@ pub fn centralized(scn: &Scenario, params: &MethodParams, agents: &[AgentObs]) -
         .map(|i| crate::nominal::nominal(scn, agents, i))
         .collect();
     centralized_decide(agents, &nominals, params)
-}
-
-/// The parameters a controller kind runs with: the scenario's, with the allocation set.
-pub fn params_for(scn: &Scenario, allocation: Allocation) -> MethodParams {
-    let mut p = scn.method.clone();
-    p.allocation = allocation;
-    p
 }

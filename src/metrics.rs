@@ -1,8 +1,9 @@
 //! Metrics, computed the same way from an in-process run, a live DDS run or a bag
 //! (method.md, "Metrics"): minimum distance and margin, violations, completion time,
-//! control deviation, intervention duration and relaxed steps.
+//! control deviation, intervention duration, relaxed steps by stage, and the shares'
+//! smoothness and agreement (method.md, second edition, sections 1 and 6).
 
-use crate::model::QpStatus;
+use crate::model::{Decision, NeighbourShare, QpStatus};
 use crate::runner::StepRecord;
 use crate::scenario::Scenario;
 use serde::{Deserialize, Serialize};
@@ -28,9 +29,37 @@ pub struct TrialSummary {
     pub max_deviation: f64,
     /// Time (s) during which some agent's deviation exceeded the scenario's threshold.
     pub intervention_s: f64,
-    /// Steps on which at least one agent relaxed its QP.
+    /// Steps on which at least one agent relaxed its QP (either stage).
     pub relaxed_steps: u64,
+    /// Steps on which at least one agent had to soften every row, those of pairs inside
+    /// their buffer included (stage 2 of the staged relaxation, or the uniform one).
+    #[serde(default)]
+    pub relaxed_all_steps: u64,
+    /// Steps on which some agent's share towards a neighbour changed by more than
+    /// [`SHARE_JUMP`] from the step before while the pair stayed in its neighbourhood.
+    #[serde(default)]
+    pub share_jumps: u64,
+    /// Pair observations: (pair, stamp) at which both agents decided with the other in
+    /// their neighbourhood, so that `w_ij + w_ji` can be checked.
+    #[serde(default)]
+    pub share_pairs: u64,
+    /// Of those, the ones with `|w_ij + w_ji - 1| > ` [`AGREEMENT_TOL`].
+    #[serde(default)]
+    pub share_disagreements: u64,
+    /// The largest `|w_ij + w_ji - 1|` over every pair observation (0 if none).
+    #[serde(default)]
+    pub share_disagreement_max: f64,
+    /// Pair observations whose two allowances sum to more than the pair's bound `b_ij`
+    /// (the smaller of the two agents' values): a disagreement that loosened the pair's
+    /// constraint, voiding Theorem 1 at that step.
+    #[serde(default)]
+    pub share_loosening: u64,
 }
+
+/// A share change above this from one step to the next counts as a jump.
+pub const SHARE_JUMP: f64 = 0.5;
+/// `|w_ij + w_ji - 1|` above this counts as a disagreement.
+pub const AGREEMENT_TOL: f64 = 1e-9;
 
 /// The summary of a run: one entry per trial.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -61,6 +90,75 @@ pub struct MetricsAccumulator {
     max_deviation: f64,
     intervention_steps: u64,
     relaxed_steps: u64,
+    relaxed_all_steps: u64,
+    shares: ShareTracker,
+}
+
+/// The share metrics: jumps from step to step, and agreement within each pair.
+#[derive(Clone, Debug, Default)]
+struct ShareTracker {
+    /// Each agent's neighbours (id, share) at the step before, sorted by id.
+    previous: Vec<Vec<(usize, f64)>>,
+    jumps: u64,
+    pairs: u64,
+    disagreements: u64,
+    max_disagreement: f64,
+    loosening: u64,
+}
+
+/// The entry of `id` in `list` (sorted by id, as decisions list their neighbours in
+/// observation order; unsorted lists are searched linearly).
+fn find(list: &[NeighbourShare], id: usize) -> Option<&NeighbourShare> {
+    if list.windows(2).all(|w| w[0].id < w[1].id) {
+        list.binary_search_by_key(&id, |n| n.id)
+            .ok()
+            .map(|k| &list[k])
+    } else {
+        list.iter().find(|n| n.id == id)
+    }
+}
+
+impl ShareTracker {
+    fn record(&mut self, decisions: &[Decision]) {
+        self.previous.resize(decisions.len(), Vec::new());
+        let mut jumped = false;
+        for (i, d) in decisions.iter().enumerate() {
+            let prev = &self.previous[i];
+            for n in &d.neighbours {
+                if let Ok(k) = prev.binary_search_by_key(&n.id, |p| p.0)
+                    && (n.share - prev[k].1).abs() > SHARE_JUMP
+                {
+                    jumped = true;
+                }
+                // Each pair once, from its lower index.
+                let Some(j) = (n.id > i).then_some(n.id) else {
+                    continue;
+                };
+                let Some(m) = decisions.get(j).and_then(|dj| find(&dj.neighbours, i)) else {
+                    continue;
+                };
+                self.pairs += 1;
+                let gap = (n.share + m.share - 1.0).abs();
+                if gap > AGREEMENT_TOL {
+                    self.disagreements += 1;
+                }
+                if gap.is_finite() {
+                    self.max_disagreement = self.max_disagreement.max(gap);
+                }
+                let bound = n.bound.min(m.bound);
+                if n.allowance + m.allowance > bound + AGREEMENT_TOL * (1.0 + bound.abs()) {
+                    self.loosening += 1;
+                }
+            }
+        }
+        self.jumps += u64::from(jumped);
+        for (i, d) in decisions.iter().enumerate() {
+            let prev = &mut self.previous[i];
+            prev.clear();
+            prev.extend(d.neighbours.iter().map(|n| (n.id, n.share)));
+            prev.sort_by_key(|p| p.0);
+        }
+    }
 }
 
 impl MetricsAccumulator {
@@ -89,6 +187,8 @@ impl MetricsAccumulator {
             max_deviation: 0.0,
             intervention_steps: 0,
             relaxed_steps: 0,
+            relaxed_all_steps: 0,
+            shares: ShareTracker::default(),
         }
     }
 
@@ -121,16 +221,20 @@ impl MetricsAccumulator {
         self.steps = self.steps.max(rec.step + 1);
         let mut intervened = false;
         let mut relaxed = false;
+        let mut relaxed_all = false;
         for d in rec.decisions {
             let dev = (d.command - d.nominal).norm();
             self.deviation_sum += dev;
             self.deviation_count += 1;
             self.max_deviation = self.max_deviation.max(dev);
             intervened |= dev > self.threshold;
-            relaxed |= d.status == QpStatus::Relaxed;
+            relaxed |= d.status.is_relaxed();
+            relaxed_all |= d.status == QpStatus::RelaxedAll;
         }
         self.intervention_steps += u64::from(intervened);
         self.relaxed_steps += u64::from(relaxed);
+        self.relaxed_all_steps += u64::from(relaxed_all);
+        self.shares.record(rec.decisions);
     }
 
     /// The trial's summary.
@@ -151,6 +255,12 @@ impl MetricsAccumulator {
             max_deviation: self.max_deviation,
             intervention_s: self.intervention_steps as f64 * self.dt,
             relaxed_steps: self.relaxed_steps,
+            relaxed_all_steps: self.relaxed_all_steps,
+            share_jumps: self.shares.jumps,
+            share_pairs: self.shares.pairs,
+            share_disagreements: self.shares.disagreements,
+            share_disagreement_max: self.shares.max_disagreement,
+            share_loosening: self.shares.loosening,
         }
     }
 }

@@ -72,56 +72,180 @@ pub struct AgentObs {
     pub spec: AgentSpec,
 }
 
-/// How a pairwise constraint is split between the two agents.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
+/// A closed set of named choices of the method (share rule, split, relaxation). Each is
+/// written the same way everywhere: scenario files, the command line, ROS parameters,
+/// `riskshare step` snapshots and bags.
+pub trait Choice: Copy + PartialEq + Sized + 'static {
+    /// What the choice is called in errors (`allocation`, `split`, ...).
+    const WHAT: &'static str;
+    /// Every value with its name, the default first.
+    const NAMES: &'static [(&'static str, Self)];
+    /// Old names that are refused with a hint: `(old, what to use instead)`.
+    const RENAMED: &'static [(&'static str, &'static str)] = &[];
+
+    /// The value's name.
+    fn name(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(_, v)| *v == self)
+            .map_or("?", |(n, _)| n)
+    }
+
+    /// The names, as `a|b|c`.
+    fn names() -> String {
+        Self::NAMES
+            .iter()
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join("|")
+    }
+
+    /// The value called `text`; an error names the accepted values (and, for a renamed
+    /// value, what it is called now).
+    fn parse(text: &str) -> Result<Self, String> {
+        if let Some((_, v)) = Self::NAMES.iter().find(|(n, _)| *n == text) {
+            return Ok(*v);
+        }
+        let accepted = Self::NAMES
+            .iter()
+            .map(|(n, _)| format!("`{n}`"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        match Self::RENAMED.iter().find(|(old, _)| *old == text) {
+            Some((old, hint)) => Err(format!(
+                "{} `{old}` is no longer a name: {hint} (the {}s are {accepted})",
+                Self::WHAT,
+                Self::WHAT
+            )),
+            None => Err(format!(
+                "unknown {} `{text}`: expected one of {accepted}",
+                Self::WHAT
+            )),
+        }
+    }
+}
+
+/// A [`Choice`] from a command-line argument (a clap `value_parser`).
+pub fn parse_choice<C: Choice>(text: &str) -> Result<C, String> {
+    C::parse(text)
+}
+
+/// Display, FromStr and serde (as the name) for a [`Choice`].
+macro_rules! choice_impls {
+    ($t:ty) => {
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+        impl std::str::FromStr for $t {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                <$t as Choice>::parse(s)
+            }
+        }
+        impl Serialize for $t {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                s.serialize_str(self.name())
+            }
+        }
+        impl<'de> Deserialize<'de> for $t {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let text = String::deserialize(d)?;
+                <$t as Choice>::parse(&text).map_err(serde::de::Error::custom)
+            }
+        }
+        impl Default for $t {
+            fn default() -> Self {
+                <$t as Choice>::NAMES[0].1
+            }
+        }
+    };
+}
+
+/// How a pairwise constraint's responsibility is shared between its two agents
+/// (method.md, second edition, section 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Allocation {
-    /// Risk-aware shares `w_ij = R_j / (R_i + R_j)` (the paper's method).
-    #[default]
-    Risk,
+    /// Pair-gated shares (the default): `lambda_ij = min(1, L_ij / l0)`,
+    /// `w_ij = 1/2 + (lambda_ij / 2) (R_j - R_i) / (R_i + R_j)`. Strictly inside (0, 1),
+    /// continuous in the state, 1/2 for a pair not in conflict.
+    Gated,
+    /// The paper's shares `w_ij = R_j / (R_i + R_j)` (0.5 when both risks are 0): the
+    /// first edition (its name used to be `risk`).
+    Paper,
     /// The fixed split `w_ij = 0.5` (the paper's non-risk-aware baseline).
     Equal,
 }
 
-impl std::fmt::Display for Allocation {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Allocation::Risk => "risk",
-            Allocation::Equal => "equal",
-        })
-    }
+impl Choice for Allocation {
+    const WHAT: &'static str = "allocation";
+    const NAMES: &'static [(&'static str, Self)] = &[
+        ("gated", Allocation::Gated),
+        ("paper", Allocation::Paper),
+        ("equal", Allocation::Equal),
+    ];
+    const RENAMED: &'static [(&'static str, &'static str)] = &[(
+        "risk",
+        "the first edition's rule R_j / (R_i + R_j) is now `paper`, and the default \
+         risk-aware rule is `gated`",
+    )];
 }
+choice_impls!(Allocation);
 
-/// The frame in which a pairwise constraint is split between its two agents.
-///
-/// Both rules give rows whose sum over the pair is exactly the centralized row
-/// `-2 d_ij^T (u_i - u_j) <= b_ij` (so the paper's Theorem 1 holds for either); they
-/// differ in what each agent's half asks of it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
+/// The frame in which a pairwise constraint is split between its two agents (method.md,
+/// second edition, section 2). Agent `i`'s row is `-2 d_ij^T u_i <= w_ij b_ij + theta_ij`;
+/// every split has `theta_ji = -theta_ij`, so the pair's two rows sum to exactly the
+/// centralized row `-2 d_ij^T (u_i - u_j) <= b_ij` (the paper's Theorem 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Split {
-    /// `-2 d_ij^T u_i <= w_ij b_ij`, method.md's rule (the default).
-    #[default]
+    /// The clipped relative split (the default): `theta_ij` of [`Split::Relative`],
+    /// clipped to `[-w_ij b_ij, (1 - w_ij) b_ij]` when `b_ij >= 0` (so the right-hand side
+    /// lies in `[0, b_ij]` and stopping is always allowed), and 0 inside the buffer.
+    RelClip,
+    /// `theta_ij = 0`: the first edition's world-frame rule `-2 d_ij^T u_i <= w_ij b_ij`.
     World,
-    /// Around the observed velocities:
-    /// `-2 d_ij^T (u_i - v_i) <= w_ij (b_ij + 2 d_ij^T (v_i - v_j))`. Each agent is
-    /// asked to change its own velocity by its share of what the pair must change, so
-    /// traffic that moves together (equal velocities) is not throttled; an opt-in
-    /// alternative (README, "On method.md"), not method.md's rule.
+    /// Around the observed velocities: `theta_ij = -2 d_ij^T ((1 - w_ij) v_i + w_ij v_j)`,
+    /// i.e. `-2 d_ij^T (u_i - v_i) <= w_ij (b_ij + 2 d_ij^T (v_i - v_j))`.
     Relative,
 }
 
-impl std::fmt::Display for Split {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Split::World => "world",
-            Split::Relative => "relative",
-        })
-    }
+impl Choice for Split {
+    const WHAT: &'static str = "split";
+    const NAMES: &'static [(&'static str, Self)] = &[
+        ("relclip", Split::RelClip),
+        ("world", Split::World),
+        ("relative", Split::Relative),
+    ];
+}
+choice_impls!(Split);
+
+/// What an agent gives up when its rows and its box have no common point (method.md,
+/// second edition, section 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Relaxation {
+    /// Two stages (the default): first every row with `b_ij < 0` (the pair is inside its
+    /// buffer) stays hard and only the others are softened; only if that is infeasible
+    /// too is every row softened. A row with a smaller `b_ij` costs more to violate.
+    Staged,
+    /// The first edition: every row softened at one cost.
+    Uniform,
 }
 
+impl Choice for Relaxation {
+    const WHAT: &'static str = "relaxation";
+    const NAMES: &'static [(&'static str, Self)] = &[
+        ("staged", Relaxation::Staged),
+        ("uniform", Relaxation::Uniform),
+    ];
+}
+choice_impls!(Relaxation);
+
+/// The default share gate `l0` (m^2/s) of [`Allocation::Gated`].
+pub const DEFAULT_SHARE_GATE: f64 = 0.1;
+
 /// Parameters of the method shared by all agents of a run.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MethodParams {
     /// CVaR confidence level, in (0, 1).
     pub alpha: f64,
@@ -129,16 +253,25 @@ pub struct MethodParams {
     pub c: f64,
     /// Share rule.
     pub allocation: Allocation,
-    /// Optional sensing range (m): beyond it an agent neither observes nor counts another.
+    /// The gate `l0 > 0` (m^2/s) of [`Allocation::Gated`]: a pair whose loss reaches it
+    /// gets the paper's share, a pair with no loss gets 1/2.
+    pub share_gate: f64,
+    /// Optional observation range `r_s` (m): an agent observes the agents within it and
+    /// interacts (counts risk, keeps a row) with those within `r_s / 2` (method.md,
+    /// second edition, section 3). `None`: full observation.
     pub sensing_range: Option<f64>,
-    /// How each pairwise constraint is split (default [`Split::World`], method.md).
+    /// How each pairwise constraint is split (default [`Split::RelClip`]).
     pub split: Split,
+    /// What is given up when the QP is infeasible (default [`Relaxation::Staged`]).
+    pub relaxation: Relaxation,
     /// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`, cached (see [`crate::risk::cvar_factor`]).
     k_alpha: f64,
 }
 
 impl MethodParams {
-    /// Builds the parameters; `alpha` must lie in (0, 1) and `c` be finite and >= 0.
+    /// Builds the parameters with the second edition's defaults for everything but
+    /// `alpha`, `c` and the share rule; `alpha` must lie in (0, 1) and `c` be finite and
+    /// >= 0.
     pub fn new(alpha: f64, c: f64, allocation: Allocation) -> Result<Self, String> {
         if !(alpha.is_finite() && alpha > 0.0 && alpha < 1.0) {
             return Err(format!("alpha must lie in (0, 1), got {alpha}"));
@@ -150,10 +283,20 @@ impl MethodParams {
             alpha,
             c,
             allocation,
+            share_gate: DEFAULT_SHARE_GATE,
             sensing_range: None,
-            split: Split::World,
+            split: Split::default(),
+            relaxation: Relaxation::default(),
             k_alpha: crate::risk::cvar_factor(alpha),
         })
+    }
+
+    /// The first edition (method.md before its second edition): the paper's shares, the
+    /// world-frame split and the uniform relaxation.
+    pub fn first_edition(alpha: f64, c: f64) -> Result<Self, String> {
+        Ok(Self::new(alpha, c, Allocation::Paper)?
+            .with_split(Split::World)
+            .with_relaxation(Relaxation::Uniform))
     }
 
     /// The same parameters with a sensing range (`None`: full observation).
@@ -168,30 +311,81 @@ impl MethodParams {
         self
     }
 
+    /// The same parameters with another relaxation.
+    pub fn with_relaxation(mut self, relaxation: Relaxation) -> Self {
+        self.relaxation = relaxation;
+        self
+    }
+
+    /// The same parameters with another share rule.
+    pub fn with_allocation(mut self, allocation: Allocation) -> Self {
+        self.allocation = allocation;
+        self
+    }
+
+    /// The same parameters with another share gate; it must be finite and > 0.
+    pub fn with_share_gate(mut self, gate: f64) -> Result<Self, String> {
+        if !(gate.is_finite() && gate > 0.0) {
+            return Err(format!("share_gate must be finite and > 0, got {gate}"));
+        }
+        self.share_gate = gate;
+        Ok(self)
+    }
+
     /// The same parameters with another alpha (and its cached `k_alpha`) and `c`;
     /// everything else kept. Same checks as [`Self::new`].
     pub fn with_alpha_c(self, alpha: f64, c: f64) -> Result<Self, String> {
-        Ok(Self::new(alpha, c, self.allocation)?
-            .with_sensing_range(self.sensing_range)
-            .with_split(self.split))
+        let fresh = Self::new(alpha, c, self.allocation)?;
+        Ok(Self {
+            alpha,
+            c,
+            k_alpha: fresh.k_alpha,
+            ..self
+        })
     }
 
     /// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`.
     pub fn k_alpha(&self) -> f64 {
         self.k_alpha
     }
+
+    /// The interaction radius (m): `r_s / 2`, or infinite with full observation.
+    pub fn interaction_range(&self) -> f64 {
+        self.sensing_range.map_or(f64::INFINITY, |r| 0.5 * r)
+    }
+}
+
+impl Default for MethodParams {
+    /// The second edition's defaults with method.md's reference `alpha = 0.95`, `c = 0`.
+    fn default() -> Self {
+        Self {
+            alpha: 0.95,
+            c: 0.0,
+            allocation: Allocation::default(),
+            share_gate: DEFAULT_SHARE_GATE,
+            sensing_range: None,
+            split: Split::default(),
+            relaxation: Relaxation::default(),
+            k_alpha: crate::risk::cvar_factor(0.95),
+        }
+    }
 }
 
 /// The outcome of an agent's QP.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum QpStatus {
     /// The QP was feasible and solved exactly.
     Optimal,
-    /// The CBF rows and the box had no common point; the relaxation was solved.
+    /// The CBF rows and the box had no common point; only rows of pairs outside their
+    /// buffer (`b_ij >= 0`) were softened, every row with `b_ij < 0` was kept (stage 1 of
+    /// [`Relaxation::Staged`]).
     Relaxed,
     /// The agent had no fresh observation of itself and commands zero (nodes only).
     Stale,
+    /// Every CBF row was softened (stage 2 of [`Relaxation::Staged`], or
+    /// [`Relaxation::Uniform`]).
+    RelaxedAll,
 }
 
 impl QpStatus {
@@ -201,6 +395,7 @@ impl QpStatus {
             QpStatus::Optimal => 0,
             QpStatus::Relaxed => 1,
             QpStatus::Stale => 2,
+            QpStatus::RelaxedAll => 3,
         }
     }
 
@@ -210,8 +405,14 @@ impl QpStatus {
             0 => Some(QpStatus::Optimal),
             1 => Some(QpStatus::Relaxed),
             2 => Some(QpStatus::Stale),
+            3 => Some(QpStatus::RelaxedAll),
             _ => None,
         }
+    }
+
+    /// Whether the QP was relaxed (either stage).
+    pub fn is_relaxed(self) -> bool {
+        matches!(self, QpStatus::Relaxed | QpStatus::RelaxedAll)
     }
 }
 
@@ -224,6 +425,13 @@ pub struct NeighbourShare {
     pub risk: f64,
     /// The deciding agent's share `w_ij` of the pair's constraint.
     pub share: f64,
+    /// The pair's centralized bound `b_ij = g_ij h - 2 cvar` (m^2/s), as the deciding agent
+    /// evaluates it.
+    pub bound: f64,
+    /// The right-hand side of the deciding agent's row, `w_ij b_ij + theta_ij`
+    /// (`-2 d_ij^T u_i <= allowance`, m^2/s). The pair's two allowances sum to `b_ij`
+    /// when both agents saw the same state.
+    pub allowance: f64,
 }
 
 /// One agent's decision for one step.
@@ -235,21 +443,26 @@ pub struct Decision {
     pub nominal: Vec2,
     /// The agent's own aggregated risk `R_i`.
     pub risk: f64,
-    /// Every observed neighbour, in observation order.
+    /// Every neighbour in the agent's interaction neighbourhood, in observation order.
     pub neighbours: Vec<NeighbourShare>,
-    /// Whether the QP was solved exactly or relaxed.
+    /// Whether the QP was solved exactly or relaxed (and how far).
     pub status: QpStatus,
+    /// The method's parameters this decision was made with (recorded with it, so that a
+    /// bag tells which rule, split, gate and relaxation each agent used); `None` for a
+    /// controller that does not use them (ORCA) or a decision whose record was lost.
+    pub method: Option<MethodParams>,
 }
 
 impl Decision {
     /// The zero command an agent sends when it cannot decide (stale observation).
-    pub fn stop(nominal: Vec2) -> Self {
+    pub fn stop(nominal: Vec2, method: Option<MethodParams>) -> Self {
         Self {
             command: Vec2::zeros(),
             nominal,
             risk: 0.0,
             neighbours: Vec::new(),
             status: QpStatus::Stale,
+            method,
         }
     }
 }

@@ -255,6 +255,10 @@ pub struct RiskStateMsg {
     pub neighbour_risks: Vec<f64>,
     /// w_ij for each neighbour.
     pub neighbour_shares: Vec<f64>,
+    /// b_ij for each neighbour (m^2/s).
+    pub neighbour_bounds: Vec<f64>,
+    /// The right-hand side of this agent's row towards each neighbour (m^2/s).
+    pub neighbour_allowances: Vec<f64>,
     /// Nominal velocity.
     pub nominal: Vector3,
     /// Chosen command.
@@ -263,6 +267,20 @@ pub struct RiskStateMsg {
     pub status: u8,
     /// Decision wall time (us).
     pub solve_time_us: f64,
+    /// Share rule (`gated`, `paper`, `equal`).
+    pub allocation: String,
+    /// Share gate l0 (m^2/s).
+    pub share_gate: f64,
+    /// Split (`relclip`, `world`, `relative`).
+    pub split: String,
+    /// Relaxation (`staged`, `uniform`).
+    pub relaxation: String,
+    /// CVaR confidence level.
+    pub alpha: f64,
+    /// Loss offset.
+    pub c: f64,
+    /// Sensing range (m); 0 = full observation.
+    pub sensing_range: f64,
 }
 
 impl RiskStateMsg {
@@ -272,4 +290,6 @@ impl RiskStateMsg {
     pub const STATUS_RELAXED: u8 = 1;
     /// The agent's own observation was stale; it commands zero.
     pub const STATUS_STALE: u8 = 2;
+    /// The QP was infeasible; every row was softened.
+    pub const STATUS_RELAXED_ALL: u8 = 3;
 }

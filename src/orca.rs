@@ -75,5 +75,6 @@ pub fn orca_decide(agents: &[AgentObs], me: usize, nominal: Vec2, p: &OrcaParams
         risk: 0.0,
         neighbours: Vec::new(),
         status: QpStatus::Optimal,
+        method: None,
     }
 }

@@ -305,3 +305,91 @@ pub fn solve_relaxed(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Vec2 {
         clamp_box(target, u_max)
     }
 }
+
+/// How far a staged relaxation had to go (method.md, second edition, section 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RelaxStage {
+    /// Stage 1: every row with `b_ij < 0` kept hard, only the others softened.
+    KeptBufferRows,
+    /// Stage 2: every row softened.
+    AllRows,
+}
+
+/// The slack cost per unit of normalized violation (m/s) of a row whose pair bound,
+/// normalized like the row, is `beta` (m/s): [`RELAX_PENALTY`] times a weight that
+/// falls as the pair's slack grows, so that a more urgent row (smaller `b_ij`) costs more
+/// to violate. The weight is `(2 + beta) / (1 + beta)` for `beta >= 0` (from 2 down
+/// towards 1) and `2 - beta` inside the buffer (growing with the depth); continuous
+/// and decreasing.
+pub fn urgency_cost(beta: f64) -> f64 {
+    let weight = if beta >= 0.0 {
+        (2.0 + beta) / (1.0 + beta)
+    } else {
+        2.0 - beta
+    };
+    // A non-finite bound (never from the method's limits) costs the most finite amount.
+    RELAX_PENALTY * if weight.is_finite() { weight } else { 1e6 }
+}
+
+/// Adds one slack `s_r >= 0` to each listed row `r` (`row_r - s_r <= b_r`) with linear cost
+/// `cost_r` and a tiny quadratic weight, keeping every other row hard.
+pub fn relax_rows_weighted(qp: &QpProblem, soft: &[(usize, f64)]) -> QpProblem {
+    let mut out = qp.clone();
+    let base = qp.n;
+    out.n = base + soft.len();
+    out.weights.extend(std::iter::repeat_n(1e-6, soft.len()));
+    out.targets.extend(std::iter::repeat_n(0.0, soft.len()));
+    out.linear.extend(soft.iter().map(|&(_, cost)| cost));
+    for (k, &(r, _)) in soft.iter().enumerate() {
+        out.entries.push((r, base + k, -1.0));
+    }
+    for k in 0..soft.len() {
+        out.push_row(&[(base + k, -1.0)], 0.0);
+    }
+    out
+}
+
+/// The per-agent QP's two-stage relaxation: `bounds[r]` is the pair bound `b_ij` of row
+/// `r`. Stage 1 keeps the box and every row with `b_ij < 0` hard and softens the others
+/// (cost by [`urgency_cost`]); if the hard rows and the box have no common point, stage 2
+/// softens every row. Returns a finite command inside the box and the stage used; on a
+/// solver failure in both stages, the box-clamped target.
+pub fn solve_relaxed_staged(
+    target: Vec2,
+    rows: &[HalfPlane],
+    bounds: &[f64],
+    u_max: f64,
+) -> (Vec2, RelaxStage) {
+    let normalized = |r: usize| {
+        let (b, n) = (bounds.get(r).copied().unwrap_or(0.0), rows[r].a.norm());
+        if n < TINY { b } else { b / n }
+    };
+    let inside = |r: usize| bounds.get(r).is_some_and(|&b| b < 0.0);
+    let hard: Vec<HalfPlane> = (0..rows.len())
+        .filter(|&r| inside(r))
+        .map(|r| rows[r])
+        .collect();
+    let qp = agent_problem(target, rows, u_max);
+    let solve = |soft: Vec<(usize, f64)>| {
+        let (outcome, x) = solve_clarabel(&relax_rows_weighted(&qp, &soft));
+        let u = Vec2::new(x[0], x[1]);
+        (outcome == ClarabelOutcome::Solved && u.iter().all(|v| v.is_finite()))
+            .then(|| clamp_box(u, u_max))
+    };
+    if solve_exact(target, &hard, u_max).is_some() {
+        let soft = (0..rows.len())
+            .filter(|&r| !inside(r))
+            .map(|r| (r, urgency_cost(normalized(r))))
+            .collect();
+        if let Some(u) = solve(soft) {
+            return (u, RelaxStage::KeptBufferRows);
+        }
+    }
+    let all = (0..rows.len())
+        .map(|r| (r, urgency_cost(normalized(r))))
+        .collect();
+    (
+        solve(all).unwrap_or_else(|| clamp_box(target, u_max)),
+        RelaxStage::AllRows,
+    )
+}

@@ -123,34 +123,34 @@ pub fn pair_terms(i: &AgentObs, j: &AgentObs, params: &MethodParams) -> PairTerm
     }
 }
 
-/// The share `w_ij` agent `i` takes of its pair's constraint with `j`.
+/// The share `w_ij` agent `i` takes of its pair's constraint with `j`, from the two
+/// aggregated risks and the pair's own loss `L_ij` (method.md, second edition, section 1).
 ///
-/// `risk`: `R_j / (R_i + R_j)`, 0.5 when both risks are zero; `equal`: 0.5.
-/// `share(a, b) + share(b, a) == 1` for every pair of finite non-negative risks.
-pub fn share(risk_i: f64, risk_j: f64, allocation: Allocation) -> f64 {
+/// * `paper`: `R_j / (R_i + R_j)`, 0.5 when both risks are zero;
+/// * `gated`: `1/2 + (lambda / 2) (R_j - R_i) / (R_i + R_j)` with
+///   `lambda = min(1, L_ij / gate)`; 1/2 when `lambda = 0` (the pair is not in conflict).
+///   Strictly inside (0, 1): `lambda > 0` implies `R_i + R_j >= 2 L_ij > 0`;
+/// * `equal`: 0.5.
+///
+/// `share(a, b, l) + share(b, a, l) == 1` (to rounding) for every pair of finite
+/// non-negative risks: `L_ij = L_ji`, so both agents of a pair use the same `lambda`.
+pub fn share(risk_i: f64, risk_j: f64, loss_ij: f64, allocation: Allocation, gate: f64) -> f64 {
     match allocation {
         Allocation::Equal => 0.5,
-        Allocation::Risk => {
+        Allocation::Paper => {
             let total = risk_i + risk_j;
             if total > 0.0 { risk_j / total } else { 0.5 }
         }
-    }
-}
-
-/// Aggregated risks `R_k = sum_{l != k} L_kl` of every observed agent.
-///
-/// Evaluates each unordered pair once (the loss is symmetric). This is the plain
-/// reference form; the controller's hot path fuses it with the constraint build.
-pub fn aggregated_risks(agents: &[AgentObs], params: &MethodParams) -> Vec<f64> {
-    let mut risks = vec![0.0; agents.len()];
-    for a in 0..agents.len() {
-        for b in a + 1..agents.len() {
-            let l = pair_terms(&agents[a], &agents[b], params).loss;
-            risks[a] += l;
-            risks[b] += l;
+        Allocation::Gated => {
+            let lambda = (loss_ij / gate).min(1.0);
+            let total = risk_i + risk_j;
+            if lambda > 0.0 && total > 0.0 {
+                0.5 + 0.5 * lambda * (risk_j - risk_i) / total
+            } else {
+                0.5
+            }
         }
     }
-    risks
 }
 
 /// The aggregated risk a static point agent (zero velocity, zero noise, radius

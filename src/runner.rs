@@ -17,7 +17,8 @@ use rand::{RngExt, SeedableRng};
 )]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerKind {
-    /// Risk-aware decentralized shares (the paper's method).
+    /// Risk-aware decentralized shares, with the scenario's share rule (`method.allocation`,
+    /// `gated` by default).
     Risk,
     /// Decentralized with fixed equal shares.
     Equal,
@@ -28,7 +29,16 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
-    /// `risk`, `equal` or `centralized`.
+    /// The method parameters this controller runs `scn` with: the scenario's, with equal
+    /// shares for [`ControllerKind::Equal`].
+    pub fn params(self, scn: &Scenario) -> crate::model::MethodParams {
+        match self {
+            ControllerKind::Equal => scn.method.with_allocation(Allocation::Equal),
+            _ => scn.method,
+        }
+    }
+
+    /// `risk`, `equal`, `centralized` or `orca`.
     pub fn name(self) -> &'static str {
         match self {
             ControllerKind::Risk => "risk",
@@ -123,13 +133,7 @@ pub fn run_trial_with(
     let mut views: Vec<Vec<AgentObs>> = Vec::new();
     let mut world = World::new(&scn, seed);
     let mut metrics = MetricsAccumulator::new(&scn);
-    let params = controller::params_for(
-        &scn,
-        match kind {
-            ControllerKind::Equal => Allocation::Equal,
-            _ => Allocation::Risk,
-        },
-    );
+    let params = kind.params(&scn);
     let mut ws = Workspace::default();
     loop {
         let obs = world.observation();

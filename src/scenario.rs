@@ -209,7 +209,7 @@ pub struct Scenario {
     pub max_steps: u64,
     /// Default seed.
     pub seed: u64,
-    /// Method parameters (alpha, c, allocation, sensing range).
+    /// Method parameters (alpha, c, share rule and gate, sensing range, split, relaxation).
     pub method: MethodParams,
     /// Nominal controller parameters.
     pub nominal: NominalParams,
@@ -277,10 +277,18 @@ struct RawMethod {
     c: f64,
     #[serde(default)]
     allocation: Allocation,
+    #[serde(default = "default_gate")]
+    share_gate: f64,
     #[serde(default)]
     sensing_range: Option<f64>,
     #[serde(default)]
     split: crate::model::Split,
+    #[serde(default)]
+    relaxation: crate::model::Relaxation,
+}
+
+fn default_gate() -> f64 {
+    crate::model::DEFAULT_SHARE_GATE
 }
 
 fn default_alpha() -> f64 {
@@ -295,9 +303,11 @@ impl Default for RawMethod {
         Self {
             alpha: default_alpha(),
             c: default_c(),
-            allocation: Allocation::Risk,
+            allocation: Allocation::default(),
+            share_gate: default_gate(),
             sensing_range: None,
-            split: crate::model::Split::World,
+            split: crate::model::Split::default(),
+            relaxation: crate::model::Relaxation::default(),
         }
     }
 }
@@ -686,7 +696,10 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
     }
     method = method
         .with_sensing_range(raw.method.sensing_range)
-        .with_split(raw.method.split);
+        .with_split(raw.method.split)
+        .with_relaxation(raw.method.relaxation)
+        .with_share_gate(raw.method.share_gate)
+        .map_err(|e| err("method.share_gate", &e))?;
     let n = &raw.nominal;
     let nominal = NominalParams {
         gain: positive(n.gain, "nominal.gain")?,

@@ -44,14 +44,25 @@ pub struct SnapshotParams {
     pub noise_cov: [[f64; 2]; 2],
     /// Default velocity bound (m/s).
     pub u_max: f64,
-    /// `risk` or `equal`.
+    /// Share rule: `gated` (default), `paper` or `equal` (see [`Allocation`]).
+    #[serde(default)]
     pub allocation: Allocation,
-    /// Optional sensing range (m).
+    /// Share gate l0 (m^2/s) of the `gated` rule (default 0.1).
+    #[serde(default = "default_gate")]
+    pub share_gate: f64,
+    /// Optional sensing range (m): observe within it, interact within half of it.
     #[serde(default)]
     pub sensing_range: Option<f64>,
-    /// `world` (default, method.md) or `relative`: see [`crate::model::Split`].
+    /// `relclip` (default), `world` or `relative`: see [`crate::model::Split`].
     #[serde(default)]
     pub split: crate::model::Split,
+    /// `staged` (default) or `uniform`: see [`crate::model::Relaxation`].
+    #[serde(default)]
+    pub relaxation: crate::model::Relaxation,
+}
+
+fn default_gate() -> f64 {
+    crate::model::DEFAULT_SHARE_GATE
 }
 
 /// One agent of a snapshot.
@@ -106,7 +117,7 @@ pub struct StepAnswer {
     pub shares: Option<BTreeMap<String, f64>>,
     /// The chosen velocity (m/s).
     pub command: [f64; 2],
-    /// `optimal` or `relaxed`.
+    /// `optimal`, `relaxed` (rows inside the buffer kept) or `relaxed_all`.
     pub status: QpStatus,
 }
 
@@ -183,7 +194,10 @@ impl Snapshot {
         }
         params = params
             .with_sensing_range(p.sensing_range)
-            .with_split(p.split);
+            .with_split(p.split)
+            .with_relaxation(p.relaxation)
+            .with_share_gate(p.share_gate)
+            .map_err(|e| err("params.share_gate", e))?;
         if self.agents.is_empty() {
             return Err(err("agents", "needs at least one agent"));
         }

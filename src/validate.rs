@@ -791,7 +791,7 @@ mod tests {
                 .collect();
             prop_assume!(!agents.is_empty());
             let nominal = Vec2::new(nominal.0, nominal.1);
-            let allocation = if equal { Allocation::Equal } else { Allocation::Risk };
+            let allocation = if equal { Allocation::Equal } else { Allocation::Gated };
             let params = MethodParams::new(0.999, 1.0, allocation).expect("valid params");
             let nominal = if nominal.iter().all(|v| v.is_finite()) { nominal } else { Vec2::zeros() };
             let d = controller::decide(&agents, 0, nominal, &params);

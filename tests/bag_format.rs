@@ -3,7 +3,7 @@
 
 use riskshare::bag::reader::bag_stats;
 use riskshare::bag::{BagError, BagMessage, BagOptions, BagReader, BagWriter, MsgType, RunInfo};
-use riskshare::model::{AgentSpec, Decision, Mat2, NeighbourShare, QpStatus, Vec2};
+use riskshare::model::{AgentSpec, Decision, Mat2, MethodParams, NeighbourShare, QpStatus, Vec2};
 use std::path::Path;
 
 fn spec(radius: f64) -> AgentSpec {
@@ -47,13 +47,22 @@ fn decision(k: usize, s: u64, n: usize) -> Decision {
                 id: j,
                 risk: j as f64 + s as f64,
                 share: 1.0 / (j as f64 + 2.0),
+                bound: s as f64 - j as f64,
+                allowance: (s as f64 - j as f64) / (j as f64 + 2.0),
             })
             .collect(),
-        status: if s % 17 == 3 {
-            QpStatus::Relaxed
-        } else {
-            QpStatus::Optimal
+        status: match s % 17 {
+            3 => QpStatus::Relaxed,
+            5 => QpStatus::RelaxedAll,
+            _ => QpStatus::Optimal,
         },
+        method: Some(if k % 2 == 0 {
+            MethodParams::default()
+        } else {
+            MethodParams::first_edition(0.99, 0.5)
+                .expect("valid")
+                .with_sensing_range(Some(2.5))
+        }),
     }
 }
 

@@ -26,7 +26,7 @@ fn riskshare(args: &[&str], stdin: &str) -> Output {
 fn snapshot() -> Value {
     json!({"params": {"gamma": 1.0, "radius": 0.3, "alpha": 0.95, "c": 100.0,
                       "noise_mean": [0, 0], "noise_cov": [[0.01, 0], [0, 0.01]],
-                      "u_max": 1.0, "allocation": "risk"},
+                      "u_max": 1.0, "allocation": "gated"},
            "agents": [{"id": "a0", "position": [0, 0], "velocity": [0.1, 0], "nominal": [1, 0],
                        "gamma": 2.0, "radius": 0.2, "u_max": 1.5,
                        "noise_mean": [0, 0], "noise_cov": [[0.02, 0], [0, 0.02]]},
@@ -57,13 +57,65 @@ fn step_answers_every_agent_in_input_order_with_the_contract_fields() {
         assert!(a["risk"].as_f64().expect("risk") >= 0.0);
         assert!(a["shares"].is_object());
         assert_eq!(a["command"].as_array().expect("command").len(), 2);
-        assert!(a["status"] == "optimal" || a["status"] == "relaxed");
+        assert!(["optimal", "relaxed", "relaxed_all"].contains(&a["status"].as_str().expect("status")));
     }
     let (w01, w10) = (
         agents[0]["shares"]["a1"].as_f64().expect("w"),
         agents[1]["shares"]["a0"].as_f64().expect("w"),
     );
     assert!((w01 + w10 - 1.0).abs() < 1e-12);
+}
+
+/// The three share rules and the three splits are all answered; the defaults (no
+/// `allocation`, `split`, `share_gate`, `relaxation`) are the second edition's, `gated`
+/// and `relclip`.
+#[test]
+fn step_answers_every_rule_and_split_and_defaults_to_the_second_edition() {
+    let answer = |s: &Value| -> Value {
+        let out = riskshare(&["step", "-"], &s.to_string());
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).expect("json")
+    };
+    // a0 boxed in between a1 (closing on it) and a2: in conflict, with unequal risks,
+    // so the shares act, and unequal velocities, so the splits differ.
+    let mut base = snapshot();
+    base["params"]["c"] = json!(0.1);
+    base["agents"][1]["velocity"] = json!([-0.6, 0.0]);
+    base["agents"]
+        .as_array_mut()
+        .expect("agents")
+        .push(json!({"id": "a2", "position": [-0.9, 0.2], "velocity": [0.0, 0.0], "nominal": [0.0, 0.0]}));
+    let mut implicit = base.clone();
+    for key in ["allocation", "split", "share_gate", "relaxation"] {
+        implicit["params"].as_object_mut().expect("params").remove(key);
+    }
+    let mut explicit = base.clone();
+    explicit["params"]["allocation"] = json!("gated");
+    explicit["params"]["split"] = json!("relclip");
+    explicit["params"]["share_gate"] = json!(0.1);
+    explicit["params"]["relaxation"] = json!("staged");
+    assert_eq!(answer(&implicit), answer(&explicit));
+    let mut seen = std::collections::BTreeSet::new();
+    for rule in ["paper", "gated", "equal"] {
+        for split in ["world", "relative", "relclip"] {
+            let mut s = base.clone();
+            s["params"]["allocation"] = json!(rule);
+            s["params"]["split"] = json!(split);
+            let v = answer(&s);
+            let w = v["agents"][0]["shares"]["a1"].as_f64().expect("share");
+            if rule == "equal" {
+                assert_eq!(w, 0.5);
+            }
+            seen.insert(v["agents"][0]["command"].to_string());
+        }
+    }
+    assert!(seen.len() > 3, "rules and splits must change the commands: {seen:?}");
+    let mut s = base.clone();
+    s["params"]["allocation"] = json!("risk");
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "paper");
+    let mut s = base;
+    s["params"]["split"] = json!("diagonal");
+    assert_bad(&riskshare(&["step", "-"], &s.to_string()), "relclip");
 }
 
 #[test]

@@ -334,6 +334,8 @@ fn risk_state_struct_matches_risk_state_msg_field_for_field() {
         neighbour_ids: vec!["agent_1".into()],
         neighbour_risks: vec![1.0],
         neighbour_shares: vec![0.5],
+        neighbour_bounds: vec![1.0],
+        neighbour_allowances: vec![0.5],
         nominal: Vector3::default(),
         ..RiskStateMsg::default()
     };
@@ -352,13 +354,15 @@ fn risk_state_constants_match_the_msg_and_the_status_codes() {
         assert_eq!(ty, "uint8", "{name}");
         v.parse().expect("uint8 constant")
     };
-    assert_eq!(def.constants.len(), 3);
+    assert_eq!(def.constants.len(), 4);
     assert_eq!(value("STATUS_OPTIMAL"), RiskStateMsg::STATUS_OPTIMAL);
     assert_eq!(value("STATUS_RELAXED"), RiskStateMsg::STATUS_RELAXED);
     assert_eq!(value("STATUS_STALE"), RiskStateMsg::STATUS_STALE);
+    assert_eq!(value("STATUS_RELAXED_ALL"), RiskStateMsg::STATUS_RELAXED_ALL);
     assert_eq!(QpStatus::Optimal.code(), RiskStateMsg::STATUS_OPTIMAL);
     assert_eq!(QpStatus::Relaxed.code(), RiskStateMsg::STATUS_RELAXED);
     assert_eq!(QpStatus::Stale.code(), RiskStateMsg::STATUS_STALE);
+    assert_eq!(QpStatus::RelaxedAll.code(), RiskStateMsg::STATUS_RELAXED_ALL);
 }
 
 #[test]

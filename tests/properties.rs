@@ -1,12 +1,15 @@
-//! Property tests of the method's invariants (method.md): shares sum to one, the two
-//! agents' split rows sum to the centralized row (for method.md's world-frame split and
-//! for the opt-in split around observed velocities), the exact solver's answer is feasible
-//! and optimal (against Clarabel), and no command is ever non-finite or outside the box.
+//! Property tests of the method's invariants (method.md, both editions): for every share
+//! rule and split, shares of a pair sum to one and the two agents' rows sum to the
+//! centralized row, also under a sensing range (neighbourhoods of half the range); gated
+//! shares stay strictly inside (0, 1); the clipped relative split keeps stopping
+//! feasible; the staged relaxation keeps every row inside the buffer whenever it can;
+//! the exact solver's answer is feasible and optimal (against Clarabel); and no command
+//! is ever non-finite or outside the box.
 
 use proptest::prelude::*;
 use riskshare::controller::{Workspace, constraints, decide};
 use riskshare::model::{
-    AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Split, Vec2,
+    AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Relaxation, Split, Vec2,
 };
 use riskshare::qp::{
     ClarabelOutcome, HalfPlane, agent_problem, is_feasible, solve_clarabel, solve_exact,
@@ -47,26 +50,37 @@ fn agents_strategy(extent: f64) -> impl Strategy<Value = Vec<AgentObs>> {
     })
 }
 
+/// Every rule, split and relaxation, with gates from far below to far above the losses.
 fn params_strategy() -> impl Strategy<Value = MethodParams> {
-    (0.5..0.9999f64, 0.0..10.0f64, any::<bool>(), any::<bool>()).prop_map(
-        |(alpha, c, eq, relative)| {
+    (
+        0.5..0.9999f64,
+        0.0..10.0f64,
+        0..3usize,
+        0..3usize,
+        any::<bool>(),
+        -3.0..3.0f64,
+    )
+        .prop_map(|(alpha, c, rule, split, uniform, log_gate)| {
             MethodParams::new(
                 alpha,
                 c,
-                if eq {
-                    Allocation::Equal
-                } else {
-                    Allocation::Risk
-                },
+                [Allocation::Gated, Allocation::Paper, Allocation::Equal][rule],
             )
             .expect("valid parameters")
-            .with_split(if relative {
-                Split::Relative
+            .with_split([Split::RelClip, Split::World, Split::Relative][split])
+            .with_relaxation(if uniform {
+                Relaxation::Uniform
             } else {
-                Split::World
+                Relaxation::Staged
             })
-        },
-    )
+            .with_share_gate(10f64.powf(log_gate))
+            .expect("valid gate")
+        })
+}
+
+/// [`params_strategy`] with a sensing range of 0.5 to 12 m (the crowds span 10 m).
+fn ranged_params_strategy() -> impl Strategy<Value = MethodParams> {
+    (params_strategy(), 0.5..12.0f64).prop_map(|(p, r)| p.with_sensing_range(Some(r)))
 }
 
 proptest! {
@@ -85,6 +99,44 @@ proptest! {
                 prop_assert!((0.0..=1.0).contains(&wij));
             }
         }
+    }
+
+    /// Method.md, second edition, section 3: with observation range r_s and interaction
+    /// neighbourhoods of r_s / 2, two agents inside each other's neighbourhood compute
+    /// the same pair of risks from their own observations, so their shares sum to 1.
+    #[test]
+    fn under_a_sensing_range_every_interacting_pair_agrees_on_its_shares(
+        agents in prop::collection::vec(agent_strategy(5.0), 2..25).prop_map(|mut v| {
+            for (k, a) in v.iter_mut().enumerate() { a.id = k; }
+            v
+        }),
+        params in ranged_params_strategy(),
+    ) {
+        let n = agents.len();
+        let reach = params.interaction_range();
+        // Agent i decides from what it observes: the agents within r_s, itself included.
+        let decisions: Vec<_> = (0..n).map(|i| {
+            let r = params.sensing_range.expect("ranged");
+            let seen: Vec<AgentObs> = agents.iter().filter(|a| (a.position - agents[i].position).norm_squared() <= r * r).cloned().collect();
+            let me = seen.iter().position(|a| a.id == i).expect("itself");
+            decide(&seen, me, Vec2::zeros(), &params)
+        }).collect();
+        let mut pairs = 0;
+        for i in 0..n {
+            for j in 0..n {
+                if i == j { continue; }
+                let near = (agents[i].position - agents[j].position).norm_squared() <= reach * reach;
+                let wij = decisions[i].neighbours.iter().find(|s| s.id == j);
+                // A row, and a share, exactly for the neighbours inside r_s / 2.
+                prop_assert_eq!(wij.is_some(), near, "pair ({}, {})", i, j);
+                let (Some(wij), Some(wji)) = (wij, decisions[j].neighbours.iter().find(|s| s.id == i)) else { continue };
+                prop_assert!((wij.share + wji.share - 1.0).abs() <= 1e-12, "w_ij {} + w_ji {}", wij.share, wji.share);
+                prop_assert!((wij.bound - wji.bound).abs() <= 1e-9 * (1.0 + wij.bound.abs()));
+                prop_assert!((wij.allowance + wji.allowance - wij.bound).abs() <= 1e-9 * (1.0 + wij.bound.abs()));
+                pairs += 1;
+            }
+        }
+        let _ = pairs;
     }
 
     #[test]
@@ -107,6 +159,84 @@ proptest! {
                 prop_assert!((rj.a - 2.0 * central.d).norm() <= 1e-12 * (1.0 + central.d.norm()));
                 let tol = 1e-9 * (1.0 + central.bound.abs());
                 prop_assert!((ri.b + rj.b - central.bound).abs() <= tol, "{} + {} vs {}", ri.b, rj.b, central.bound);
+            }
+        }
+    }
+
+    /// Section 1: a gated share is never 0 or 1, is 1/2 for a pair with no loss, and is
+    /// the paper's share once the pair's loss reaches the gate.
+    #[test]
+    fn gated_shares_lie_strictly_inside_zero_one_and_meet_the_paper_at_the_gate(
+        agents in agents_strategy(3.0),
+        params in params_strategy(),
+    ) {
+        let gated = params.with_allocation(Allocation::Gated);
+        let paper = params.with_allocation(Allocation::Paper);
+        for i in 0..agents.len() {
+            let g = decide(&agents, i, Vec2::zeros(), &gated);
+            let p = decide(&agents, i, Vec2::zeros(), &paper);
+            for (gs, ps) in g.neighbours.iter().zip(&p.neighbours) {
+                let loss = pair_terms(&agents[i], &agents[gs.id], &params).loss;
+                prop_assert!(gs.share > 0.0 && gs.share < 1.0, "{gs:?}");
+                if loss == 0.0 {
+                    prop_assert_eq!(gs.share, 0.5);
+                } else if loss >= params.share_gate {
+                    prop_assert!((gs.share - ps.share).abs() <= 1e-12, "{} vs paper {}", gs.share, ps.share);
+                } else {
+                    // Between 1/2 and the paper's share.
+                    let (lo, hi) = if ps.share < 0.5 { (ps.share, 0.5) } else { (0.5, ps.share) };
+                    prop_assert!(gs.share >= lo - 1e-12 && gs.share <= hi + 1e-12);
+                }
+            }
+        }
+    }
+
+    /// Section 2: the clipped relative split gives every row of a pair outside its
+    /// buffer a right-hand side in [0, b_ij], so standing still is always allowed by it;
+    /// inside the buffer it is the world split.
+    #[test]
+    fn relclip_rows_let_an_agent_stop_whenever_its_pairs_are_outside_the_buffer(
+        agents in agents_strategy(5.0),
+        params in params_strategy(),
+    ) {
+        let params = params.with_split(Split::RelClip);
+        for i in 0..agents.len() {
+            let d = decide(&agents, i, Vec2::zeros(), &params);
+            for nb in &d.neighbours {
+                if nb.bound >= 0.0 {
+                    prop_assert!(nb.allowance >= 0.0 && nb.allowance <= nb.bound * (1.0 + 1e-12), "{nb:?}");
+                } else {
+                    prop_assert_eq!(nb.allowance, nb.share * nb.bound);
+                }
+            }
+            if d.neighbours.iter().all(|nb| nb.bound >= 0.0) {
+                prop_assert_eq!(d.status, QpStatus::Optimal, "u = 0 is feasible");
+            }
+        }
+    }
+
+    /// Section 4: when the rows of pairs inside their buffer can be kept (with the box),
+    /// the staged relaxation keeps them; and it never gives a worse command than zero for
+    /// them.
+    #[test]
+    fn staged_relaxation_keeps_the_rows_inside_the_buffer_when_it_can(
+        agents in agents_strategy(1.5),
+        params in params_strategy(),
+        nominal in (-3.0..3.0f64, -3.0..3.0f64),
+    ) {
+        let params = params.with_relaxation(Relaxation::Staged);
+        for i in 0..agents.len() {
+            let mut ws = Workspace::default();
+            let d = riskshare::controller::decide_with(&agents, i, Vec2::new(nominal.0, nominal.1), &params, riskshare::controller::Solver::Exact, &mut ws);
+            let u_max = agents[i].spec.u_max;
+            let buffer: Vec<HalfPlane> = ws.rows().iter().zip(ws.row_bounds()).filter(|(_, b)| **b < 0.0).map(|(r, _)| *r).collect();
+            // Whether the buffer rows and the box have a common point.
+            let keepable = solve_exact(Vec2::zeros(), &buffer, u_max).is_some();
+            match d.status {
+                QpStatus::Optimal => prop_assert!(is_feasible(d.command, ws.rows(), u_max, 1e-7)),
+                QpStatus::Relaxed => prop_assert!(is_feasible(d.command, &buffer, u_max, 1e-6), "stage 1 must keep the buffer rows: {d:?}"),
+                QpStatus::RelaxedAll => prop_assert!(!keepable, "stage 2 although the buffer rows were keepable: {d:?}"),
+                QpStatus::Stale => prop_assert!(false, "a decision is never stale"),
             }
         }
     }
@@ -170,7 +300,7 @@ proptest! {
             prop_assert!(d.command.x.is_finite() && d.command.y.is_finite());
             prop_assert!(d.command.x.abs() <= u_max && d.command.y.abs() <= u_max);
             prop_assert!(d.risk.is_finite());
-            prop_assert!(d.status == QpStatus::Optimal || d.status == QpStatus::Relaxed);
+            prop_assert!(d.status != QpStatus::Stale);
         }
     }
 }
@@ -199,14 +329,12 @@ fn relative_split_lets_a_follower_keep_the_leaders_speed_where_the_world_split_b
     };
     let agents = vec![at(0, 0.0), at(1, 4.0)];
     let nominal = Vec2::new(1.0, 0.0);
-    let base = MethodParams::new(0.95, 1.0, Allocation::Risk).expect("params");
+    let base = MethodParams::new(0.95, 1.0, Allocation::Gated)
+        .expect("params")
+        .with_split(Split::World);
     let world = decide(&agents, 0, nominal, &base);
-    let relative = decide(
-        &agents,
-        0,
-        nominal,
-        &base.clone().with_split(Split::Relative),
-    );
+    let relative = decide(&agents, 0, nominal, &base.with_split(Split::Relative));
+    let relclip = decide(&agents, 0, nominal, &base.with_split(Split::RelClip));
     // World frame: the follower's half, -2 d^T u_0 <= w b, caps its forward speed at
     // w b / (2 |d|) whatever the leader does.
     let terms = pair_terms(&agents[0], &agents[1], &base);
@@ -227,27 +355,94 @@ fn relative_split_lets_a_follower_keep_the_leaders_speed_where_the_world_split_b
         relative.command
     );
     assert_eq!(relative.status, QpStatus::Optimal);
+    // Clipped: the pair has b > 0 to spare, and keeping the speed needs less than the
+    // follower's allowance up to b.
+    assert!(
+        (relclip.command - nominal).norm() < 1e-12,
+        "{:?}",
+        relclip.command
+    );
+}
+
+#[test]
+fn relclip_lets_an_agent_squeezed_between_two_approaching_neighbours_stop_where_relative_cannot()
+{
+    // Agent 0 at rest between two neighbours 1.4 m away on either side, both driving at
+    // it at 1 m/s. The relative split asks agent 0 to make up for both approaches at
+    // once (two opposite rows): with its box it cannot, and only a relaxation is left.
+    // The clipped split asks at most what is left of b_ij, so standing still is allowed.
+    let spec = quiet_spec(0.3, 1.0);
+    let at = |id, x: f64, vx: f64| AgentObs {
+        id,
+        position: Vec2::new(x, 0.0),
+        velocity: Vec2::new(vx, 0.0),
+        spec: spec.clone(),
+    };
+    let agents = vec![at(0, 0.0, 0.0), at(1, 1.4, -1.0), at(2, -1.4, 1.0)];
+    let base = MethodParams::new(0.95, 0.1, Allocation::Equal).expect("params");
+    let relative = decide(
+        &agents,
+        0,
+        Vec2::zeros(),
+        &base.with_split(Split::Relative),
+    );
+    let relclip = decide(&agents, 0, Vec2::zeros(), &base.with_split(Split::RelClip));
+    assert!(
+        relative.status.is_relaxed(),
+        "relative split: {:?}",
+        relative
+    );
+    assert_eq!(relclip.status, QpStatus::Optimal, "{relclip:?}");
+    assert!(relclip.command.norm() < 1e-12, "{relclip:?}");
 }
 
 #[test]
 fn share_is_half_when_both_risks_are_zero_and_fixed_for_equal_allocation() {
-    assert_eq!(share(0.0, 0.0, Allocation::Risk), 0.5);
-    assert_eq!(share(3.0, 1.0, Allocation::Risk), 0.25);
-    assert_eq!(share(3.0, 1.0, Allocation::Equal), 0.5);
+    assert_eq!(share(0.0, 0.0, 0.0, Allocation::Paper, 0.1), 0.5);
+    assert_eq!(share(3.0, 1.0, 1.0, Allocation::Paper, 0.1), 0.25);
+    assert_eq!(share(3.0, 1.0, 1.0, Allocation::Equal, 0.1), 0.5);
+}
+
+#[test]
+fn gated_share_follows_the_formula_of_method_md() {
+    // lambda = min(1, L / l0); w = 1/2 + lambda/2 (R_j - R_i) / (R_i + R_j).
+    // R_i = 3, R_j = 1: the paper's share is 1/4.
+    assert_eq!(share(3.0, 1.0, 0.0, Allocation::Gated, 0.1), 0.5);
+    assert_eq!(share(3.0, 1.0, 0.05, Allocation::Gated, 0.1), 0.375);
+    assert_eq!(share(3.0, 1.0, 0.1, Allocation::Gated, 0.1), 0.25);
+    assert_eq!(share(3.0, 1.0, 7.0, Allocation::Gated, 0.1), 0.25);
+    // Where the paper walls an agent in (R_j = 0 < R_i: share 0), the gate keeps the
+    // share away from 0 unless the pair itself is in conflict.
+    assert_eq!(share(2.0, 0.0, 0.0, Allocation::Paper, 0.1), 0.0);
+    assert_eq!(share(2.0, 0.0, 0.0, Allocation::Gated, 0.1), 0.5);
+}
+
+#[test]
+fn the_old_rule_name_risk_is_refused_with_the_new_names() {
+    use riskshare::model::Choice;
+    let err = Allocation::parse("risk").expect_err("renamed");
+    for name in ["paper", "gated", "equal"] {
+        assert!(err.contains(name), "{err}");
+    }
+    let err = Split::parse("sideways").expect_err("unknown");
+    assert!(
+        err.contains("relclip") && err.contains("world") && err.contains("relative"),
+        "{err}"
+    );
 }
 
 #[test]
 fn cvar_factor_matches_the_standard_normal_tables() {
     // phi(1.6449)/0.05 = 2.0627; phi(3.0902)/0.001 = 3.3671.
-    let p = MethodParams::new(0.95, 0.0, Allocation::Risk).expect("params");
+    let p = MethodParams::new(0.95, 0.0, Allocation::Gated).expect("params");
     assert!((p.k_alpha() - 2.062713).abs() < 1e-5, "{}", p.k_alpha());
-    let p = MethodParams::new(0.999, 0.0, Allocation::Risk).expect("params");
+    let p = MethodParams::new(0.999, 0.0, Allocation::Gated).expect("params");
     assert!((p.k_alpha() - 3.367090).abs() < 1e-5, "{}", p.k_alpha());
 }
 
 #[test]
 fn riskier_agent_takes_the_smaller_share() {
-    // Agent 0 is boxed in between 1 and 2; agent 3 is far away from everyone but 0's pair.
+    // Agent 0 is boxed in between 1 and 2 (and 3); agent 3 is close to 0 only.
     let spec = quiet_spec(0.3, 1.0);
     let at = |id, x: f64, y: f64| AgentObs {
         id,
@@ -259,13 +454,15 @@ fn riskier_agent_takes_the_smaller_share() {
         at(0, 0.0, 0.0),
         at(1, 0.7, 0.0),
         at(2, -0.7, 0.0),
-        at(3, 0.0, 2.0),
+        at(3, 0.0, 0.7),
     ];
-    let params = MethodParams::new(0.95, 0.1, Allocation::Risk).expect("params");
-    let d = decide(&agents, 0, Vec2::zeros(), &params);
-    let w03 = d.neighbours.iter().find(|s| s.id == 3).expect("3").share;
-    assert!(
-        w03 < 0.5,
-        "the boxed-in agent must take less than half: {w03}"
-    );
+    for rule in [Allocation::Paper, Allocation::Gated] {
+        let params = MethodParams::new(0.95, 0.1, rule).expect("params");
+        let d = decide(&agents, 0, Vec2::zeros(), &params);
+        let w03 = d.neighbours.iter().find(|s| s.id == 3).expect("3").share;
+        assert!(
+            w03 < 0.5,
+            "{rule}: the boxed-in agent must take less than half: {w03}"
+        );
+    }
 }

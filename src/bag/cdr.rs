@@ -147,6 +147,8 @@ mod tests {
             neighbour_ids: vec!["agent_0".into(), "a".into()],
             neighbour_risks: vec![1e-300, f64::MAX],
             neighbour_shares: vec![0.25, 0.75],
+            neighbour_bounds: vec![-1.5, 3.0],
+            neighbour_allowances: vec![-0.375, 0.0],
             nominal: Vector3 {
                 x: -0.5,
                 y: 1.0 / 3.0,
@@ -159,6 +161,13 @@ mod tests {
             },
             status: RiskStateMsg::STATUS_RELAXED,
             solve_time_us: 0.0,
+            allocation: "gated".into(),
+            share_gate: 0.1,
+            split: "relclip".into(),
+            relaxation: "staged".into(),
+            alpha: 0.95,
+            c: 0.1,
+            sensing_range: 3.0,
         };
         let back: RiskStateMsg = decode(&encode(&msg).expect("encodes")).expect("decodes");
         assert_eq!(back, msg);

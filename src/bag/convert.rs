@@ -6,7 +6,10 @@
 //! `child_frame_id` is the agent's name; z components are 0; the orientation is the
 //! heading of the velocity (identity at rest); covariances are zero.
 
-use crate::model::{AgentSpec, Decision, NeighbourShare, QpStatus, Vec2};
+use crate::model::{
+    AgentSpec, Allocation, Choice, Decision, MethodParams, NeighbourShare, QpStatus, Relaxation,
+    Split, Vec2,
+};
 use crate::msgs::{
     AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance, RiskStateMsg, Time,
     Twist, TwistStamped, TwistWithCovariance, Vector3,
@@ -123,6 +126,7 @@ pub fn risk_state(
     solve_time_us: f64,
 ) -> RiskStateMsg {
     let name_of = |id: usize| names.get(id).cloned().unwrap_or_else(|| format!("#{id}"));
+    let m = decision.method;
     RiskStateMsg {
         header: header(stamp_nanos),
         name: agent.to_string(),
@@ -130,11 +134,49 @@ pub fn risk_state(
         neighbour_ids: decision.neighbours.iter().map(|n| name_of(n.id)).collect(),
         neighbour_risks: decision.neighbours.iter().map(|n| n.risk).collect(),
         neighbour_shares: decision.neighbours.iter().map(|n| n.share).collect(),
+        neighbour_bounds: decision.neighbours.iter().map(|n| n.bound).collect(),
+        neighbour_allowances: decision.neighbours.iter().map(|n| n.allowance).collect(),
         nominal: vector3(decision.nominal),
         command: vector3(decision.command),
         status: decision.status.code(),
         solve_time_us,
+        allocation: m.map(|m| m.allocation.to_string()).unwrap_or_default(),
+        share_gate: m.map_or(0.0, |m| m.share_gate),
+        split: m.map(|m| m.split.to_string()).unwrap_or_default(),
+        relaxation: m.map(|m| m.relaxation.to_string()).unwrap_or_default(),
+        alpha: m.map_or(0.0, |m| m.alpha),
+        c: m.map_or(0.0, |m| m.c),
+        sensing_range: m.and_then(|m| m.sensing_range).unwrap_or(0.0),
     }
+}
+
+/// The method parameters a `RiskState` names, checked like any other (names known,
+/// numbers in range); `None` when it names none (an empty `allocation`: ORCA, or a
+/// decision whose record was lost).
+pub fn method_from_risk_state(msg: &RiskStateMsg) -> Result<Option<MethodParams>, String> {
+    if msg.allocation.is_empty() {
+        return Ok(None);
+    }
+    let bad = |e: String| format!("RiskState of {}: {e}", msg.name);
+    let range = if msg.sensing_range == 0.0 {
+        None
+    } else if msg.sensing_range.is_finite() && msg.sensing_range > 0.0 {
+        Some(msg.sensing_range)
+    } else {
+        return Err(bad(format!(
+            "sensing_range must be 0 (full observation) or finite and > 0, got {}",
+            msg.sensing_range
+        )));
+    };
+    Ok(Some(
+        MethodParams::new(msg.alpha, msg.c, Allocation::parse(&msg.allocation).map_err(bad)?)
+            .map_err(bad)?
+            .with_share_gate(msg.share_gate)
+            .map_err(bad)?
+            .with_split(Split::parse(&msg.split).map_err(bad)?)
+            .with_relaxation(Relaxation::parse(&msg.relaxation).map_err(bad)?)
+            .with_sensing_range(range),
+    ))
 }
 
 /// The decision a `RiskState` describes; `index_of` maps an agent name to its scenario
@@ -145,25 +187,32 @@ pub fn decision_from_risk_state(
     index_of: impl Fn(&str) -> Option<usize>,
 ) -> Result<Decision, String> {
     let n = msg.neighbour_ids.len();
-    if msg.neighbour_risks.len() != n || msg.neighbour_shares.len() != n {
+    let lengths = [
+        msg.neighbour_risks.len(),
+        msg.neighbour_shares.len(),
+        msg.neighbour_bounds.len(),
+        msg.neighbour_allowances.len(),
+    ];
+    if lengths.iter().any(|&l| l != n) {
         return Err(format!(
-            "RiskState of {}: {} neighbour ids but {} risks and {} shares",
-            msg.name,
-            n,
-            msg.neighbour_risks.len(),
-            msg.neighbour_shares.len()
+            "RiskState of {}: {} neighbour ids but {} risks, {} shares, {} bounds and {} \
+             allowances",
+            msg.name, n, lengths[0], lengths[1], lengths[2], lengths[3]
         ));
     }
     let status = QpStatus::from_code(msg.status)
         .ok_or_else(|| format!("RiskState of {}: unknown status {}", msg.name, msg.status))?;
-    let neighbours = msg
-        .neighbour_ids
-        .iter()
-        .zip(&msg.neighbour_risks)
-        .zip(&msg.neighbour_shares)
-        .map(|((id, &risk), &share)| {
+    let neighbours = (0..n)
+        .map(|k| {
+            let id = &msg.neighbour_ids[k];
             index_of(id)
-                .map(|id| NeighbourShare { id, risk, share })
+                .map(|id| NeighbourShare {
+                    id,
+                    risk: msg.neighbour_risks[k],
+                    share: msg.neighbour_shares[k],
+                    bound: msg.neighbour_bounds[k],
+                    allowance: msg.neighbour_allowances[k],
+                })
                 .ok_or_else(|| format!("RiskState of {}: unknown neighbour {id:?}", msg.name))
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -184,6 +233,7 @@ pub fn decision_from_risk_state(
         risk: msg.risk,
         neighbours,
         status,
+        method: method_from_risk_state(msg)?,
     })
 }
 
@@ -204,14 +254,25 @@ mod tests {
                     id: 0,
                     risk: 3.0,
                     share: 0.2,
+                    bound: -0.5,
+                    allowance: -0.1,
                 },
                 NeighbourShare {
                     id: 2,
                     risk: 0.0,
                     share: 0.5,
+                    bound: 4.0,
+                    allowance: 1.5,
                 },
             ],
             status: QpStatus::Relaxed,
+            method: Some(
+                MethodParams::first_edition(0.9, 0.2)
+                    .expect("valid")
+                    .with_sensing_range(Some(3.0))
+                    .with_share_gate(2.5)
+                    .expect("valid"),
+            ),
         };
         let msg = risk_state("b", 7, &d, &names, 0.0);
         assert_eq!(msg.neighbour_ids, vec!["a", "c"]);
@@ -227,6 +288,13 @@ mod tests {
             neighbour_ids: vec!["zz".into()],
             neighbour_risks: vec![1.0],
             neighbour_shares: vec![0.5],
+            neighbour_bounds: vec![1.0],
+            neighbour_allowances: vec![0.5],
+            allocation: "gated".into(),
+            share_gate: 0.1,
+            split: "relclip".into(),
+            relaxation: "staged".into(),
+            alpha: 0.95,
             ..Default::default()
         };
         let err = decision_from_risk_state(&msg, |_| None).expect_err("unknown");
@@ -234,6 +302,15 @@ mod tests {
         msg.neighbour_shares.clear();
         let err = decision_from_risk_state(&msg, |_| Some(0)).expect_err("ragged");
         assert!(err.contains("0 shares"), "{err}");
+        msg.neighbour_shares.push(0.5);
+        decision_from_risk_state(&msg, |_| Some(0)).expect("whole again");
+        msg.allocation = "risk".into();
+        let err = decision_from_risk_state(&msg, |_| Some(0)).expect_err("old rule name");
+        assert!(err.contains("paper") && err.contains("gated"), "{err}");
+        msg.allocation = "gated".into();
+        msg.sensing_range = -1.0;
+        let err = decision_from_risk_state(&msg, |_| Some(0)).expect_err("negative range");
+        assert!(err.contains("sensing_range"), "{err}");
     }
 
     #[test]

@@ -13,6 +13,10 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+/// The version of the `riskshare` metadata record and of the message layout it goes with
+/// (2: `RiskState` with bounds, allowances and the method of every decision).
+pub const BAG_FORMAT: &str = "2";
+
 /// What a bag records about the run besides its messages: enough to recompute the
 /// run's metrics from the bag alone. Stored in the `riskshare` metadata record.
 #[derive(Clone, Debug, PartialEq)]
@@ -56,7 +60,7 @@ impl RunInfo {
     /// The key/value map of the `riskshare` metadata record.
     pub fn to_metadata(&self, agents: &[String]) -> BTreeMap<String, String> {
         let mut m = BTreeMap::new();
-        m.insert("format".into(), "1".into());
+        m.insert("format".into(), BAG_FORMAT.into());
         m.insert("riskshare_version".into(), env!("CARGO_PKG_VERSION").into());
         m.insert("scenario".into(), self.scenario.clone());
         m.insert("scenario_toml".into(), self.scenario_toml.clone());
@@ -79,9 +83,11 @@ impl RunInfo {
                 .ok_or_else(|| format!("riskshare metadata has no key {k:?}"))
         };
         let format = get("format")?;
-        if format != "1" {
+        if format != BAG_FORMAT {
             return Err(format!(
-                "riskshare metadata format {format:?} is not supported (1 is)"
+                "riskshare metadata format {format:?} is not supported ({BAG_FORMAT} is; \
+                 format 1 bags predate the second edition's RiskState and are read by \
+                 riskshare before it)"
             ));
         }
         let seed = get("seed")?;

@@ -5,8 +5,7 @@ use super::plots;
 use super::riskmap::{Extent, MapStyle, Probe, RiskGrid, render};
 use super::{Report, relative, summary_json};
 use crate::bag::read_trace;
-use crate::controller::params_for;
-use crate::model::{AgentObs, Allocation, MethodParams};
+use crate::model::{AgentObs, MethodParams};
 use crate::snapshot::Snapshot;
 use anyhow::{Context, Result, bail};
 use std::fmt::Write as _;
@@ -216,11 +215,6 @@ fn riskmap_input(args: &RiskmapArgs) -> Result<(Vec<AgentObs>, Vec<String>, Meth
             .step_at(at)
             .with_context(|| format!("{}: the bag has no steps", args.input.display()))?;
         let agents = crate::world::observe(&step.states, &trace.scenario.agents);
-        let allocation = if trace.run.controller == "equal" {
-            Allocation::Equal
-        } else {
-            Allocation::Risk
-        };
         let title = format!(
             "Risk map: {} / {} / seed {}, t = {:.2} s",
             trace.run.scenario, trace.run.controller, trace.run.seed, step.time_s
@@ -228,7 +222,7 @@ fn riskmap_input(args: &RiskmapArgs) -> Result<(Vec<AgentObs>, Vec<String>, Meth
         Ok((
             agents,
             trace.names.clone(),
-            params_for(&trace.scenario, allocation),
+            trace.scenario.method,
             title,
         ))
     } else {

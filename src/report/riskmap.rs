@@ -329,7 +329,7 @@ mod tests {
 
     #[test]
     fn risk_is_highest_near_agents_and_ahead_of_a_moving_one() {
-        let params = MethodParams::new(0.95, 0.0, Allocation::Risk).expect("params");
+        let params = MethodParams::new(0.95, 0.0, Allocation::Gated).expect("params");
         let agents = vec![agent(0, 0.0, 0.0, 1.0)];
         let extent = Extent {
             x_min: -4.0,

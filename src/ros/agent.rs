@@ -46,7 +46,9 @@
 //! exits with an error. (The older one logs a warning and carries on.)
 
 use crate::controller::{self, Workspace};
-use crate::model::{AgentObs, AgentSpec, Allocation, Decision, Mat2, MethodParams, Split, Vec2};
+use crate::model::{
+    AgentObs, AgentSpec, Allocation, Choice, Decision, Mat2, MethodParams, Relaxation, Split, Vec2,
+};
 use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert::{self, OdomState};
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
@@ -86,9 +88,14 @@ pub struct AgentArgs {
     /// Synchronisation with the simulator.
     #[arg(long, value_enum, default_value_t = AgentMode::Lockstep)]
     pub mode: AgentMode,
-    /// Share rule (parameter `allocation`; default: the scenario's).
-    #[arg(long, value_enum)]
-    pub allocation: Option<AllocationArg>,
+    /// Share rule: `gated` (pair-gated risk shares), `paper` (R_j / (R_i + R_j), the
+    /// first edition) or `equal` (parameter `allocation`; default: the scenario's).
+    #[arg(long, value_parser = crate::model::parse_choice::<Allocation>)]
+    pub allocation: Option<Allocation>,
+    /// Share gate l0 in m^2/s of the `gated` rule (parameter `share_gate`; default: the
+    /// scenario's).
+    #[arg(long)]
+    pub share_gate: Option<f64>,
     /// CVaR confidence level (parameter `alpha`; default: the scenario's).
     #[arg(long)]
     pub alpha: Option<f64>,
@@ -101,10 +108,15 @@ pub struct AgentArgs {
     /// Sensing range in m, 0 = unlimited (parameter `sensing_range`).
     #[arg(long)]
     pub sensing_range: Option<f64>,
-    /// How pairwise constraints are split: `world` (method.md) or `relative` (around
-    /// the observed velocities); parameter `split`; default: the scenario's.
-    #[arg(long, value_enum)]
+    /// How pairwise constraints are split: `relclip` (around the observed velocities,
+    /// clipped), `world` (the first edition) or `relative`; parameter `split`; default:
+    /// the scenario's.
+    #[arg(long, value_parser = crate::model::parse_choice::<Split>)]
     pub split: Option<Split>,
+    /// What an infeasible QP gives up: `staged` (rows inside the buffer last) or
+    /// `uniform` (the first edition); parameter `relaxation`; default: the scenario's.
+    #[arg(long, value_parser = crate::model::parse_choice::<Relaxation>)]
+    pub relaxation: Option<Relaxation>,
     /// Seconds after which odometry is stale (parameter `stale_timeout`).
     #[arg(long, default_value_t = 0.5)]
     pub stale_timeout: f64,
@@ -169,24 +181,6 @@ impl NeighbourSpecs {
     }
 }
 
-/// `--allocation` values.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum AllocationArg {
-    /// Risk-aware shares.
-    Risk,
-    /// Equal shares.
-    Equal,
-}
-
-impl From<AllocationArg> for Allocation {
-    fn from(a: AllocationArg) -> Self {
-        match a {
-            AllocationArg::Risk => Allocation::Risk,
-            AllocationArg::Equal => Allocation::Equal,
-        }
-    }
-}
-
 /// The agent's tunable settings: exactly its ROS 2 parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
@@ -196,10 +190,14 @@ pub struct Settings {
     pub c: f64,
     /// Share rule.
     pub allocation: Allocation,
+    /// Share gate l0 (m^2/s) of the `gated` rule, > 0.
+    pub share_gate: f64,
     /// Sensing range (m); `None` = unlimited (parameter value 0).
     pub sensing_range: Option<f64>,
-    /// Split rule (`world` or `relative`).
+    /// Split rule.
     pub split: Split,
+    /// Relaxation of an infeasible QP.
+    pub relaxation: Relaxation,
     /// Own CBF gain (1/s), > 0.
     pub gamma: f64,
     /// Odometry staleness limit (s), > 0.
@@ -209,12 +207,14 @@ pub struct Settings {
 }
 
 /// The parameter names, as `ros2 param list` shows them.
-pub const PARAMETERS: [&str; 8] = [
+pub const PARAMETERS: [&str; 10] = [
     "alpha",
     "c",
     "allocation",
+    "share_gate",
     "sensing_range",
     "split",
+    "relaxation",
     "gamma",
     "stale_timeout",
     "gather_timeout",
@@ -223,10 +223,14 @@ pub const PARAMETERS: [&str; 8] = [
 impl Settings {
     /// The method parameters these settings give.
     pub fn method(&self) -> anyhow::Result<MethodParams> {
-        Ok(MethodParams::new(self.alpha, self.c, self.allocation)
-            .map_err(|e| anyhow::anyhow!(e))?
-            .with_sensing_range(self.sensing_range)
-            .with_split(self.split))
+        MethodParams::new(self.alpha, self.c, self.allocation)
+            .and_then(|m| m.with_share_gate(self.share_gate))
+            .map(|m| {
+                m.with_sensing_range(self.sensing_range)
+                    .with_split(self.split)
+                    .with_relaxation(self.relaxation)
+            })
+            .map_err(|e| anyhow::anyhow!(e))
     }
 
     /// The settings with parameter `name` set to `value`, or why not.
@@ -237,6 +241,16 @@ impl Settings {
             ParameterValue::Integer(i) => Ok(*i as f64),
             other => Err(format!("{name} must be a number, got {other:?}")),
         };
+        fn choice<C: Choice>(v: &ParameterValue) -> Result<C, String> {
+            match v {
+                ParameterValue::String(t) => C::parse(t),
+                other => Err(format!(
+                    "{} must be a string ({}), got {other:?}",
+                    C::WHAT,
+                    C::names()
+                )),
+            }
+        }
         match name {
             "alpha" => s.alpha = num(value)?,
             "c" => s.c = num(value)?,
@@ -247,28 +261,10 @@ impl Settings {
                 let r = num(value)?;
                 s.sensing_range = (r != 0.0).then_some(r);
             }
-            "allocation" => {
-                s.allocation = match value {
-                    ParameterValue::String(t) if t == "risk" => Allocation::Risk,
-                    ParameterValue::String(t) if t == "equal" => Allocation::Equal,
-                    other => {
-                        return Err(format!(
-                            "allocation must be \"risk\" or \"equal\", got {other:?}"
-                        ));
-                    }
-                }
-            }
-            "split" => {
-                s.split = match value {
-                    ParameterValue::String(t) if t == "world" => Split::World,
-                    ParameterValue::String(t) if t == "relative" => Split::Relative,
-                    other => {
-                        return Err(format!(
-                            "split must be \"world\" or \"relative\", got {other:?}"
-                        ));
-                    }
-                }
-            }
+            "share_gate" => s.share_gate = num(value)?,
+            "allocation" => s.allocation = choice(value)?,
+            "split" => s.split = choice(value)?,
+            "relaxation" => s.relaxation = choice(value)?,
             "use_sim_time" => {}
             other => return Err(format!("unknown parameter {other:?}")),
         }
@@ -278,7 +274,7 @@ impl Settings {
 
     /// Checks every value's range; names the parameter otherwise.
     pub fn validate(&self) -> Result<(), String> {
-        MethodParams::new(self.alpha, self.c, self.allocation)?;
+        self.method().map_err(|e| e.to_string())?;
         if let Some(r) = self.sensing_range
             && !(r.is_finite() && r > 0.0)
         {
@@ -313,11 +309,16 @@ impl Settings {
                 "allocation",
                 ParameterValue::String(self.allocation.to_string()),
             ),
+            ("share_gate", ParameterValue::Double(self.share_gate)),
             (
                 "sensing_range",
                 ParameterValue::Double(self.sensing_range.unwrap_or(0.0)),
             ),
             ("split", ParameterValue::String(self.split.to_string())),
+            (
+                "relaxation",
+                ParameterValue::String(self.relaxation.to_string()),
+            ),
             ("gamma", ParameterValue::Double(self.gamma)),
             (
                 "stale_timeout",
@@ -587,10 +588,9 @@ pub fn initial_settings(scn: &Scenario, me: usize, args: &AgentArgs) -> Settings
     Settings {
         alpha: args.alpha.unwrap_or(scn.method.alpha),
         c: args.c.unwrap_or(scn.method.c),
-        allocation: args
-            .allocation
-            .map(Allocation::from)
-            .unwrap_or(scn.method.allocation),
+        allocation: args.allocation.unwrap_or(scn.method.allocation),
+        share_gate: args.share_gate.unwrap_or(scn.method.share_gate),
+        relaxation: args.relaxation.unwrap_or(scn.method.relaxation),
         sensing_range: match args.sensing_range {
             Some(0.0) => None,
             Some(r) => Some(r),
@@ -910,7 +910,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
         {
             // Own odometry stale: stop, and say so.
-            let stop = Decision::stop(Vec2::zeros());
+            let stop = Decision::stop(Vec2::zeros(), core.settings().method().ok());
             let _ = risk_pub.publish(convert::risk_state(&me_name, stamp, &stop, &names, 0.0));
             let _ = cmd_pub.publish(convert::command(stamp, Vec2::zeros()));
             if last_stale_report.is_none() && answers > 0 {
@@ -986,8 +986,10 @@ circle_radius = 2.0
             alpha: s.method.alpha,
             c: s.method.c,
             allocation: s.method.allocation,
+            share_gate: s.method.share_gate,
             sensing_range: None,
-            split: Split::World,
+            split: s.method.split,
+            relaxation: s.method.relaxation,
             gamma: 1.0,
             stale_timeout_s: 0.5,
             gather_timeout_s: 0.005,
@@ -1027,7 +1029,7 @@ circle_radius = 2.0
         );
         core.on_odom(2, st(0, s.dt, obs[2].position), t);
         let ans = core.try_answer(t).expect("all in");
-        let expected = controller::act(&s, &controller::params_for(&s, Allocation::Risk), &obs, 1);
+        let expected = controller::act(&s, &s.method, &obs, 1);
         assert_eq!(ans.decision, expected);
         assert_eq!(ans.stamp_nanos, 0);
         assert!(core.try_answer(t).is_none(), "a step is answered only once");

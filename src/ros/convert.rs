@@ -144,14 +144,19 @@ mod tests {
                     id: 0,
                     risk: 1.0,
                     share: 0.25,
+                    bound: 2.0,
+                    allowance: 0.5,
                 },
                 NeighbourShare {
                     id: 2,
                     risk: 3.0,
                     share: 0.75,
+                    bound: -1.0,
+                    allowance: -0.75,
                 },
             ],
             status: QpStatus::Relaxed,
+            method: Some(crate::model::MethodParams::default()),
         };
         let msg = risk_state("b", 9, &d, &names, 12.0);
         assert_eq!(msg.neighbour_ids, vec!["a", "c"]);
@@ -163,7 +168,7 @@ mod tests {
     #[test]
     fn malformed_risk_state_is_refused() {
         let names: Vec<String> = vec!["a".into()];
-        let d = Decision::stop(Vec2::zeros());
+        let d = Decision::stop(Vec2::zeros(), None);
         let mut msg = risk_state("a", 0, &d, &names, 0.0);
         msg.status = 9;
         assert!(decision_from_risk(&msg, |_| Some(0)).is_err());

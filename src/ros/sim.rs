@@ -496,6 +496,7 @@ fn missing_decision(applied: Vec2) -> Decision {
         risk: 0.0,
         neighbours: Vec::<NeighbourShare>::new(),
         status: QpStatus::Stale,
+        method: None,
     }
 }
 

@@ -126,10 +126,19 @@ class RiskState(IdlStruct, typename="riskshare_msgs::msg::dds_::RiskState_"):
     neighbour_ids: sequence[str] = field(default_factory=list)
     neighbour_risks: sequence[float64] = field(default_factory=list)
     neighbour_shares: sequence[float64] = field(default_factory=list)
+    neighbour_bounds: sequence[float64] = field(default_factory=list)
+    neighbour_allowances: sequence[float64] = field(default_factory=list)
     nominal: Vector3 = field(default_factory=Vector3)
     command: Vector3 = field(default_factory=Vector3)
     status: uint8 = 0
     solve_time_us: float64 = 0.0
+    allocation: str = ""
+    share_gate: float64 = 0.0
+    split: str = ""
+    relaxation: str = ""
+    alpha: float64 = 0.0
+    c: float64 = 0.0
+    sensing_range: float64 = 0.0
 
 
 def valid(samples):
@@ -196,9 +205,11 @@ def main() -> int:
             n = len(s.neighbour_ids)
             if s.name != args.risk_agent:
                 problem(f"risk name {s.name!r}")
-            if s.status not in (0, 1, 2):
+            if s.status not in (0, 1, 2, 3):
                 problem(f"risk status {s.status}")
-            if len(s.neighbour_risks) != n or len(s.neighbour_shares) != n:
+            if s.allocation not in ("gated", "paper", "equal") or s.split not in ("relclip", "world", "relative"):
+                problem(f"risk method {s.allocation!r} / {s.split!r}")
+            if any(len(a) != n for a in (s.neighbour_risks, s.neighbour_shares, s.neighbour_bounds, s.neighbour_allowances)):
                 problem("risk arrays of different lengths")
             if not all(0.0 <= w <= 1.0 for w in s.neighbour_shares):
                 problem(f"risk shares outside [0, 1]: {list(s.neighbour_shares)}")

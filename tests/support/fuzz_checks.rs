@@ -9,7 +9,7 @@
 use riskshare::bag::cdr;
 use riskshare::bag::convert;
 use riskshare::controller;
-use riskshare::model::{AgentSpec, Decision, Mat2, NeighbourShare, QpStatus, Vec2};
+use riskshare::model::{AgentSpec, Decision, Mat2, MethodParams, NeighbourShare, QpStatus, Vec2};
 use riskshare::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
@@ -238,14 +238,19 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
                 id: 0,
                 risk: 1.0,
                 share: 0.3,
+                bound: 1.5,
+                allowance: 0.45,
             },
             NeighbourShare {
                 id: 2,
                 risk: 4.0,
                 share: 0.8,
+                bound: -0.5,
+                allowance: -0.4,
             },
         ],
         status: QpStatus::Relaxed,
+        method: Some(MethodParams::default()),
     };
     let names = vec!["agent_0".to_string(), "a".into(), "agent_1".into()];
     let enc = |r: Result<Vec<u8>, cdr::CdrError>| r.expect("a valid message encodes");
@@ -292,7 +297,7 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
 
 /// A valid three-agent snapshot (`riskshare step` input).
 pub const SNAPSHOT: &str = r#"{"params": {"gamma": 1.0, "radius": 0.3, "alpha": 0.95, "c": 1.0,
-  "noise_mean": [0, 0], "noise_cov": [[0.01, 0], [0, 0.01]], "u_max": 1.0, "allocation": "risk"},
+  "noise_mean": [0, 0], "noise_cov": [[0.01, 0], [0, 0.01]], "u_max": 1.0, "allocation": "gated"},
  "agents": [
   {"id": "a0", "position": [0, 0], "velocity": [0.1, 0], "nominal": [1, 0],
    "gamma": 2.0, "radius": 0.2, "u_max": 1.5},
