@@ -9,8 +9,7 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, Decision, MethodParams, NeighbourShare, QpStatus, Relaxation, Split,
-    Vec2,
+    AgentObs, Decision, MethodParams, NeighbourShare, QpStatus, Relaxation, Split, Vec2,
 };
 use crate::qp::{self, ClarabelOutcome, HalfPlane, QpProblem};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};

@@ -57,7 +57,9 @@ fn step_answers_every_agent_in_input_order_with_the_contract_fields() {
         assert!(a["risk"].as_f64().expect("risk") >= 0.0);
         assert!(a["shares"].is_object());
         assert_eq!(a["command"].as_array().expect("command").len(), 2);
-        assert!(["optimal", "relaxed", "relaxed_all"].contains(&a["status"].as_str().expect("status")));
+        assert!(
+            ["optimal", "relaxed", "relaxed_all"].contains(&a["status"].as_str().expect("status"))
+        );
     }
     let (w01, w10) = (
         agents[0]["shares"]["a1"].as_f64().expect("w"),
@@ -73,7 +75,11 @@ fn step_answers_every_agent_in_input_order_with_the_contract_fields() {
 fn step_answers_every_rule_and_split_and_defaults_to_the_second_edition() {
     let answer = |s: &Value| -> Value {
         let out = riskshare(&["step", "-"], &s.to_string());
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         serde_json::from_slice(&out.stdout).expect("json")
     };
     // a0 boxed in between a1 (closing on it) and a2: in conflict, with unequal risks,
@@ -81,13 +87,15 @@ fn step_answers_every_rule_and_split_and_defaults_to_the_second_edition() {
     let mut base = snapshot();
     base["params"]["c"] = json!(0.1);
     base["agents"][1]["velocity"] = json!([-0.6, 0.0]);
-    base["agents"]
-        .as_array_mut()
-        .expect("agents")
-        .push(json!({"id": "a2", "position": [-0.9, 0.2], "velocity": [0.0, 0.0], "nominal": [0.0, 0.0]}));
+    base["agents"].as_array_mut().expect("agents").push(
+        json!({"id": "a2", "position": [-0.9, 0.2], "velocity": [0.0, 0.0], "nominal": [0.0, 0.0]}),
+    );
     let mut implicit = base.clone();
     for key in ["allocation", "split", "share_gate", "relaxation"] {
-        implicit["params"].as_object_mut().expect("params").remove(key);
+        implicit["params"]
+            .as_object_mut()
+            .expect("params")
+            .remove(key);
     }
     let mut explicit = base.clone();
     explicit["params"]["allocation"] = json!("gated");
@@ -109,7 +117,10 @@ fn step_answers_every_rule_and_split_and_defaults_to_the_second_edition() {
             seen.insert(v["agents"][0]["command"].to_string());
         }
     }
-    assert!(seen.len() > 3, "rules and splits must change the commands: {seen:?}");
+    assert!(
+        seen.len() > 3,
+        "rules and splits must change the commands: {seen:?}"
+    );
     let mut s = base.clone();
     s["params"]["allocation"] = json!("risk");
     assert_bad(&riskshare(&["step", "-"], &s.to_string()), "paper");

@@ -358,11 +358,17 @@ fn risk_state_constants_match_the_msg_and_the_status_codes() {
     assert_eq!(value("STATUS_OPTIMAL"), RiskStateMsg::STATUS_OPTIMAL);
     assert_eq!(value("STATUS_RELAXED"), RiskStateMsg::STATUS_RELAXED);
     assert_eq!(value("STATUS_STALE"), RiskStateMsg::STATUS_STALE);
-    assert_eq!(value("STATUS_RELAXED_ALL"), RiskStateMsg::STATUS_RELAXED_ALL);
+    assert_eq!(
+        value("STATUS_RELAXED_ALL"),
+        RiskStateMsg::STATUS_RELAXED_ALL
+    );
     assert_eq!(QpStatus::Optimal.code(), RiskStateMsg::STATUS_OPTIMAL);
     assert_eq!(QpStatus::Relaxed.code(), RiskStateMsg::STATUS_RELAXED);
     assert_eq!(QpStatus::Stale.code(), RiskStateMsg::STATUS_STALE);
-    assert_eq!(QpStatus::RelaxedAll.code(), RiskStateMsg::STATUS_RELAXED_ALL);
+    assert_eq!(
+        QpStatus::RelaxedAll.code(),
+        RiskStateMsg::STATUS_RELAXED_ALL
+    );
 }
 
 #[test]

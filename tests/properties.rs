@@ -365,8 +365,7 @@ fn relative_split_lets_a_follower_keep_the_leaders_speed_where_the_world_split_b
 }
 
 #[test]
-fn relclip_lets_an_agent_squeezed_between_two_approaching_neighbours_stop_where_relative_cannot()
-{
+fn relclip_lets_an_agent_squeezed_between_two_approaching_neighbours_stop_where_relative_cannot() {
     // Agent 0 at rest between two neighbours 1.4 m away on either side, both driving at
     // it at 1 m/s. The relative split asks agent 0 to make up for both approaches at
     // once (two opposite rows): with its box it cannot, and only a relaxation is left.
@@ -380,12 +379,7 @@ fn relclip_lets_an_agent_squeezed_between_two_approaching_neighbours_stop_where_
     };
     let agents = vec![at(0, 0.0, 0.0), at(1, 1.4, -1.0), at(2, -1.4, 1.0)];
     let base = MethodParams::new(0.95, 0.1, Allocation::Equal).expect("params");
-    let relative = decide(
-        &agents,
-        0,
-        Vec2::zeros(),
-        &base.with_split(Split::Relative),
-    );
+    let relative = decide(&agents, 0, Vec2::zeros(), &base.with_split(Split::Relative));
     let relclip = decide(&agents, 0, Vec2::zeros(), &base.with_split(Split::RelClip));
     assert!(
         relative.status.is_relaxed(),

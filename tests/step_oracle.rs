@@ -1,11 +1,14 @@
-//! `riskshare step` against an independent reference of method.md on random snapshots
-//! of 2-10 heterogeneous agents: risks and shares to 1e-6 relative, commands to 1e-5,
-//! statuses equal.
+//! `riskshare step` against an independent reference of method.md (both editions) on
+//! random snapshots of 2-10 heterogeneous agents, for every share rule (paper, gated,
+//! equal), split (world, relative, relclip), relaxation (uniform, staged), with and
+//! without a sensing range: risks and shares to 1e-6 relative, commands to 1e-5,
+//! statuses equal. A third of the cases are the first edition exactly (paper, world,
+//! uniform relaxation, full observation), so that it keeps behaving as before.
 //!
 //! The reference here shares no code with the product: it computes `k_alpha` by
 //! bisection on a numerically integrated normal CDF, the pairwise terms with plain
 //! arrays, and the QP by enumerating every candidate active set of the 2-D problem.
-//! Relaxed decisions are compared with a relaxation built directly on Clarabel's API.
+//! Relaxed decisions are compared with relaxations built directly on Clarabel's API.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT};
@@ -105,23 +108,34 @@ fn brute_qp(t: [f64; 2], rows: &[([f64; 2], f64)]) -> Option<[f64; 2]> {
 }
 
 /// The relaxation of method.md on Clarabel directly: box hard, one slack per CBF row
-/// with linear cost 1e4 and weight 1e-6.
-fn clarabel_relaxed(t: [f64; 2], rows: &[([f64; 2], f64)], umax: f64) -> [f64; 2] {
-    let m = rows.len();
+/// with linear cost `cost[k]` (`None`: the row stays hard) and weight 1e-6.
+fn clarabel_relaxed(
+    t: [f64; 2],
+    rows: &[([f64; 2], f64)],
+    cost: &[Option<f64>],
+    umax: f64,
+) -> [f64; 2] {
+    let soft: Vec<usize> = (0..rows.len()).filter(|&k| cost[k].is_some()).collect();
+    let m = soft.len();
     let n = 2 + m;
     let mut pd = vec![2.0, 2.0];
     pd.extend(std::iter::repeat_n(2e-6, m));
     let p = CscMatrix::new_from_triplets(n, n, (0..n).collect(), (0..n).collect(), pd);
     let mut q = vec![-2.0 * t[0], -2.0 * t[1]];
-    q.extend(std::iter::repeat_n(1e4, m));
+    q.extend(soft.iter().map(|&k| cost[k].unwrap_or(0.0)));
     let (mut ri, mut ci, mut vi, mut rhs) = (vec![], vec![], vec![], vec![]);
     let mut row = 0;
     for (k, (a, b)) in rows.iter().enumerate() {
         let nn = (a[0] * a[0] + a[1] * a[1]).sqrt();
-        for (col, val) in [(0, a[0] / nn), (1, a[1] / nn), (2 + k, -1.0)] {
+        for (col, val) in [(0, a[0] / nn), (1, a[1] / nn)] {
             ri.push(row);
             ci.push(col);
             vi.push(val);
+        }
+        if let Some(s) = soft.iter().position(|&x| x == k) {
+            ri.push(row);
+            ci.push(2 + s);
+            vi.push(-1.0);
         }
         rhs.push(b / nn);
         row += 1;
@@ -158,11 +172,54 @@ fn clarabel_relaxed(t: [f64; 2], rows: &[([f64; 2], f64)], umax: f64) -> [f64; 2
     [s.solution.x[0], s.solution.x[1]]
 }
 
-fn random_snapshot(rng: &mut StdRng) -> (Value, Vec<A>, f64, f64, bool) {
+/// The method's choices of one snapshot.
+#[derive(Clone, Copy, Debug)]
+struct Rules {
+    alpha: f64,
+    c: f64,
+    rule: &'static str,
+    split: &'static str,
+    staged: bool,
+    gate: f64,
+    range: Option<f64>,
+}
+
+/// The slack cost per m/s of violation of a row whose normalized pair bound is `beta`
+/// (README, "Infeasibility"): 1e4 (2 + beta) / (1 + beta) outside the buffer, 1e4 (2 -
+/// beta) inside it.
+fn urgency(beta: f64) -> f64 {
+    1e4 * if beta >= 0.0 {
+        (2.0 + beta) / (1.0 + beta)
+    } else {
+        2.0 - beta
+    }
+}
+
+fn random_snapshot(rng: &mut StdRng, first_edition: bool) -> (Value, Vec<A>, Rules) {
     let n = rng.random_range(2..=10);
     let alpha = rng.random_range(0.5..0.999);
     let c = rng.random_range(0.0..3.0);
-    let equal = rng.random_bool(0.3);
+    let rules = if first_edition {
+        Rules {
+            alpha,
+            c,
+            rule: "paper",
+            split: "world",
+            staged: false,
+            gate: 0.1,
+            range: None,
+        }
+    } else {
+        Rules {
+            alpha,
+            c,
+            rule: ["paper", "gated", "equal"][rng.random_range(0..3)],
+            split: ["world", "relative", "relclip"][rng.random_range(0..3)],
+            staged: rng.random_bool(0.7),
+            gate: 10f64.powf(rng.random_range(-2.0..1.0)),
+            range: rng.random_bool(0.4).then(|| rng.random_range(1.0..8.0)),
+        }
+    };
     let (rho0, g0, u0, s0) = (0.3, 1.0, 1.0, 0.01);
     let spread = rng.random_range(1.0..6.0);
     let mut agents = vec![];
@@ -212,13 +269,18 @@ fn random_snapshot(rng: &mut StdRng) -> (Value, Vec<A>, f64, f64, bool) {
         agents.push(a);
         js.push(j);
     }
-    let doc = json!({
+    let mut doc = json!({
         "params": {"gamma": g0, "radius": rho0, "alpha": alpha, "c": c,
                    "noise_mean": [0.0, 0.0], "noise_cov": [[s0, 0.0], [0.0, s0]],
-                   "u_max": u0, "allocation": if equal {"equal"} else {"risk"}},
+                   "u_max": u0, "allocation": rules.rule, "split": rules.split,
+                   "relaxation": if rules.staged {"staged"} else {"uniform"},
+                   "share_gate": rules.gate},
         "agents": js,
     });
-    (doc, agents, alpha, c, equal)
+    if let Some(r) = rules.range {
+        doc["params"]["sensing_range"] = json!(r);
+    }
+    (doc, agents, rules)
 }
 
 fn run_step(doc: &Value) -> Value {
@@ -251,24 +313,37 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 #[test]
 fn step_agrees_with_an_independent_reference_on_random_heterogeneous_snapshots() {
     let mut rng = StdRng::seed_from_u64(7);
-    let (mut optimal, mut relaxed) = (0, 0);
+    let (mut optimal, mut relaxed, mut relaxed_all, mut first) = (0, 0, 0, 0);
     // Several snapshots per process call would be faster, but one call per snapshot
     // exercises the command-line contract exactly as a user drives it.
-    for case in 0..150 {
-        let (doc, agents, alpha, c, equal) = random_snapshot(&mut rng);
+    for case in 0..300 {
+        let first_edition = case % 3 == 0;
+        first += usize::from(first_edition);
+        let (doc, agents, rules) = random_snapshot(&mut rng, first_edition);
         let out = run_step(&doc);
-        let ka = k_alpha(alpha);
+        let ka = k_alpha(rules.alpha);
         let n = agents.len();
+        // Interaction neighbourhoods: within half the sensing range (everyone without).
+        let reach = rules.range.map_or(f64::INFINITY, |r| r / 2.0);
+        let near = |i: usize, j: usize| {
+            let d = [
+                agents[i].x[0] - agents[j].x[0],
+                agents[i].x[1] - agents[j].x[1],
+            ];
+            d[0] * d[0] + d[1] * d[1] <= reach * reach
+        };
         let mut risk = vec![0.0; n];
         let mut loss = vec![vec![0.0; n]; n];
         let mut bound = vec![vec![0.0; n]; n];
         for i in 0..n {
             for j in 0..n {
                 if i != j {
-                    let (l, b) = pair(&agents[i], &agents[j], ka, c);
+                    let (l, b) = pair(&agents[i], &agents[j], ka, rules.c);
                     loss[i][j] = l;
                     bound[i][j] = b;
-                    risk[i] += l;
+                    if near(i, j) {
+                        risk[i] += l;
+                    }
                 }
             }
         }
@@ -282,27 +357,58 @@ fn step_agrees_with_an_independent_reference_on_random_heterogeneous_snapshots()
                 "case {case} agent {i}: risk {r} vs {}",
                 risk[i]
             );
+            let shares = ans["shares"].as_object().expect("shares");
             let mut rows = vec![];
+            let mut pair_bounds = vec![];
             for j in 0..n {
                 if j == i {
                     continue;
                 }
-                let w = if equal || risk[i] + risk[j] == 0.0 {
-                    0.5
-                } else {
-                    risk[j] / (risk[i] + risk[j])
+                if !near(i, j) {
+                    assert!(
+                        !shares.contains_key(&format!("a{j}")),
+                        "case {case}: {i} has a share towards {j} outside its neighbourhood"
+                    );
+                    continue;
+                }
+                let (ri, rj) = (risk[i], risk[j]);
+                let w = match rules.rule {
+                    "equal" => 0.5,
+                    "paper" if ri + rj == 0.0 => 0.5,
+                    "paper" => rj / (ri + rj),
+                    _ => {
+                        let lambda = (loss[i][j] / rules.gate).min(1.0);
+                        if lambda == 0.0 {
+                            0.5
+                        } else {
+                            0.5 + lambda / 2.0 * (rj - ri) / (ri + rj)
+                        }
+                    }
                 };
-                let got = ans["shares"][format!("a{j}")].as_f64().expect("share");
+                let got = shares[&format!("a{j}")].as_f64().expect("share");
                 assert!(
                     close(got, w, 1e-6),
-                    "case {case}: share {i}->{j} {got} vs {w}"
+                    "case {case} {rules:?}: share {i}->{j} {got} vs {w}"
                 );
                 let d = [
                     agents[i].x[0] - agents[j].x[0],
                     agents[i].x[1] - agents[j].x[1],
                 ];
-                rows.push(([-2.0 * d[0], -2.0 * d[1]], w * bound[i][j]));
+                let b = bound[i][j];
+                // theta_ij = -2 d^T ((1 - w) v_i + w v_j), the relative split's offset.
+                let theta = -2.0
+                    * (d[0] * ((1.0 - w) * agents[i].v[0] + w * agents[j].v[0])
+                        + d[1] * ((1.0 - w) * agents[i].v[1] + w * agents[j].v[1]));
+                let allowance = match rules.split {
+                    "world" => w * b,
+                    "relative" => w * b + theta,
+                    _ if b >= 0.0 => w * b + theta.max(-w * b).min((1.0 - w) * b),
+                    _ => w * b,
+                };
+                rows.push(([-2.0 * d[0], -2.0 * d[1]], allowance));
+                pair_bounds.push(b / (2.0 * (d[0] * d[0] + d[1] * d[1]).sqrt()));
             }
+            let cbf = rows.len();
             let um = agents[i].umax;
             for (a, b) in [
                 ([1.0, 0.0], um),
@@ -316,30 +422,63 @@ fn step_agrees_with_an_independent_reference_on_random_heterogeneous_snapshots()
                 ans["command"][0].as_f64().expect("cmd"),
                 ans["command"][1].as_f64().expect("cmd"),
             ];
-            match brute_qp(agents[i].nom, &rows) {
-                Some(u) => {
-                    assert_eq!(ans["status"], "optimal", "case {case} agent {i}");
-                    assert!(
-                        (cmd[0] - u[0]).abs() <= 1e-5 && (cmd[1] - u[1]).abs() <= 1e-5,
-                        "case {case} agent {i}: command {cmd:?} vs {u:?}"
-                    );
-                    optimal += 1;
-                }
-                None => {
-                    assert_eq!(ans["status"], "relaxed", "case {case} agent {i}");
-                    let cbf = &rows[..rows.len() - 4];
-                    let u = clarabel_relaxed(agents[i].nom, cbf, um);
-                    assert!(
-                        (cmd[0] - u[0]).abs() <= 1e-5 && (cmd[1] - u[1]).abs() <= 1e-5,
-                        "case {case} agent {i}: relaxed command {cmd:?} vs {u:?}"
-                    );
-                    relaxed += 1;
-                }
+            let near_cmd =
+                |u: [f64; 2]| (cmd[0] - u[0]).abs() <= 1e-5 && (cmd[1] - u[1]).abs() <= 1e-5;
+            let nom = agents[i].nom;
+            if let Some(u) = brute_qp(nom, &rows) {
+                assert_eq!(ans["status"], "optimal", "case {case} agent {i}");
+                assert!(
+                    near_cmd(u),
+                    "case {case} agent {i}: command {cmd:?} vs {u:?}"
+                );
+                optimal += 1;
+                continue;
+            }
+            let cbf_rows = &rows[..cbf];
+            if !rules.staged {
+                assert_eq!(ans["status"], "relaxed_all", "case {case} agent {i}");
+                let u = clarabel_relaxed(nom, cbf_rows, &vec![Some(1e4); cbf], um);
+                assert!(
+                    near_cmd(u),
+                    "case {case} agent {i}: relaxed command {cmd:?} vs {u:?}"
+                );
+                relaxed_all += 1;
+                continue;
+            }
+            // Staged: keep the rows of pairs inside their buffer if they and the box
+            // have a common point; else soften everything.
+            let mut hard: Vec<([f64; 2], f64)> = (0..cbf)
+                .filter(|&k| pair_bounds[k] < 0.0)
+                .map(|k| rows[k])
+                .collect();
+            hard.extend_from_slice(&rows[cbf..]);
+            let stage1 = brute_qp(nom, &hard).is_some();
+            let cost: Vec<Option<f64>> = (0..cbf)
+                .map(|k| (!stage1 || pair_bounds[k] >= 0.0).then(|| urgency(pair_bounds[k])))
+                .collect();
+            let u = clarabel_relaxed(nom, cbf_rows, &cost, um);
+            assert_eq!(
+                ans["status"],
+                if stage1 { "relaxed" } else { "relaxed_all" },
+                "case {case} agent {i}"
+            );
+            assert!(
+                near_cmd(u),
+                "case {case} agent {i} {rules:?}: staged command {cmd:?} vs {u:?}"
+            );
+            if stage1 {
+                relaxed += 1;
+            } else {
+                relaxed_all += 1;
             }
         }
     }
+    eprintln!(
+        "optimal {optimal}, relaxed {relaxed}, relaxed_all {relaxed_all}, first edition {first}"
+    );
     assert!(
-        optimal > 300 && relaxed > 10,
-        "optimal {optimal}, relaxed {relaxed}: the sample must exercise both"
+        optimal > 600 && relaxed > 10 && relaxed_all > 10 && first == 100,
+        "optimal {optimal}, relaxed {relaxed}, relaxed_all {relaxed_all}: the sample must \
+         exercise every outcome"
     );
 }

@@ -169,13 +169,17 @@ pub fn method_from_risk_state(msg: &RiskStateMsg) -> Result<Option<MethodParams>
         )));
     };
     Ok(Some(
-        MethodParams::new(msg.alpha, msg.c, Allocation::parse(&msg.allocation).map_err(bad)?)
-            .map_err(bad)?
-            .with_share_gate(msg.share_gate)
-            .map_err(bad)?
-            .with_split(Split::parse(&msg.split).map_err(bad)?)
-            .with_relaxation(Relaxation::parse(&msg.relaxation).map_err(bad)?)
-            .with_sensing_range(range),
+        MethodParams::new(
+            msg.alpha,
+            msg.c,
+            Allocation::parse(&msg.allocation).map_err(bad)?,
+        )
+        .map_err(bad)?
+        .with_share_gate(msg.share_gate)
+        .map_err(bad)?
+        .with_split(Split::parse(&msg.split).map_err(bad)?)
+        .with_relaxation(Relaxation::parse(&msg.relaxation).map_err(bad)?)
+        .with_sensing_range(range),
     ))
 }
 

@@ -219,12 +219,7 @@ fn riskmap_input(args: &RiskmapArgs) -> Result<(Vec<AgentObs>, Vec<String>, Meth
             "Risk map: {} / {} / seed {}, t = {:.2} s",
             trace.run.scenario, trace.run.controller, trace.run.seed, step.time_s
         );
-        Ok((
-            agents,
-            trace.names.clone(),
-            trace.scenario.method,
-            title,
-        ))
+        Ok((agents, trace.names.clone(), trace.scenario.method, title))
     } else {
         if args.at.is_some() {
             bail!(
