@@ -39,7 +39,7 @@ const RANGE_M: f64 = riskshare::experiment::scale::SENSING_RANGE_M;
 
 fn bench_decide(c: &mut Criterion) {
     let mut group = c.benchmark_group("decide");
-    let params = match MethodParams::new(0.95, 0.1, Allocation::Risk) {
+    let params = match MethodParams::new(0.95, 0.1, Allocation::Gated) {
         Ok(p) => p,
         Err(e) => panic!("bench parameters: {e}"),
     };
@@ -80,7 +80,7 @@ fn bench_decide(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("orca", n), &n, |b, _| {
             b.iter(|| orca_decide(black_box(&agents), me, nominal, &orca))
         });
-        let ranged = params.clone().with_sensing_range(Some(RANGE_M));
+        let ranged = params.with_sensing_range(Some(RANGE_M));
         group.bench_with_input(BenchmarkId::new("exact_range", n), &n, |b, _| {
             b.iter(|| {
                 decide_with(

@@ -29,7 +29,7 @@ fn agents(n: usize) -> Vec<AgentObs> {
 
 fn bench(c: &mut Criterion) {
     let agents = agents(10);
-    let params = MethodParams::new(0.95, 0.0, Allocation::Risk).expect("params");
+    let params = MethodParams::new(0.95, 0.0, Allocation::Gated).expect("params");
     let extent = Extent {
         x_min: -6.0,
         x_max: 6.0,

@@ -4,7 +4,13 @@
 #
 #   launch_scripts/launch.sh SCENARIO [--mode lockstep|realtime] [--out BAG] [--seed S]
 #                            [--controller risk|equal] [--agents N] [--rate HZ]
+#                            [--allocation gated|paper|equal] [--split relclip|world|relative]
+#                            [--share-gate L0] [--relaxation staged|uniform]
 #                            [--keystore DIR] [--pin-cpus] [-- EXTRA SIM ARGS...]
+#
+# --controller risk runs every agent with the scenario's share rule (method.allocation,
+# gated by default), equal with shares 1/2. --allocation, --split, --share-gate and
+# --relaxation set the method of every agent process (default: the scenario's).
 #
 # --pin-cpus pins each process to one CPU (taskset), round robin over the CPUs this
 # shell may use: the simulator on the first, agent_k (the k-th agent, from 0) on the
@@ -28,6 +34,7 @@ usage() { sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; }
 if [[ $# -lt 1 || "$1" == "-h" || "$1" == "--help" ]]; then usage; exit 2; fi
 scenario="$1"; shift
 mode=lockstep; controller=risk; seed=""; out=""; agents=""; rate=""; keystore=""; pin=0; extra=()
+method=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --mode) mode="${2:?--mode needs a value}"; shift 2 ;;
@@ -38,6 +45,7 @@ while [[ $# -gt 0 ]]; do
     --rate) rate="${2:?--rate needs a value}"; shift 2 ;;
     --keystore) keystore="${2:?--keystore needs a value}"; shift 2 ;;
     --pin-cpus) pin=1; shift ;;
+    --allocation|--split|--share-gate|--relaxation) method+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
     --) shift; extra=("$@"); break ;;
     *) echo "launch.sh: unknown option $1" >&2; usage; exit 2 ;;
   esac
@@ -55,6 +63,12 @@ common=(--scenario "$scenario")
 node_common=()
 # DDS Security (launch_scripts/make_keystore.sh); the nodes need --features security.
 [[ -n "$keystore" ]] && node_common+=(--keystore "$keystore")
+
+case "$controller" in
+  risk) ;;
+  equal) method=(--allocation equal "${method[@]}") ;;
+  *) echo "launch.sh: --controller must be risk or equal (the agent processes are decentralized), got $controller" >&2; exit 2 ;;
+esac
 
 names="$("$sim" "${common[@]}" --list-agents)" || { echo "launch.sh: cannot read the agents of $scenario" >&2; exit 2; }
 
@@ -118,7 +132,7 @@ pids+=("$sim_pid")
 agent_pids=()
 while IFS= read -r name; do
   [[ -z "$name" ]] && continue
-  exec_pinned "$agent" "${common[@]}" "${node_common[@]}" --name "$name" --mode "$mode" --allocation "$controller" >/dev/null &
+  exec_pinned "$agent" "${common[@]}" "${node_common[@]}" --name "$name" --mode "$mode" "${method[@]}" >/dev/null &
   agent_pids+=("$!")
   nproc_started=$((nproc_started + 1))
   pids+=("$!")

@@ -1,7 +1,12 @@
 """ROS 2 launch file: the riskshare simulator and one agent node per scenario agent.
 
     ros2 launch launch_scripts/riskshare.launch.py scenario:=scenarios/swap6.toml \
-        mode:=lockstep controller:=risk seed:=1 [pin_cpus:=true]
+        mode:=lockstep controller:=risk seed:=1 [pin_cpus:=true] \
+        [allocation:=gated|paper|equal] [split:=relclip|world|relative]
+
+`controller:=risk` runs every agent with the scenario's share rule (gated by default),
+`controller:=equal` with shares 1/2; `allocation:=` and `split:=` override the scenario's
+rule and split for every agent (empty: the scenario's).
 
 The binaries are the release builds of this repository (`cargo build --release`), or
 set `bin_dir:=...`. Agent names come from `riskshare-sim --list-agents`. The
@@ -28,6 +33,13 @@ def _nodes(context, *args, **kwargs):
     scenario = LaunchConfiguration("scenario").perform(context)
     mode = LaunchConfiguration("mode").perform(context)
     controller = LaunchConfiguration("controller").perform(context)
+    if controller not in ("risk", "equal"):
+        raise ValueError(f"controller must be risk or equal (the agents are decentralized), got {controller!r}")
+    method = ["--allocation", "equal"] if controller == "equal" else []
+    for key in ("allocation", "split"):
+        value = LaunchConfiguration(key).perform(context)
+        if value:
+            method += [f"--{key}", value]
     seed = LaunchConfiguration("seed").perform(context)
     bin_dir = LaunchConfiguration("bin_dir").perform(context)
     pin = LaunchConfiguration("pin_cpus").perform(context).lower() in ("1", "true", "yes")
@@ -51,7 +63,7 @@ def _nodes(context, *args, **kwargs):
     )
     agents = [
         ExecuteProcess(
-            cmd=[agent_bin, *common, "--name", n, "--mode", mode, "--allocation", controller],
+            cmd=[agent_bin, *common, "--name", n, "--mode", mode, *method],
             name=n,
             output="screen",
             prefix=prefix(k + 1),
@@ -70,6 +82,8 @@ def generate_launch_description():
             DeclareLaunchArgument("scenario", default_value=os.path.join(HERE, "..", "scenarios", "swap6.toml")),
             DeclareLaunchArgument("mode", default_value="lockstep"),
             DeclareLaunchArgument("controller", default_value="risk"),
+            DeclareLaunchArgument("allocation", default_value=""),
+            DeclareLaunchArgument("split", default_value=""),
             DeclareLaunchArgument("seed", default_value=""),
             DeclareLaunchArgument("pin_cpus", default_value="false"),
             DeclareLaunchArgument("bin_dir", default_value=os.path.join(HERE, "..", "target", "release")),

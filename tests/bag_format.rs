@@ -56,7 +56,7 @@ fn decision(k: usize, s: u64, n: usize) -> Decision {
             5 => QpStatus::RelaxedAll,
             _ => QpStatus::Optimal,
         },
-        method: Some(if k % 2 == 0 {
+        method: Some(if k.is_multiple_of(2) {
             MethodParams::default()
         } else {
             MethodParams::first_edition(0.99, 0.5)

@@ -79,11 +79,13 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
         "calibration.md",
         "sensitivity.md",
         "loss.md",
-        "split.md",
+        "rules.md",
         "scale_decision_time.png",
         "calibration.png",
         "sensitivity_c.png",
-        "split_ramp_speed.png",
+        "rules_completion.png",
+        "rules_shares_gated.png",
+        "rules_ramp_speed.png",
     ] {
         assert!(dir.path().join(f).exists(), "{f} missing");
     }
@@ -97,34 +99,56 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
     );
 }
 
+/// The second edition's claims on the quick rules study: the defaults keep every swap and
+/// ramp run safe and complete, the gated shares never jump where the paper's do, every
+/// interacting pair agrees on its shares, the clipped relative split lets the ramp
+/// traffic flow where the world split (the first edition) brakes it, and the first
+/// edition row is exactly the paper / world / uniform controller.
 #[test]
-fn the_relative_split_lets_the_ramp_merge_flow_without_violation() {
+fn rules_study_defaults_are_safe_smooth_and_agree() {
     let dir = tempfile::tempdir().expect("tmp");
-    experiment(&["split", "--quick"], dir.path());
-    let rows = json(&dir.path().join("split.json"));
-    let find = |scenario: &str, split: &str, controller: &str| -> Value {
-        rows.as_array()
-            .expect("rows")
-            .iter()
-            .find(|r| {
-                r["scenario"] == scenario && r["split"] == split && r["controller"] == controller
-            })
-            .unwrap_or_else(|| panic!("no row {scenario}/{split}/{controller}"))
-            .clone()
+    experiment(&["rules", "--quick"], dir.path());
+    let rows = json(&dir.path().join("rules.json"));
+    let rows = rows.as_array().expect("rows");
+    let find = |case: &str, controller: &str| -> &Value {
+        rows.iter()
+            .find(|r| r["case"] == case && r["controller"] == controller)
+            .unwrap_or_else(|| panic!("no row {case} / {controller}"))
     };
-    for scenario in ["ramp_merge", "swap6"] {
-        let world = find(scenario, "world", "risk");
-        let relative = find(scenario, "relative", "risk");
-        assert_eq!(relative["violations"], 0, "{relative}");
-        assert_eq!(relative["completed"], relative["trials"], "{relative}");
-        // Splitting around the observed velocities throttles the co-moving traffic
-        // less than method.md's world-frame split (README, "On method.md").
-        let dev = |r: &Value| r["mean_deviation"].as_f64().expect("deviation");
+    for r in rows.iter().filter(|r| r["controller"] == "gated / relclip") {
+        assert_eq!(r["violations"], 0, "{r}");
+        assert_eq!(r["completed"], r["seeds"], "{r}");
+        assert_eq!(r["share_loosening"], 0, "{r}");
         assert!(
-            dev(&relative) < dev(&world),
-            "{scenario}: {relative} vs {world}"
+            r["share_disagreement_max"].as_f64().expect("max") < 1e-12,
+            "{r}"
         );
     }
+    let gated = find("swap, N = 6", "gated / relclip");
+    let paper = find("swap, N = 6", "paper / relclip");
+    assert_eq!(gated["share_jumps"], 0, "{gated}");
+    assert!(paper["share_jumps"].as_u64().expect("jumps") > 0, "{paper}");
+    let dev = |r: &Value| r["mean_intervention_s"].as_f64().expect("intervention");
+    let relclip = find("ramp merge", "gated / relclip");
+    let first = find("ramp merge", "first edition");
+    assert!(dev(relclip) < dev(first), "{relclip} vs {first}");
+    let md = std::fs::read_to_string(dir.path().join("rules.md")).expect("md");
+    assert!(
+        md.contains("## The second edition's targets, judged from the table"),
+        "{md}"
+    );
+}
+
+/// `--first-edition` runs a study with the paper's shares, the world split and the
+/// uniform relaxation, and says so on its page.
+#[test]
+fn first_edition_flag_runs_the_first_edition_and_labels_its_pages() {
+    let dir = tempfile::tempdir().expect("tmp");
+    experiment(&["loss", "--quick", "--first-edition"], dir.path());
+    let md = std::fs::read_to_string(dir.path().join("loss.md")).expect("md");
+    assert!(md.contains("**First edition**"), "{md}");
+    let index = std::fs::read_to_string(dir.path().join("README.md")).expect("index");
+    assert!(index.contains("--first-edition"), "{index}");
 }
 
 #[test]

@@ -178,25 +178,45 @@ fn lockstep_with_equal_shares_reproduces_the_in_process_equal_run() {
 }
 
 #[test]
-fn agents_over_dds_follow_the_scenarios_relative_split_exactly() {
+fn agents_over_dds_follow_the_scenarios_first_edition_method_exactly() {
     if !netns_available() {
         return;
     }
-    // The agents take `method.split` from the scenario file, as `riskshare run` does.
+    // The agents take `method.allocation`, `split` and `relaxation` from the scenario
+    // file, as `riskshare run` does: here the first edition (paper / world / uniform).
     let text = std::fs::read_to_string(root().join("scenarios/swap6.toml")).expect("swap6");
     assert!(
         text.contains("[method]\n"),
         "swap6.toml has a [method] table"
     );
-    let relative = tmp("swap6_relative.toml");
-    std::fs::write(
-        &relative,
-        text.replacen("[method]\n", "[method]\nsplit = \"relative\"\n", 1),
-    )
-    .expect("write scenario");
-    let scn = Scenario::from_file(&relative).expect("scenario");
-    assert_eq!(scn.method.split, riskshare::model::Split::Relative);
-    lockstep_scenario_equals_in_process(&relative, "risk", ControllerKind::Risk, None);
+    let first = tmp("swap6_first_edition.toml");
+    let edited: String = text
+        .lines()
+        .filter(|l| {
+            !l.starts_with("allocation") && !l.starts_with("split") && !l.starts_with("relaxation")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+        .replacen(
+            "[method]\n",
+            "[method]\nallocation = \"paper\"\nsplit = \"world\"\nrelaxation = \"uniform\"\n",
+            1,
+        );
+    std::fs::write(&first, edited).expect("write scenario");
+    let scn = Scenario::from_file(&first).expect("scenario");
+    assert_eq!(
+        (
+            scn.method.allocation,
+            scn.method.split,
+            scn.method.relaxation
+        ),
+        (
+            riskshare::model::Allocation::Paper,
+            riskshare::model::Split::World,
+            riskshare::model::Relaxation::Uniform
+        )
+    );
+    lockstep_scenario_equals_in_process(&first, "risk", ControllerKind::Risk, None);
 }
 
 #[test]

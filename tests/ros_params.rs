@@ -151,17 +151,27 @@ async fn inside() {
     let values = get(
         &node,
         &getter,
-        &["alpha", "allocation", "gamma", "sensing_range", "split"],
+        &[
+            "alpha",
+            "allocation",
+            "gamma",
+            "sensing_range",
+            "split",
+            "share_gate",
+            "relaxation",
+        ],
     )
     .await;
     assert_eq!(
         values,
         vec![
             ParameterValue::Double(0.9),
-            ParameterValue::String("risk".into()),
+            ParameterValue::String("gated".into()),
             ParameterValue::Double(1.0),
             ParameterValue::Double(0.0),
-            ParameterValue::String("world".into()),
+            ParameterValue::String("relclip".into()),
+            ParameterValue::Double(0.1),
+            ParameterValue::String("staged".into()),
         ]
     );
     // Validated: an out-of-range value is refused with the reason, and not applied.
@@ -180,6 +190,25 @@ async fn inside() {
     )
     .await;
     assert!(!ok, "allocation = both accepted");
+    // The first edition's name is refused with the names of today's rules.
+    let (ok, reason) = set(
+        &node,
+        &setter,
+        "allocation",
+        ParameterValue::String("risk".into()),
+    )
+    .await;
+    assert!(
+        !ok && reason.contains("paper") && reason.contains("gated"),
+        "allocation = risk: {reason:?}"
+    );
+    let (ok, reason) = set(&node, &setter, "share_gate", ParameterValue::Double(-1.0)).await;
+    assert!(
+        !ok && reason.contains("share_gate"),
+        "share_gate = -1: {reason:?}"
+    );
+    let (ok, reason) = set(&node, &setter, "share_gate", ParameterValue::Double(10.0)).await;
+    assert!(ok, "{reason}");
     let (ok, reason) = set(
         &node,
         &setter,

@@ -27,8 +27,8 @@ pub enum BagMessage {
     TwistStamped(TwistStamped),
     /// `riskshare_msgs/AgentSpec`.
     AgentSpec(AgentSpecMsg),
-    /// `riskshare_msgs/RiskState`.
-    RiskState(RiskStateMsg),
+    /// `riskshare_msgs/RiskState` (boxed: the largest message).
+    RiskState(Box<RiskStateMsg>),
 }
 
 /// One message of a bag, as raw CDR bytes with its channel's description.
@@ -344,7 +344,7 @@ impl BagReader {
                 BagMessage::AgentSpec(cdr::decode(&raw.data).map_err(decode_err)?)
             }
             MsgType::RiskState => {
-                BagMessage::RiskState(cdr::decode(&raw.data).map_err(decode_err)?)
+                BagMessage::RiskState(Box::new(cdr::decode(&raw.data).map_err(decode_err)?))
             }
         };
         Ok(BagRecord {

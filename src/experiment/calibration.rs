@@ -185,7 +185,6 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             let mut s = scn.clone();
             s.method = s
                 .method
-                .clone()
                 .with_alpha_c(alpha, s.method.c)
                 .map_err(|e| anyhow::anyhow!(e))?;
             let mut sink = CalibrationSink::new(&s);
@@ -219,7 +218,8 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     ctx.write_json("calibration.json", &rows)?;
     let mut md = String::from("# Calibration of the confidence level\n\n");
     md.push_str(&format!(
-        "Regenerate with `riskshare experiment calibration --out docs/results`. Twelve-agent swap, velocity noise sigma 0.1 m/s per axis, {seeds} seed(s) per alpha. For every pair closer than twice its margin and every step, the constraint of that step is compared with the realized velocities of the next: the realized barrier condition `2 d.(v_i - v_j) + g h >= 0` fails or holds. *Tight* pair-steps are those whose summed constraint had zero slack (within 1e-6 m/s): for them the Gaussian model predicts a failure rate of exactly `1 - Phi(k_alpha)`, below the chance bound `1 - alpha`.\n\n"
+        "{} Twelve-agent swap, velocity noise sigma 0.1 m/s per axis, {seeds} seed(s) per alpha. For every pair closer than twice its margin and every step, the constraint of that step is compared with the realized velocities of the next: the realized barrier condition `2 d.(v_i - v_j) + g h >= 0` fails or holds. *Tight* pair-steps are those whose summed constraint had zero slack (within 1e-6 m/s): for them the Gaussian model predicts a failure rate of exactly `1 - Phi(k_alpha)`, below the chance bound `1 - alpha`.\n\n",
+        ctx.preamble("calibration")
     ));
     md.push_str("| controller | alpha | bound 1-alpha | predicted (tight) | tight pair-steps | failed | rate (95% interval) | zone pair-steps | zone rate | states with a violation |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in &rows {

@@ -79,7 +79,8 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     ctx.write_json("loss.json", &rows)?;
     let mut md = String::from("# Message loss\n\n");
     md.push_str(&format!(
-        "Regenerate with `riskshare experiment loss --out docs/results`. Six-agent swap, {seeds} seeds per row: every agent loses each observation (of itself or of another agent) independently with probability p at every step and decides from the last one it received (`riskshare run --observation-loss p`). The DDS counterpart (netem loss on loopback) is in the test suite.\n\n"
+        "{} Six-agent swap, {seeds} seeds per row: every agent loses each observation (of itself or of another agent) independently with probability p at every step and decides from the last one it received (`riskshare run --observation-loss p`). The DDS counterpart (netem loss on loopback) is in the test suite.\n\n",
+        ctx.preamble("loss")
     ));
     md.push_str("| p | controller | completed | violations | min margin (m) | mean completion (s) |\n|---|---|---|---|---|---|\n");
     for r in &rows {

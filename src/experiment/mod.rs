@@ -11,15 +11,22 @@
 //!   prediction `1 - Phi(k_alpha)`.
 //! * `sensitivity`: completion and intervention against `c`, `gamma` and the right-hand
 //!   rule, to justify the defaults.
+//! * `loss`: violations and completion under message loss.
+//! * `rules`: every share rule against every split, the first edition, the centralized QP
+//!   and ORCA, from 6 to 100 agents and on the ramp merge.
+//!
+//! `--first-edition` runs any study with the first edition's method for the
+//! decentralized controllers (the paper's shares, the world split, the uniform
+//! relaxation), so that its numbers can be kept beside the second edition's.
 
 pub mod calibration;
 pub mod charts;
 pub mod loss;
 pub mod paper;
 pub mod processes;
+pub mod rules;
 pub mod scale;
 pub mod sensitivity;
-pub mod split;
 
 use crate::metrics::TrialSummary;
 use crate::runner::{ControllerKind, NullSink, RunOptions, run_trial_with};
@@ -43,8 +50,9 @@ pub enum Study {
     Sensitivity,
     /// Violations and completion against the observation-loss probability.
     Loss,
-    /// method.md's world-frame split against the split around observed velocities.
-    Split,
+    /// Every share rule against every split, beside the first edition, the centralized
+    /// QP and ORCA, from 6 to 100 agents and on the ramp merge.
+    Rules,
     /// All six, in that order.
     All,
 }
@@ -68,6 +76,10 @@ pub struct ExperimentArgs {
     /// over DDS (lockstep) and check that its table equals the in-process one.
     #[arg(long)]
     pub processes: bool,
+    /// Run the study with the first edition's method for the decentralized controllers
+    /// (allocation `paper`, split `world`, relaxation `uniform`) instead of the scenario's.
+    #[arg(long)]
+    pub first_edition: bool,
 }
 
 /// Shared context of a study.
@@ -80,13 +92,43 @@ pub struct Ctx {
     pub quick: bool,
     /// Paper study: run the DDS comparison too.
     pub processes: bool,
+    /// Every scenario with the first edition's method.
+    pub first_edition: bool,
 }
 
 impl Ctx {
     /// Loads `name` from the scenario directory.
     pub fn scenario(&self, name: &str) -> Result<Scenario> {
         let path = self.scenarios.join(name);
-        Scenario::from_file(&path).map_err(|e| anyhow::anyhow!("{e}"))
+        let mut scn = Scenario::from_file(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
+        if self.first_edition {
+            scn.method = scn
+                .method
+                .with_allocation(crate::model::Allocation::Paper)
+                .with_split(crate::model::Split::World)
+                .with_relaxation(crate::model::Relaxation::Uniform);
+        }
+        Ok(scn)
+    }
+
+    /// The command that regenerates `study`'s page, and which method its decentralized
+    /// controllers ran: the opening of every page.
+    pub fn preamble(&self, study: &str) -> String {
+        if self.first_edition {
+            format!(
+                "Regenerate with `riskshare experiment {study} --first-edition --out docs/results/first_edition`. \
+                 **First edition**: the decentralized controllers run the paper's shares `R_j / (R_i + R_j)` \
+                 (`risk`; `equal`: 1/2), the world-frame split and the uniform relaxation, as before the method's \
+                 second edition (the second edition's page is `../{study}.md`)."
+            )
+        } else {
+            format!(
+                "Regenerate with `riskshare experiment {study} --out docs/results`. The decentralized controllers \
+                 run the scenario's method, the second edition's defaults: `risk` = gated shares (gate \
+                 `method.share_gate`), the clipped relative split `relclip` and the staged relaxation; `equal` = \
+                 the same with shares 1/2. The first edition's numbers are in `first_edition/{study}.md`."
+            )
+        }
     }
 
     /// A path inside the output directory (its parent created).
@@ -212,6 +254,7 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
         scenarios: args.scenarios.clone(),
         quick: args.quick,
         processes: args.processes,
+        first_edition: args.first_edition,
     };
     std::fs::create_dir_all(&ctx.out).with_context(|| format!("creating {}", ctx.out.display()))?;
     let started = std::time::Instant::now();
@@ -222,14 +265,14 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
             Study::Calibration,
             Study::Sensitivity,
             Study::Loss,
-            Study::Split,
+            Study::Rules,
         ],
         Study::Paper => &[Study::Paper],
         Study::Scale => &[Study::Scale],
         Study::Calibration => &[Study::Calibration],
         Study::Sensitivity => &[Study::Sensitivity],
         Study::Loss => &[Study::Loss],
-        Study::Split => &[Study::Split],
+        Study::Rules => &[Study::Rules],
     };
     for study in studies {
         let t = std::time::Instant::now();
@@ -239,7 +282,7 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
             Study::Calibration => calibration::run(&ctx)?,
             Study::Sensitivity => sensitivity::run(&ctx)?,
             Study::Loss => loss::run(&ctx)?,
-            Study::Split => split::run(&ctx)?,
+            Study::Rules => rules::run(&ctx)?,
             Study::All => {}
         }
         eprintln!(
@@ -273,17 +316,23 @@ fn write_index(ctx: &Ctx, study: Study, elapsed_s: f64) -> Result<()> {
         ("sensitivity.md", "c, gamma and the right-hand rule"),
         ("loss.md", "violations and completion under message loss"),
         (
-            "split.md",
-            "method.md's world-frame split against the split around observed velocities",
+            "rules.md",
+            "every share rule and split, the first edition, centralized and ORCA, N = 6 ... 100 and the ramp",
         ),
     ] {
         if ctx.out.join(file).exists() {
             md.push_str(&format!("- [{file}]({file}): {what}\n"));
         }
     }
+    let edition = if ctx.first_edition {
+        "These pages are the **first edition** of the method (the paper's shares, the world split, the uniform relaxation) on today's code; the second edition's are in the directory above. "
+    } else {
+        ""
+    };
     md.push_str(&format!(
-        "\nRegenerate everything with `riskshare experiment all --processes --out docs/results` (drop `--processes` to skip the DDS page). The last command that wrote here was `riskshare experiment {}`, {elapsed_s:.0} s of wall time.\n",
-        format!("{study:?}").to_lowercase()
+        "\n{edition}Regenerate everything with `riskshare experiment all --processes --out docs/results` (drop `--processes` to skip the DDS page), and the first edition's pages with `riskshare experiment all --first-edition --out docs/results/first_edition`. The last command that wrote here was `riskshare experiment {}{}`, {elapsed_s:.0} s of wall time.\n",
+        format!("{study:?}").to_lowercase(),
+        if ctx.first_edition { " --first-edition" } else { "" }
     ));
     ctx.write("README.md", &md)
 }

@@ -387,7 +387,13 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     ctx.write_json("paper.json", &results)?;
     ctx.write(
         "paper.md",
-        &paper_markdown(&results, &riskmaps, swap_seeds, ramp_trials),
+        &paper_markdown(
+            &ctx.preamble("paper"),
+            &results,
+            &riskmaps,
+            swap_seeds,
+            ramp_trials,
+        ),
     )?;
     if ctx.processes {
         super::processes::compare(ctx, &swap, &results)?;
@@ -401,13 +407,14 @@ fn pct(a: f64, b: f64) -> String {
 
 /// The markdown page: our tables, the paper's numbers beside them, and why they differ.
 pub fn paper_markdown(
+    preamble: &str,
     r: &PaperResults,
     riskmaps: &[(String, String)],
     seeds: u64,
     ramp_trials: u64,
 ) -> String {
     let mut md = String::from("# The paper's experiments, reproduced\n\n");
-    md.push_str("Regenerate with `riskshare experiment paper --out docs/results` (every number and figure below comes from that command; the bags it records are under `bags/`).\n\n");
+    md.push_str(&format!("{preamble} Every number and figure below comes from that command; the bags it records are under `bags/`.\n\n"));
     md.push_str(&format!("## Ramp merge: safety at confidence 0.999 ({ramp_trials} randomised trials, R_safe = 5 m)\n\n"));
     md.push_str("| controller | trials | trials with a violation | violating states | min distance (m) | mean completion (s) | mean deviation (m/s) |\n|---|---|---|---|---|---|---|\n");
     for row in &r.ramp {

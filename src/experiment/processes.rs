@@ -154,6 +154,7 @@ fn launch(
     kind: ControllerKind,
     seed: u64,
     iso: Isolation,
+    first_edition: bool,
 ) -> Result<TrialSummary> {
     let mut cmd = match iso {
         Isolation::Unshare => {
@@ -166,7 +167,15 @@ fn launch(
     };
     cmd.arg(scenario)
         .args(["--mode", "lockstep", "--controller", kind.name()])
-        .args(["--seed", &seed.to_string()])
+        .args(["--seed", &seed.to_string()]);
+    if first_edition {
+        // `--controller equal` already sets the agents' allocation.
+        if kind != ControllerKind::Equal {
+            cmd.args(["--allocation", "paper"]);
+        }
+        cmd.args(["--split", "world", "--relaxation", "uniform"]);
+    }
+    cmd
         // A comparison run must not trade exactness for liveness: a missed step (the
         // simulator's default timeout is 2 s) would be a zero command that the in-process
         // run never sees, so wait for every agent as long as it takes a loaded machine.
@@ -271,7 +280,15 @@ pub fn compare(ctx: &Ctx, swap: &Scenario, results: &PaperResults) -> Result<()>
     for kind in DDS_CONTROLLERS {
         for &seed in &to_run {
             let t = Instant::now();
-            let dds = launch(&script, &bin, &scenario_file, kind, seed, iso)?;
+            let dds = launch(
+                &script,
+                &bin,
+                &scenario_file,
+                kind,
+                seed,
+                iso,
+                ctx.first_edition,
+            )?;
             let wall_s = t.elapsed().as_secs_f64();
             let in_process = run_trial(swap, kind, seed, &mut NullSink)
                 .with_context(|| format!("in-process {} seed {seed}", kind.name()))?;

@@ -71,7 +71,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
                 continue;
             }
             let mut s = scn.clone();
-            s.method = s.method.clone().with_sensing_range(range);
+            s.method = s.method.with_sensing_range(range);
             for seed in 1..=seeds {
                 jobs.push(Job {
                     label: format!(
@@ -134,7 +134,8 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     ctx.write_json("scale.json", &rows)?;
     let mut md = String::from("# Scale: the swap with N agents\n\n");
     md.push_str(&format!(
-        "Regenerate with `riskshare experiment scale --out docs/results`. N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode; {seeds} seed(s) per row; step limit 120 s per 5 m of radius; a deadlock is a run that did not complete within it. \"range\" rows observe only agents within {SENSING_RANGE_M} m. The centralized QP is run up to N = {centralized_max} (one Clarabel QP over 2N variables and N(N-1)/2 rows per step). Wall time is one thread deciding for every agent in turn.\n\n"
+        "{} N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode; {seeds} seed(s) per row; step limit 120 s per 5 m of radius; a deadlock is a run that did not complete within it. \"range\" rows observe only agents within {SENSING_RANGE_M} m. The centralized QP is run up to N = {centralized_max} (one Clarabel QP over 2N variables and N(N-1)/2 rows per step). Wall time is one thread deciding for every agent in turn. With a range, agents interact (count risk, keep a row) only within half of it (method.md, second edition, section 3).\n\n",
+        ctx.preamble("scale")
     ));
     md.push_str("| N | controller | range (m) | completed | deadlocks | violations | relaxed steps | min margin (m) | mean completion (s) | mean intervention (s) | ms / step | us / decision |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in &rows {

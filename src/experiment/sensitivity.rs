@@ -95,7 +95,6 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         let mut s = base.clone();
         s.method = s
             .method
-            .clone()
             .with_alpha_c(s.method.alpha, c)
             .map_err(|e| anyhow::anyhow!(e))?;
         for a in s.agents.iter_mut() {
@@ -169,8 +168,8 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     )?;
     let mut md = String::from("# Sensitivity of the six-agent swap\n\n");
     md.push_str(&format!(
-        "Regenerate with `riskshare experiment sensitivity --out docs/results`. {seeds} seed(s) per setting; defaults otherwise (swap6.toml: c = {}, gamma = {}, right-hand rule {:?} with bias {}). Equal shares do not depend on c, so they are run once per gamma.\n\n## c and gamma\n\n",
-        base.method.c, base.agents[0].spec.gamma, base.nominal.right_hand, base.nominal.right_hand_bias
+        "{} {seeds} seed(s) per setting; defaults otherwise (swap6.toml: c = {}, gamma = {}, right-hand rule {:?} with bias {}). Equal shares do not depend on c, so they are run once per gamma.\n\n## c and gamma\n\n",
+        ctx.preamble("sensitivity"), base.method.c, base.agents[0].spec.gamma, base.nominal.right_hand, base.nominal.right_hand_bias
     ));
     md.push_str(&table(&cg));
     md.push_str(

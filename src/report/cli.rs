@@ -117,9 +117,13 @@ fn report_markdown(
     let _ = writeln!(
         md,
         "| scenario | controller | trials | violations | min distance (m) | min margin (m) | \
-         completed | mean completion (s) | mean deviation (m/s) | intervention (s) | relaxed steps |"
+         completed | mean completion (s) | mean deviation (m/s) | intervention (s) | \
+         relaxed steps (any / all rows) | share jumps | max \\|w_ij + w_ji - 1\\| | loosening |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
     for s in summaries {
         let n = s.trials.len().max(1) as f64;
         let done: Vec<f64> = s
@@ -134,7 +138,7 @@ fn report_markdown(
         };
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {:.3} | {:.3} | {}/{} | {} | {:.4} | {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.3} | {:.3} | {}/{} | {} | {:.4} | {:.2} | {} / {} | {} | {:.1e} | {} |",
             s.scenario,
             s.controller,
             s.trials.len(),
@@ -153,6 +157,13 @@ fn report_markdown(
             s.trials.iter().map(|t| t.mean_deviation).sum::<f64>() / n,
             s.trials.iter().map(|t| t.intervention_s).sum::<f64>() / n,
             s.trials.iter().map(|t| t.relaxed_steps).sum::<u64>(),
+            s.trials.iter().map(|t| t.relaxed_all_steps).sum::<u64>(),
+            s.trials.iter().map(|t| t.share_jumps).sum::<u64>(),
+            s.trials
+                .iter()
+                .map(|t| t.share_disagreement_max)
+                .fold(0.0, f64::max),
+            s.trials.iter().map(|t| t.share_loosening).sum::<u64>(),
         );
     }
     let link = |name: &str| relative(&dir.join(name), dir);

@@ -363,7 +363,7 @@ impl AnyPublisher {
             (AnyPublisher::Odometry(p), BagMessage::Odometry(m)) => p.publish(*m).map_err(e),
             (AnyPublisher::TwistStamped(p), BagMessage::TwistStamped(m)) => p.publish(m).map_err(e),
             (AnyPublisher::AgentSpec(p), BagMessage::AgentSpec(m)) => p.publish(m).map_err(e),
-            (AnyPublisher::RiskState(p), BagMessage::RiskState(m)) => p.publish(m).map_err(e),
+            (AnyPublisher::RiskState(p), BagMessage::RiskState(m)) => p.publish(*m).map_err(e),
             _ => Err("the message's type differs from the topic's first message".into()),
         }
     }

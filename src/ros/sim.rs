@@ -268,7 +268,7 @@ pub fn wait_set(scn: &Scenario, spec: &str) -> anyhow::Result<Vec<usize>> {
 
 enum Event {
     Cmd(usize, TwistStamped, Instant),
-    Risk(usize, RiskStateMsg),
+    Risk(usize, Box<RiskStateMsg>),
     Spec(usize, AgentSpecMsg, Gid),
     Bad(String),
 }
@@ -375,7 +375,7 @@ impl Sim {
                     .as_ref()
                     .map(|r| r.header.stamp.to_nanos());
                 if stamp_acceptable(stamp, held, self.current_stamp) {
-                    self.links[j].risk = Some(msg);
+                    self.links[j].risk = Some(*msg);
                 } else {
                     self.rejected_stamps += 1;
                 }
@@ -597,7 +597,7 @@ pub async fn run_sim(
         tasks.push(ros::forward(
             sub,
             tx.clone(),
-            move |m, _| Event::Risk(j, m),
+            move |m, _| Event::Risk(j, Box::new(m)),
             Event::Bad,
         ));
         let sub = ros::subscribe_retrying::<AgentSpecMsg>(
