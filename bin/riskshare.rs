@@ -4,6 +4,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use riskshare::bag::{self, BagOptions};
+use riskshare::cli::bad;
 use riskshare::metrics::RunSummary;
 use riskshare::model::{Allocation, MethodParams, Relaxation, Split, parse_choice};
 use riskshare::runner::{self, ControllerKind, JsonLinesSink, NullSink, StepSink, Tee};
@@ -130,36 +131,9 @@ impl MethodOverrides {
     }
 }
 
-/// Bad input: the message is printed as one line and the exit status is 2.
-#[derive(Debug)]
-struct BadInput(String);
-
-impl std::fmt::Display for BadInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for BadInput {}
-
-fn bad(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(BadInput(msg.into()))
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match dispatch(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            if let Some(b) = e.downcast_ref::<BadInput>() {
-                eprintln!("riskshare: error: {b}");
-                ExitCode::from(2)
-            } else {
-                eprintln!("riskshare: error: {e:#}");
-                ExitCode::from(1)
-            }
-        }
-    }
+    riskshare::cli::report("riskshare", dispatch(cli))
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {

@@ -35,11 +35,5 @@ fn main() -> ExitCode {
             Err(e) => Err(anyhow::anyhow!("agent task failed: {e}")),
         }
     });
-    match outcome {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("riskshare-agent: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    riskshare::cli::report("riskshare-agent", outcome)
 }

@@ -31,9 +31,11 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
     let sink: Option<Box<dyn riskshare::runner::StepSink>> = match &args.out {
         Some(path) => {
             let base = riskshare::scenario::Scenario::from_file(&args.scenario)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
+                .map_err(|e| riskshare::cli::bad(e.to_string()))?;
             let base = match args.agents {
-                Some(n) => base.with_agents(n).map_err(|e| anyhow::anyhow!("{e}"))?,
+                Some(n) => base
+                    .with_agents(n)
+                    .map_err(|e| riskshare::cli::bad(e.to_string()))?,
                 None => base,
             };
             let seed = args.seed.unwrap_or(base.seed);
@@ -63,11 +65,5 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
 fn main() -> ExitCode {
     riskshare::ros::init_tracing();
     let cli = Cli::parse();
-    match run(cli.args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("riskshare-sim: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    riskshare::cli::report("riskshare-sim", run(cli.args))
 }

@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod bag;
+pub mod cli;
 pub mod controller;
 pub mod experiment;
 pub mod metrics;

@@ -685,12 +685,7 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
             ))
         }
     };
-    if raw.method.c > limits.max_offset {
-        return Err(err(
-            "method.c",
-            &format!("must be at most {:e}", limits.max_offset),
-        ));
-    }
+
     if let Some(r) = raw.method.sensing_range {
         positive(r, "method.sensing_range")?;
     }
@@ -700,6 +695,8 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         .with_relaxation(raw.method.relaxation)
         .with_share_gate(raw.method.share_gate)
         .map_err(|e| err("method.share_gate", &e))?;
+    crate::validate::method_within_limits(&method, &limits)
+        .map_err(|(key, e)| err(&format!("method.{key}"), &e))?;
     let n = &raw.nominal;
     let nominal = NominalParams {
         gain: positive(n.gain, "nominal.gain")?,

@@ -173,12 +173,7 @@ impl Snapshot {
     pub fn resolve(&self) -> Result<Resolved, SnapshotError> {
         let p = &self.params;
         let limits = Limits::default();
-        if p.c > limits.max_offset {
-            return Err(err(
-                "params.c",
-                format!("must be at most {:e}, got {}", limits.max_offset, p.c),
-            ));
-        }
+
         let mut params = MethodParams::new(p.alpha, p.c, p.allocation).map_err(|e| {
             let key = if e.starts_with("alpha") {
                 "params.alpha"
@@ -198,6 +193,8 @@ impl Snapshot {
             .with_relaxation(p.relaxation)
             .with_share_gate(p.share_gate)
             .map_err(|e| err("params.share_gate", e))?;
+        validate::method_within_limits(&params, &limits)
+            .map_err(|(key, e)| err(format!("params.{key}"), e))?;
         if self.agents.is_empty() {
             return Err(err("agents", "needs at least one agent"));
         }

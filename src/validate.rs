@@ -264,6 +264,35 @@ pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), Input
     Ok(())
 }
 
+/// Whether method parameters may be used: the magnitudes [`MethodParams::new`] does not
+/// bound (`c` at most `limits.max_offset`; a sensing range, if any, finite, > 0 and at most
+/// twice `limits.max_position_m`). The one check of method parameters from any source:
+/// scenario files, `riskshare step` snapshots and an agent's options and parameters.
+/// Returns the offending parameter's name with the reason.
+pub fn method_within_limits(
+    method: &crate::model::MethodParams,
+    limits: &Limits,
+) -> Result<(), (&'static str, String)> {
+    if method.c > limits.max_offset {
+        return Err((
+            "c",
+            format!("must be at most {:e}, got {}", limits.max_offset, method.c),
+        ));
+    }
+    if let Some(r) = method.sensing_range
+        && !(r.is_finite() && r > 0.0 && r <= 2.0 * limits.max_position_m)
+    {
+        return Err((
+            "sensing_range",
+            format!(
+                "must be finite, > 0 and at most {:e} m, got {r}",
+                2.0 * limits.max_position_m
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A velocity command as the simulator may apply it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CheckedCommand {

@@ -198,8 +198,12 @@ pub struct Settings {
     pub split: Split,
     /// Relaxation of an infeasible QP.
     pub relaxation: Relaxation,
-    /// Own CBF gain (1/s), > 0.
-    pub gamma: f64,
+    /// The agent's own specification: the scenario's, with the `gamma` parameter (own
+    /// CBF gain, 1/s) applied. Checked by [`crate::validate::spec_within_limits`], the
+    /// check every neighbour applies to the published spec, so that no value is accepted
+    /// here that a neighbour would refuse (the two would then compute different pair
+    /// gains `g_ij`, and the pair's rows would no longer sum to the pair's row).
+    pub own_spec: AgentSpec,
     /// Odometry staleness limit (s), > 0.
     pub stale_timeout_s: f64,
     /// Realtime gathering window (s), >= 0.
@@ -254,7 +258,7 @@ impl Settings {
         match name {
             "alpha" => s.alpha = num(value)?,
             "c" => s.c = num(value)?,
-            "gamma" => s.gamma = num(value)?,
+            "gamma" => s.own_spec.gamma = num(value)?,
             "stale_timeout" => s.stale_timeout_s = num(value)?,
             "gather_timeout" => s.gather_timeout_s = num(value)?,
             "sensing_range" => {
@@ -282,9 +286,10 @@ impl Settings {
                 "sensing_range must be > 0 (or 0 for unlimited), got {r}"
             ));
         }
-        if !(self.gamma.is_finite() && self.gamma > 0.0) {
-            return Err(format!("gamma must be finite and > 0, got {}", self.gamma));
-        }
+        let limits = crate::validate::Limits::default();
+        crate::validate::spec_within_limits(&self.own_spec, &limits).map_err(|e| e.to_string())?;
+        crate::validate::method_within_limits(&self.method().map_err(|e| e.to_string())?, &limits)
+            .map_err(|(key, e)| format!("{key} {e}"))?;
         if !(self.stale_timeout_s.is_finite() && self.stale_timeout_s > 0.0) {
             return Err(format!(
                 "stale_timeout must be > 0 s, got {}",
@@ -319,7 +324,7 @@ impl Settings {
                 "relaxation",
                 ParameterValue::String(self.relaxation.to_string()),
             ),
-            ("gamma", ParameterValue::Double(self.gamma)),
+            ("gamma", ParameterValue::Double(self.own_spec.gamma)),
             (
                 "stale_timeout",
                 ParameterValue::Double(self.stale_timeout_s),
@@ -394,7 +399,7 @@ impl AgentCore {
         settings.validate().map_err(|e| anyhow::anyhow!(e))?;
         let params = settings.method()?;
         let mut specs: Vec<AgentSpec> = scn.agents.iter().map(|a| a.spec.clone()).collect();
-        specs[me].gamma = settings.gamma;
+        specs[me] = settings.own_spec.clone();
         let n = scn.agents.len();
         Ok(Self {
             scn,
@@ -434,7 +439,7 @@ impl AgentCore {
     pub fn set_settings(&mut self, settings: Settings) -> anyhow::Result<()> {
         settings.validate().map_err(|e| anyhow::anyhow!(e))?;
         self.params = settings.method()?;
-        self.specs[self.me].gamma = settings.gamma;
+        self.specs[self.me] = settings.own_spec.clone();
         self.settings = settings;
         Ok(())
     }
@@ -597,7 +602,10 @@ pub fn initial_settings(scn: &Scenario, me: usize, args: &AgentArgs) -> Settings
             None => scn.method.sensing_range,
         },
         split: args.split.unwrap_or(scn.method.split),
-        gamma: args.gamma.unwrap_or(scn.agents[me].spec.gamma),
+        own_spec: AgentSpec {
+            gamma: args.gamma.unwrap_or(scn.agents[me].spec.gamma),
+            ..scn.agents[me].spec.clone()
+        },
         stale_timeout_s: args.stale_timeout,
         gather_timeout_s: args.gather_timeout,
     }
@@ -609,9 +617,11 @@ pub fn load_scenario(
     agents: Option<usize>,
     seed: Option<u64>,
 ) -> anyhow::Result<(Scenario, u64)> {
-    let base = Scenario::from_file(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let base = Scenario::from_file(path).map_err(|e| crate::cli::bad(e.to_string()))?;
     let base = match agents {
-        Some(n) => base.with_agents(n).map_err(|e| anyhow::anyhow!("{e}"))?,
+        Some(n) => base
+            .with_agents(n)
+            .map_err(|e| crate::cli::bad(e.to_string()))?,
         None => base,
     };
     let seed = seed.unwrap_or(base.seed);
@@ -679,14 +689,14 @@ fn wall_time() -> Time {
 /// Runs the agent node until SIGINT/SIGTERM (Ok) or a fatal error.
 pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let (scn, _seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
-    let me = scn.agent_index(&args.name).with_context(|| {
+    let me = scn.agent_index(&args.name).ok_or_else(|| {
         let names: Vec<&str> = scn.agents.iter().map(|a| a.name.as_str()).collect();
-        format!(
+        crate::cli::bad(format!(
             "no agent {:?} in scenario {:?} (agents: {})",
             args.name,
             scn.name,
             names.join(", ")
-        )
+        ))
     })?;
     let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
     for n in &names {
@@ -695,7 +705,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let settings = initial_settings(&scn, me, &args);
     settings
         .validate()
-        .map_err(|e| anyhow::anyhow!("bad option: {e}"))?;
+        .map_err(|e| crate::cli::bad(format!("bad option: {e}")))?;
     if !(args.exit_after_stale.is_finite() && args.exit_after_stale >= 0.0) {
         anyhow::bail!(
             "bad option: --exit-after-stale must be >= 0 s (0 = never), got {}",
@@ -876,7 +886,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         }
         let next = pending.lock().ok().and_then(|mut p| p.take());
         if let Some(next) = next {
-            let gamma_changed = next.gamma != core.settings().gamma;
+            let gamma_changed = next.own_spec != core.settings().own_spec;
             match core.set_settings(next) {
                 Ok(()) => {
                     tracing::info!(settings = ?core.settings(), "parameters changed");
@@ -990,7 +1000,7 @@ circle_radius = 2.0
             sensing_range: None,
             split: s.method.split,
             relaxation: s.method.relaxation,
-            gamma: 1.0,
+            own_spec: s.agents[0].spec.clone(),
             stale_timeout_s: 0.5,
             gather_timeout_s: 0.005,
         }
@@ -1285,6 +1295,29 @@ circle_radius = 2.0
         assert!(base.with("alpha", &ParameterValue::Double(1.5)).is_err());
         assert!(base.with("c", &ParameterValue::Double(-1.0)).is_err());
         assert!(base.with("gamma", &ParameterValue::Double(0.0)).is_err());
+        // What a neighbour would refuse in the published spec is refused here too (the
+        // pair would otherwise use two different gains), and so is a `c` no scenario may
+        // have.
+        let err = base
+            .with("gamma", &ParameterValue::Double(1e9))
+            .unwrap_err();
+        assert!(err.contains("gamma"), "{err}");
+        let err = base.with("c", &ParameterValue::Double(1e300)).unwrap_err();
+        assert!(err.contains("c must be at most"), "{err}");
+        assert!(
+            base.with("share_gate", &ParameterValue::Double(0.0))
+                .is_err()
+        );
+        assert_eq!(
+            base.with("relaxation", &ParameterValue::String("uniform".into()))
+                .unwrap()
+                .relaxation,
+            Relaxation::Uniform
+        );
+        let err = base
+            .with("allocation", &ParameterValue::String("risk".into()))
+            .unwrap_err();
+        assert!(err.contains("gated") && err.contains("paper"), "{err}");
         assert!(
             base.with("allocation", &ParameterValue::String("both".into()))
                 .is_err()

@@ -15,6 +15,7 @@
 //! received, and its readers and writers matched), or fails with the missing names.
 //! At the end it prints the `RunSummary` JSON (as `riskshare run`) on stdout.
 
+use crate::cli::bad;
 use crate::metrics::{MetricsAccumulator, RunSummary};
 use crate::model::{Decision, NeighbourShare, QpStatus, Vec2};
 use crate::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
@@ -515,19 +516,27 @@ pub async fn run_sim(
     for n in &names {
         ros::topic_ros_name(n, TopicKind::Odom)?;
     }
-    let waited = wait_set(&scn, &args.wait_agents)?;
+    let waited = wait_set(&scn, &args.wait_agents).map_err(|e| bad(format!("{e:#}")))?;
     if args.mode == SimMode::Lockstep && waited.len() != names.len() {
-        bail!("lockstep needs every agent: --wait-agents must be `all`");
+        return Err(bad(
+            "lockstep needs every agent: --wait-agents must be `all`",
+        ));
     }
     if !(args.step_timeout.is_finite() && args.step_timeout > 0.0) {
-        bail!("--step-timeout must be > 0 s, got {}", args.step_timeout);
+        return Err(bad(format!(
+            "--step-timeout must be > 0 s, got {}",
+            args.step_timeout
+        )));
     }
     if !(args.cmd_timeout.is_finite() && args.cmd_timeout > 0.0) {
-        bail!("--cmd-timeout must be > 0 s, got {}", args.cmd_timeout);
+        return Err(bad(format!(
+            "--cmd-timeout must be > 0 s, got {}",
+            args.cmd_timeout
+        )));
     }
     let rate = args.rate.unwrap_or(1.0 / scn.dt);
     if !(rate.is_finite() && rate > 0.0) {
-        bail!("--rate must be > 0 Hz, got {rate}");
+        return Err(bad(format!("--rate must be > 0 Hz, got {rate}")));
     }
     let mut dump = match &args.dump_states {
         Some(p) => Some(std::io::BufWriter::new(
