@@ -528,7 +528,8 @@ impl Scenario {
         Ok(scn)
     }
 
-    /// The same scenario with `n` agents: only for generated (`[swap]`) scenarios.
+    /// The same scenario with `n` agents: only for generated (`[swap]`) scenarios. The
+    /// method parameters are `self`'s (an override applied after loading is kept).
     pub fn with_agents(&self, n: usize) -> Result<Scenario, ScenarioError> {
         let mut raw = self.raw.clone();
         match raw.swap.as_mut() {
@@ -543,6 +544,7 @@ impl Scenario {
         }
         let mut scn = build(raw, &self.origin)?;
         scn.source = self.source.clone();
+        scn.method = self.method;
         Ok(scn)
     }
 

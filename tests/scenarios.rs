@@ -51,6 +51,17 @@ fn agents_override_makes_the_same_swap_for_any_n() {
     assert!((load("swap6.toml").agents[0].start.norm() - 5.0).abs() < 1e-12);
 }
 
+/// A method override applied after loading (`riskshare experiment --first-edition`, a
+/// study's variant) survives `--agents N`; it used to be rebuilt from the file.
+#[test]
+fn agents_override_keeps_a_method_set_after_loading() {
+    let mut s = load("swap6.toml");
+    s.method = riskshare::model::MethodParams::first_edition(0.9, 0.2).expect("valid");
+    let big = s.with_agents(12).expect("generated");
+    assert_eq!(big.method, s.method);
+    assert_eq!(big.agents.len(), 12);
+}
+
 #[test]
 fn agents_override_is_refused_for_a_listed_scenario() {
     let e = load("ramp_merge.toml")

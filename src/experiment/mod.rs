@@ -275,6 +275,10 @@ pub fn cli_experiment(args: &ExperimentArgs) -> Result<()> {
         Study::Rules => &[Study::Rules],
     };
     for study in studies {
+        if ctx.first_edition && *study == Study::Rules && args.study == Study::All {
+            // The rules study runs both editions itself; its page is the one above.
+            continue;
+        }
         let t = std::time::Instant::now();
         match study {
             Study::Paper => paper::run(&ctx)?,

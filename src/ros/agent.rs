@@ -132,6 +132,12 @@ pub struct AgentArgs {
     /// [`NeighbourSpecs`]).
     #[arg(long, value_enum, default_value_t = NeighbourSpecs::Auto)]
     pub neighbour_specs: NeighbourSpecs,
+    /// Seconds after the first own odometry after which the first decision goes ahead
+    /// with whoever has been seen (an open-ended crowd). Default: none, the first decision
+    /// waits for a current odometry sample of every scenario agent and, with spec topics,
+    /// every spec (docs/ros.md, "Discovery").
+    #[arg(long, value_name = "S")]
+    pub discovery_grace: Option<f64>,
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
@@ -367,6 +373,16 @@ pub struct AgentCore {
     own_step_opened: Option<(u64, Instant)>,
     answered: Option<u64>,
     ws: Workspace,
+    /// Which agents' published specifications have arrived (own: always).
+    spec_seen: Vec<bool>,
+    /// Whether the first decision waits for every neighbour's published spec.
+    require_specs: bool,
+    /// After this long since the first own sample, the first decision goes ahead with
+    /// whoever has been seen (an open-ended crowd); `None`: wait for every agent.
+    discovery_grace: Option<Duration>,
+    first_own: Option<Instant>,
+    /// Whether the first decision has been made (discovery is over for good).
+    started: bool,
 }
 
 /// What the agent answers for one step.
@@ -412,7 +428,38 @@ impl AgentCore {
             own_step_opened: None,
             answered: None,
             ws: Workspace::default(),
+            spec_seen: (0..n).map(|j| j == me).collect(),
+            require_specs: false,
+            discovery_grace: None,
+            first_own: None,
+            started: false,
         })
+    }
+
+    /// What the first decision waits for (docs/ros.md, "Discovery"): besides a current
+    /// odometry sample of every scenario agent, with `require_specs` every neighbour's
+    /// published spec; with a `grace`, only until that long after the first own sample.
+    pub fn set_discovery(&mut self, require_specs: bool, grace: Option<Duration>) {
+        self.require_specs = require_specs;
+        self.discovery_grace = grace;
+    }
+
+    /// Whether the agent may decide at stamp `k`: once it has decided, always; before
+    /// that only once every scenario agent has a current (not stale) odometry sample and,
+    /// if required, a published spec, or once the discovery grace is over. An agent must
+    /// not command motion from an observation that leaves out a neighbour it was never
+    /// shown.
+    fn discovered(&self, k: u64, now: Instant) -> bool {
+        self.started
+            || (0..self.latest.len()).all(|j| {
+                self.latest[j].is_some()
+                    && !self.is_stale(j, k)
+                    && (!self.require_specs || self.spec_seen[j])
+            })
+            || matches!(
+                (self.discovery_grace, self.first_own),
+                (Some(g), Some(t)) if now.saturating_duration_since(t) >= g
+            )
     }
 
     /// This agent's scenario index.
@@ -448,6 +495,7 @@ impl AgentCore {
     pub fn on_spec(&mut self, idx: usize, spec: AgentSpec) {
         if idx != self.me && idx < self.specs.len() {
             self.specs[idx] = spec;
+            self.spec_seen[idx] = true;
         }
     }
 
@@ -464,6 +512,9 @@ impl AgentCore {
             state,
             received: now,
         });
+        if idx == self.me {
+            self.first_own.get_or_insert(now);
+        }
         if idx == self.me && self.answered.is_none_or(|a| state.stamp_nanos > a) {
             match self.own_step_opened {
                 Some((k, _)) if k == state.stamp_nanos => {}
@@ -488,6 +539,9 @@ impl AgentCore {
     /// waits for samples.
     pub fn ready(&self, now: Instant) -> Option<u64> {
         let (k, opened) = self.own_step_opened?;
+        if !self.discovered(k, now) {
+            return None;
+        }
         let all_in = |only_live: bool| {
             (0..self.latest.len()).all(|j| match self.latest[j] {
                 Some(s) if s.state.stamp_nanos >= k => true,
@@ -547,6 +601,7 @@ impl AgentCore {
         let solve_time_us = t0.elapsed().as_secs_f64() * 1e6;
         self.answered = Some(k);
         self.own_step_opened = None;
+        self.started = true;
         Some(Answer {
             stamp_nanos: k,
             decision,
@@ -715,6 +770,16 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let exit_after_stale =
         (args.exit_after_stale > 0.0).then(|| Duration::from_secs_f64(args.exit_after_stale));
     let mut core = AgentCore::new(scn.clone(), &args.name, args.mode, settings.clone())?;
+    let grace = match args.discovery_grace {
+        None => None,
+        Some(g) if g.is_finite() && g >= 0.0 => Some(Duration::from_secs_f64(g)),
+        Some(g) => {
+            return Err(crate::cli::bad(format!(
+                "--discovery-grace must be >= 0 s, got {g}"
+            )));
+        }
+    };
+    core.set_discovery(args.neighbour_specs.use_topics(names.len()), grace);
 
     let mut cfg = RosContextConfig::from_env(args.discovery)?;
     if let Some(keystore) = &args.keystore {
@@ -991,6 +1056,11 @@ circle_radius = 2.0
         Scenario::from_toml_str(text, "test").unwrap()
     }
 
+    /// The core of agent `k` of `s` with the test settings.
+    fn core_of(s: &Scenario, k: usize, mode: AgentMode) -> AgentCore {
+        AgentCore::new(s.clone(), &s.agents[k].name, mode, settings(s)).unwrap()
+    }
+
     fn settings(s: &Scenario) -> Settings {
         Settings {
             alpha: s.method.alpha,
@@ -1019,13 +1089,7 @@ circle_radius = 2.0
         let s = scn();
         let world = crate::world::World::new(&s, 1);
         let obs = world.observation();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[1].name,
-            AgentMode::Lockstep,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 1, AgentMode::Lockstep);
         let t = Instant::now();
         core.on_odom(1, st(0, s.dt, obs[1].position), t);
         assert!(
@@ -1048,13 +1112,7 @@ circle_radius = 2.0
     #[test]
     fn a_newer_own_sample_abandons_the_unanswered_step() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Lockstep,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Lockstep);
         let t = Instant::now();
         core.on_odom(0, st(0, s.dt, Vec2::new(1.0, 0.0)), t);
         core.on_odom(0, st(1, s.dt, Vec2::new(1.0, 0.0)), t);
@@ -1067,13 +1125,7 @@ circle_radius = 2.0
     #[test]
     fn realtime_answers_after_the_gather_timeout_without_a_missing_neighbour() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Realtime,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Realtime);
         let t = Instant::now();
         for j in 0..3 {
             core.on_odom(j, st(0, s.dt, Vec2::new(j as f64, 0.0)), t);
@@ -1098,16 +1150,46 @@ circle_radius = 2.0
         );
     }
 
+    /// Realtime step 0 used to be answered after the gather timeout with whoever had been
+    /// heard from (agent_k saw only agents 0..k-1). Before its first decision an agent now
+    /// waits for a current odometry sample of every agent (and, with spec topics, every
+    /// spec), or for the discovery grace of an open-ended crowd.
+    #[test]
+    fn realtime_step_0_waits_for_every_neighbour_and_its_spec_or_the_grace() {
+        let s = scn();
+        let make = |grace: Option<Duration>| {
+            let mut core = core_of(&s, 0, AgentMode::Realtime);
+            core.set_discovery(true, grace);
+            core
+        };
+        let t = Instant::now();
+        let late = t + Duration::from_secs(1);
+        let mut core = make(None);
+        for j in 0..2 {
+            core.on_odom(j, st(0, s.dt, Vec2::new(j as f64, 0.0)), t);
+        }
+        core.on_spec(1, s.agents[1].spec.clone());
+        assert!(
+            core.try_answer(late).is_none(),
+            "agent 2 never seen: no decision, however long the gather timeout has passed"
+        );
+        core.on_odom(2, st(0, s.dt, Vec2::new(2.0, 0.0)), late);
+        assert!(core.try_answer(late).is_none(), "agent 2's spec not yet in");
+        core.on_spec(2, s.agents[2].spec.clone());
+        let ans = core.try_answer(late).expect("everyone seen");
+        assert_eq!(ans.decision.neighbours.len(), 2);
+        // An open-ended crowd: after the grace, go ahead with whoever was seen.
+        let mut open = make(Some(Duration::from_millis(500)));
+        open.on_odom(0, st(0, s.dt, Vec2::zeros()), t);
+        open.on_odom(1, st(0, s.dt, Vec2::new(1.0, 0.0)), t);
+        assert!(open.try_answer(t + Duration::from_millis(100)).is_none());
+        assert!(open.try_answer(t + Duration::from_millis(600)).is_some());
+    }
+
     #[test]
     fn own_odometry_goes_stale_after_the_timeout() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Realtime,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Realtime);
         let t = Instant::now();
         assert!(!core.own_stale(t, t));
         assert!(
@@ -1126,13 +1208,7 @@ circle_radius = 2.0
     #[test]
     fn odometry_older_than_the_held_sample_is_ignored_for_neighbours_and_self() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Lockstep,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Lockstep);
         let t = Instant::now();
         for j in 0..3 {
             core.on_odom(j, st(5, s.dt, Vec2::new(j as f64, 0.0)), t);
@@ -1174,13 +1250,7 @@ circle_radius = 2.0
     #[test]
     fn no_stale_report_before_the_first_own_odometry_then_one_with_its_stamp() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Lockstep,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Lockstep);
         let t = Instant::now();
         assert_eq!(
             core.stale_report_stamp(t + Duration::from_secs(5)),
@@ -1201,13 +1271,7 @@ circle_radius = 2.0
     #[test]
     fn own_silence_counts_only_after_the_first_sample() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Realtime,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Realtime);
         let t = Instant::now();
         assert_eq!(
             core.own_silence(t + Duration::from_secs(60)),
@@ -1230,13 +1294,7 @@ circle_radius = 2.0
     #[test]
     fn a_stale_neighbour_is_kept_where_last_seen_with_a_tighter_bound_and_higher_risk() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Realtime,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Realtime);
         let t = Instant::now();
         let p0 = Vec2::new(0.0, 0.0);
         let p1 = Vec2::new(1.5, 0.0);
@@ -1352,13 +1410,7 @@ circle_radius = 2.0
     #[test]
     fn the_gamma_parameter_changes_the_own_spec_only() {
         let s = scn();
-        let mut core = AgentCore::new(
-            s.clone(),
-            &s.agents[0].name,
-            AgentMode::Lockstep,
-            settings(&s),
-        )
-        .unwrap();
+        let mut core = core_of(&s, 0, AgentMode::Lockstep);
         let next = core
             .settings()
             .with("gamma", &ParameterValue::Double(2.0))
