@@ -564,14 +564,6 @@ mod tests {
     }
 
     #[test]
-    fn bag_spec_conversion_applies_the_same_checks() {
-        let mut m = good_spec_msg();
-        m.radius = 5e3;
-        let e = convert::spec_from_msg(&m).expect_err("too large");
-        assert!(e.contains("agent_0") && e.contains("radius"), "{e}");
-    }
-
-    #[test]
     fn commands_inside_the_box_pass_unchanged_and_outside_are_clamped() {
         assert_eq!(
             command(&cmd(0.5, -1.0), 1.0),

@@ -109,12 +109,6 @@ pub fn spec_msg(agent: &str, stamp_nanos: u64, spec: &AgentSpec) -> AgentSpecMsg
     }
 }
 
-/// The specification an `AgentSpec` message carries, checked by
-/// [`crate::validate::agent_spec`] (the one place that decides whether a spec may be used).
-pub fn spec_from_msg(msg: &AgentSpecMsg) -> Result<AgentSpec, String> {
-    crate::validate::agent_spec(msg).map_err(|e| format!("spec of {}: {e}", msg.name))
-}
-
 /// One decision as `riskshare_msgs/RiskState`; `names[k]` is the name of scenario agent
 /// `k`. `solve_time_us` is the decision's wall time (0 where the bag must be
 /// deterministic, e.g. the in-process runner).
@@ -343,7 +337,10 @@ mod tests {
             noise_mean: Vec2::new(0.01, 0.0),
             noise_cov: Mat2::new(1e-4, 2e-5, 2e-5, 3e-4),
         };
-        assert_eq!(spec_from_msg(&spec_msg("a", 0, &spec)), Ok(spec));
+        assert_eq!(
+            crate::validate::agent_spec(&spec_msg("a", 0, &spec)).expect("valid"),
+            spec
+        );
         let mut bad = spec_msg(
             "a",
             0,
@@ -357,8 +354,9 @@ mod tests {
         );
         bad.radius = -1.0;
         assert!(
-            spec_from_msg(&bad)
+            crate::validate::agent_spec(&bad)
                 .expect_err("negative radius")
+                .to_string()
                 .contains("radius")
         );
     }

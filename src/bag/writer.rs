@@ -476,26 +476,6 @@ impl BagWriter {
         self.write_on(ch.risk, stamp_nanos, &risk)
     }
 
-    /// Writes a message received from elsewhere (e.g. an agent node's `RiskState` over
-    /// DDS) on agent `agent`'s topic of type `ty`, already CDR-encoded.
-    pub fn write_agent_cdr(
-        &mut self,
-        agent: usize,
-        ty: MsgType,
-        stamp_nanos: u64,
-        cdr_bytes: &[u8],
-    ) -> Result<(), BagError> {
-        let ch = self.agent(agent)?;
-        let channel = match ty {
-            MsgType::Odometry => ch.odom,
-            MsgType::TwistStamped => ch.cmd_vel,
-            MsgType::AgentSpec => ch.spec,
-            MsgType::RiskState => ch.risk,
-            MsgType::Clock => self.clock,
-        };
-        self.write_raw(channel, stamp_nanos, cdr_bytes)
-    }
-
     /// Writes one whole step: `/clock`, every agent's odometry, then (unless
     /// `decisions` is empty, as on the final record) every agent's command and risk,
     /// all stamped `stamp_nanos`; then ends the step (see [`BagWriter::end_step`]).

@@ -96,15 +96,9 @@ pub fn cdr_agent_spec(bytes: &[u8]) {
     let Some(m) = decode_stable::<AgentSpecMsg>(bytes) else {
         return;
     };
-    let checked = validate::agent_spec(&m);
-    if let Ok(s) = &checked {
+    if let Ok(s) = &validate::agent_spec(&m) {
         assert_spec_in_range(s, &Limits::default());
     }
-    assert_eq!(
-        checked.is_ok(),
-        convert::spec_from_msg(&m).is_ok(),
-        "validate and the bag's conversion disagree"
-    );
 }
 
 /// `riskshare_msgs/RiskState` bytes: turning one into a decision never panics, and an
