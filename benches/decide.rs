@@ -60,6 +60,23 @@ fn bench_decide(c: &mut Criterion) {
                 )
             })
         });
+        // The first edition (paper shares, world split), for the cost of the second.
+        let first = match MethodParams::first_edition(0.95, 0.1) {
+            Ok(p) => p,
+            Err(e) => panic!("bench parameters: {e}"),
+        };
+        group.bench_with_input(BenchmarkId::new("exact_first", n), &n, |b, _| {
+            b.iter(|| {
+                decide_with(
+                    black_box(&agents),
+                    me,
+                    nominal,
+                    &first,
+                    Solver::Exact,
+                    &mut ws,
+                )
+            })
+        });
         group.bench_with_input(BenchmarkId::new("clarabel", n), &n, |b, _| {
             b.iter(|| {
                 decide_with(

@@ -121,6 +121,23 @@ fn lockstep_scenario_equals_in_process(
         from_bag.trials, summary.trials,
         "bag summary differs from the live one"
     );
+    // Every decision the simulator recorded is given back by recomputing it from the
+    // bag alone (the state at its stamp, the specs, the method its RiskState names).
+    let rep_err = String::from_utf8_lossy(&rep.stderr);
+    let counts: Vec<u64> = rep_err
+        .split("decisions consistent: ")
+        .nth(1)
+        .and_then(|rest| rest.lines().next())
+        .map(|l| {
+            l.split(" of ")
+                .filter_map(|w| w.split_whitespace().next()?.parse().ok())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        counts.len() == 2 && counts[0] == counts[1] && counts[0] > 0,
+        "report: {rep_err}"
+    );
 
     // No coordination messages: every agent's process subscribes only to odometry,
     // specifications, /clock and its own parameter services (plus ROS discovery).

@@ -23,6 +23,7 @@
 //! the start), `/<agent>/risk` (`riskshare_msgs/RiskState`).
 
 pub mod cdr;
+pub mod check;
 pub mod convert;
 pub mod reader;
 pub mod replay;

@@ -73,7 +73,20 @@ pub fn cli_report(args: &ReportArgs) -> Result<()> {
     plots::deviation_figure(&report.traces, &deviation)?;
     let trajectories = args.out.join("trajectories.png");
     plots::trajectory_figure(&report.traces[0], &trajectories)?;
-    let md = report_markdown(&report, &summaries, &args.out, has_shares);
+    let checks: Vec<crate::bag::check::DecisionCheck> = report
+        .traces
+        .iter()
+        .map(crate::bag::check::check_decisions)
+        .collect();
+    let mut md = report_markdown(&report, &summaries, &args.out, has_shares);
+    let _ = writeln!(
+        md,
+        "\n## Recorded decisions recomputed from the bag\n\nEvery decision recomputed from the state recorded at its stamp, the scenario's specifications and the method its `RiskState` names (a realtime run, message loss or a changed `gamma` decide from inputs the bag does not hold; those decisions count as inconsistent):\n"
+    );
+    for (t, c) in report.traces.iter().zip(&checks) {
+        let _ = writeln!(md, "- `{}`: {}", t.path.display(), c.summary());
+        eprintln!("riskshare: {}: {}", t.path.display(), c.summary());
+    }
     let md_path = args.out.join("report.md");
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     for t in &report.traces {
