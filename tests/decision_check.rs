@@ -37,7 +37,11 @@ fn every_decision_of_bags_with_non_default_methods_is_recomputed_exactly() {
         .expect("valid")
         .with_split(Split::Relative);
     for (k, scn) in [first, second].iter().enumerate() {
-        for kind in [ControllerKind::Risk, ControllerKind::Equal, ControllerKind::Centralized] {
+        for kind in [
+            ControllerKind::Risk,
+            ControllerKind::Equal,
+            ControllerKind::Centralized,
+        ] {
             let bag = dir.path().join(format!("{k}_{}.mcap", kind.name()));
             record_trial(&bag, scn, kind, 3, BagOptions::default()).expect("run");
             let check = check_decisions(&read_trace(&bag).expect("trace"));
@@ -53,8 +57,9 @@ fn decisions_made_from_lost_observations_are_reported_inconsistent() {
     let dir = tempfile::tempdir().expect("tmp");
     let scn = swap(6);
     let bag = dir.path().join("loss.mcap");
-    let mut writer = BagWriter::for_trial(&bag, &scn, ControllerKind::Risk, 1, BagOptions::default())
-        .expect("bag");
+    let mut writer =
+        BagWriter::for_trial(&bag, &scn, ControllerKind::Risk, 1, BagOptions::default())
+            .expect("bag");
     run_trial_with(
         &scn,
         ControllerKind::Risk,
@@ -76,7 +81,14 @@ fn decisions_made_from_lost_observations_are_reported_inconsistent() {
 fn orca_decisions_name_no_method_and_are_not_recomputed() {
     let dir = tempfile::tempdir().expect("tmp");
     let bag = dir.path().join("orca.mcap");
-    record_trial(&bag, &swap(4), ControllerKind::Orca, 1, BagOptions::default()).expect("run");
+    record_trial(
+        &bag,
+        &swap(4),
+        ControllerKind::Orca,
+        1,
+        BagOptions::default(),
+    )
+    .expect("run");
     let check = check_decisions(&read_trace(&bag).expect("trace"));
     assert_eq!(check.checked, 0);
     assert!(check.not_recomputable > 0);

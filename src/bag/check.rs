@@ -44,7 +44,9 @@ impl DecisionCheck {
             ));
         }
         if let Some((step, agent, why)) = &self.first_mismatch {
-            s.push_str(&format!("; first mismatch at step {step}, agent {agent}: {why}"));
+            s.push_str(&format!(
+                "; first mismatch at step {step}, agent {agent}: {why}"
+            ));
         }
         s
     }
@@ -117,7 +119,9 @@ pub fn check_decisions(trace: &Trace) -> DecisionCheck {
         }
         for (k, d) in step.decisions.iter().enumerate() {
             let agent = step.decided[k];
-            let Some(method) = d.method.filter(|_| !matches!(d.status, crate::model::QpStatus::Stale))
+            let Some(method) = d
+                .method
+                .filter(|_| !matches!(d.status, crate::model::QpStatus::Stale))
             else {
                 out.not_recomputable += 1;
                 continue;
