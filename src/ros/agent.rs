@@ -779,7 +779,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             )));
         }
     };
-    core.set_discovery(args.neighbour_specs.use_topics(names.len()), grace);
+    // Lockstep does not wait for the specs: the simulator's step timeout would turn the
+    // wait into a missed step (a zero command the in-process run never sees), e.g. under
+    // DDS Security, whose key exchange delays the spec topics past it; until a spec
+    // arrives the agent uses the scenario's, which every process of a lockstep run shares.
+    let wait_for_specs =
+        args.mode == AgentMode::Realtime && args.neighbour_specs.use_topics(names.len());
+    core.set_discovery(wait_for_specs, grace);
 
     let mut cfg = RosContextConfig::from_env(args.discovery)?;
     if let Some(keystore) = &args.keystore {
