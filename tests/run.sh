@@ -16,12 +16,8 @@ cargo build --release --locked --bins
 cargo test --release --locked
 # DDS Security (tests/security.rs) needs the nodes built with the `security` feature.
 cargo clippy --release --all-targets --locked --features security -- -D warnings
-# RustDDS 0.15.1's secure discovery can deadlock (its discovery thread blocks on a full
-# notification channel while holding the discovery database's write lock, which the
-# event loop draining that channel waits for; a library bug, seen in about 1 run in 8
-# of the security tests on the development machine). A wedged run fails within its test's time limit; the tests then run once more,
-# and must pass then.
-if ! cargo test --release --locked --features security --test security; then
-  echo "tests/run.sh: the DDS Security tests failed; running them once more (RustDDS secure-discovery deadlock, see above)" >&2
-  cargo test --release --locked --features security --test security
-fi
+# The DDS Security tests run once: the RustDDS discovery deadlock that used to wedge about
+# one secured run in eight (its discovery thread blocked on a full notification channel
+# while holding the discovery database's lock) is fixed in the vendored copy
+# (vendor/README.md).
+cargo test --release --locked --features security --test security
