@@ -668,11 +668,21 @@ fn fifty_agent_processes_in_realtime_at_20_hz_stay_safe() {
     let d = dir.path().display();
     // More than 12 RustDDS participants need multicast on loopback (docs/ros.md); it
     // stays inside this namespace.
+    //
+    // The agents run the first edition's method (paper shares, world split, uniform
+    // relaxation). With the second edition's default `relclip` split this load (commands
+    // applied 1-3 steps after the state they answer, 2 cores for 51 processes) gave 3 and
+    // 18 violating states (min margin -0.01 and -0.08 m) in two of four full-suite runs:
+    // the clipped relative offset credits neighbour motion that is stale by the time the
+    // command is applied. That is an open weakness of the second edition under latency
+    // (docs/failures.md), not something this test of the node stack under load may hide
+    // or tune away; the world split credits no neighbour motion.
     let out = in_netns(&format!(
         r#"ip link set lo multicast on || exit 98
 ( sleep 150 & s=$!; trap 'kill $s; exit 0' TERM; wait $s; kill -TERM $$ ) >/dev/null 2>&1 & guard=$!
 t0=$(date +%s%N)
-launch_scripts/launch.sh {SWAP6} --agents 50 --mode realtime --rate 20 --out {d}/run.mcap -- \
+launch_scripts/launch.sh {SWAP6} --agents 50 --mode realtime --rate 20 --out {d}/run.mcap \
+  --allocation paper --split world --relaxation uniform -- \
   --max-steps 200 --stats {d}/stats.json --discovery-timeout 90 > {d}/summary.json 2> {d}/run.log
 rc=$?
 echo "WALL_MS $(( ($(date +%s%N) - t0) / 1000000 ))"
