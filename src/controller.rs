@@ -108,11 +108,7 @@ impl Flat {
                 for b in a + 1..n {
                     let p = self.pair(a, b);
                     let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
-                    let loss = if p.dx * p.dx + p.dy * p.dy <= reach2 {
-                        loss
-                    } else {
-                        0.0
-                    };
+                    let loss = within(&p, reach2, loss);
                     risks[a] += loss;
                     risks[b] += loss;
                     if a == me {
@@ -165,11 +161,7 @@ impl Flat {
                     gain: self.gamma[a].min(gamma[j]),
                 };
                 let loss = pair_scalars(p, k_alpha, c).3;
-                let loss = if p.dx * p.dx + p.dy * p.dy <= reach2 {
-                    loss
-                } else {
-                    0.0
-                };
+                let loss = within(&p, reach2, loss);
                 pair_losses[j] = loss;
                 out[j] += loss;
             }
@@ -187,11 +179,7 @@ impl Flat {
                 let p = self.pair(me, k);
                 let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
                 bounds[k] = bound;
-                losses[k] = if p.dx * p.dx + p.dy * p.dy <= reach2 {
-                    loss
-                } else {
-                    0.0
-                };
+                losses[k] = within(&p, reach2, loss);
             }
         }
     }
@@ -212,6 +200,18 @@ impl Flat {
             margin: self.rho[a] + self.rho[b],
             gain: self.gamma[a].min(self.gamma[b]),
         }
+    }
+}
+
+/// `loss` if the pair is within the interaction range (`reach2` = its square), else 0:
+/// only interacting pairs count in any risk. The row test in [`constraints`] uses the
+/// same expression on `d`, so both agents of a pair agree on whether it interacts.
+#[inline(always)]
+fn within(p: &PairInputs, reach2: f64, loss: f64) -> f64 {
+    if p.dx * p.dx + p.dy * p.dy <= reach2 {
+        loss
+    } else {
+        0.0
     }
 }
 

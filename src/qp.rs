@@ -274,21 +274,11 @@ pub fn push_box(qp: &mut QpProblem, first: usize, u_max: f64) {
 }
 
 /// Adds one slack `s_r >= 0` to each of the first `rows` rows (`row_r - s_r <= b_r`) with
-/// linear cost [`RELAX_PENALTY`] and a tiny quadratic weight, keeping every other row hard.
+/// linear cost [`RELAX_PENALTY`] and a tiny quadratic weight, keeping every other row hard
+/// (the uniform relaxation: [`relax_rows_weighted`] at one cost).
 pub fn relax_rows(qp: &QpProblem, rows: usize) -> QpProblem {
-    let mut out = qp.clone();
-    let base = qp.n;
-    out.n = base + rows;
-    out.weights.extend(std::iter::repeat_n(1e-6, rows));
-    out.targets.extend(std::iter::repeat_n(0.0, rows));
-    out.linear.extend(std::iter::repeat_n(RELAX_PENALTY, rows));
-    for r in 0..rows {
-        out.entries.push((r, base + r, -1.0));
-    }
-    for r in 0..rows {
-        out.push_row(&[(base + r, -1.0)], 0.0);
-    }
-    out
+    let soft: Vec<(usize, f64)> = (0..rows).map(|r| (r, RELAX_PENALTY)).collect();
+    relax_rows_weighted(qp, &soft)
 }
 
 /// Solves the per-agent QP's relaxation (box hard, CBF rows softened) with Clarabel.
