@@ -276,6 +276,7 @@ pub fn decide_with(
         neighbours,
         status,
         method: Some(*params),
+        observed: Default::default(),
     }
 }
 
@@ -494,6 +495,7 @@ pub fn centralized_decide(
                 neighbours: Vec::new(),
                 status,
                 method: Some(*params),
+                observed: Default::default(),
             }
         })
         .collect()

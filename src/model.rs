@@ -72,6 +72,18 @@ pub struct AgentObs {
     pub spec: AgentSpec,
 }
 
+impl AgentObs {
+    /// This observation taken as stale (a neighbour not heard from for too long): kept
+    /// where it was last seen, with its noise covariance raised by `u_max^2 I` (what an
+    /// unobserved velocity inside its box could add).
+    pub fn stale(&self) -> AgentObs {
+        let mut out = self.clone();
+        let u2 = self.spec.u_max * self.spec.u_max;
+        out.spec.noise_cov = self.spec.noise_cov + Mat2::identity() * u2;
+        out
+    }
+}
+
 /// A closed set of named choices of the method (share rule, split, relaxation). Each is
 /// written the same way everywhere: scenario files, the command line, ROS parameters,
 /// `riskshare step` snapshots and bags.
@@ -451,9 +463,49 @@ pub struct Decision {
     /// bag tells which rule, split, gate and relaxation each agent used); `None` for a
     /// controller that does not use them (ORCA) or a decision whose record was lost.
     pub method: Option<MethodParams>,
+    /// What the decision observed besides the state at its own stamp (empty when it saw
+    /// exactly that state and the scenario's specifications).
+    pub observed: Observed,
+}
+
+/// The inputs of a decision that are not the world's state at the decision's stamp and
+/// the scenario's specifications: what a recording must name so that the decision can
+/// be recomputed from it alone (message loss, realtime timing, published specs).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Observed {
+    /// Agents observed from a sample of another stamp: `(agent id, stamp in ns, taken as
+    /// stale)`. A stale sample is kept where it was last seen with its noise covariance
+    /// raised by `u_max^2 I` ([`AgentObs::stale`]).
+    pub other_stamps: Vec<(usize, u64, bool)>,
+    /// Agents whose specification was a published one that differs from the
+    /// scenario's: `(agent id, header stamp of that spec in ns)`.
+    pub published_specs: Vec<(usize, u64)>,
+    /// Scenario agents that were not observed at all.
+    pub unobserved: Vec<usize>,
+}
+
+impl Observed {
+    /// Whether the decision saw exactly the state at its stamp and the scenario's specs.
+    pub fn is_empty(&self) -> bool {
+        self.other_stamps.is_empty()
+            && self.published_specs.is_empty()
+            && self.unobserved.is_empty()
+    }
 }
 
 impl Decision {
+    /// The record of an agent whose decision did not reach the simulator in time: the
+    /// command `applied` (held or zero), status `Stale`, no neighbours, no method. Its
+    /// nominal is unknown and taken as the command, so it adds no deviation to the
+    /// metrics.
+    pub fn missing(applied: Vec2) -> Self {
+        Self {
+            nominal: applied,
+            command: applied,
+            ..Self::stop(applied, None)
+        }
+    }
+
     /// The zero command an agent sends when it cannot decide (stale observation).
     pub fn stop(nominal: Vec2, method: Option<MethodParams>) -> Self {
         Self {
@@ -463,6 +515,7 @@ impl Decision {
             neighbours: Vec::new(),
             status: QpStatus::Stale,
             method,
+            observed: Observed::default(),
         }
     }
 }

@@ -281,6 +281,19 @@ pub struct RiskStateMsg {
     pub c: f64,
     /// Sensing range (m); 0 = full observation.
     pub sensing_range: f64,
+    /// Agents observed from a sample of another stamp than `header.stamp`.
+    pub observed_ids: Vec<String>,
+    /// The stamp of each of those samples (same order).
+    pub observed_stamps: Vec<Time>,
+    /// Whether each of those was taken as stale (same order).
+    pub observed_stale: Vec<bool>,
+    /// Agents whose specification used is a published one that differs from the
+    /// scenario's.
+    pub spec_ids: Vec<String>,
+    /// The header stamp of each of those published specifications (same order).
+    pub spec_stamps: Vec<Time>,
+    /// Scenario agents this decision did not observe at all.
+    pub unobserved_ids: Vec<String>,
 }
 
 impl RiskStateMsg {
@@ -292,4 +305,131 @@ impl RiskStateMsg {
     pub const STATUS_STALE: u8 = 2;
     /// The QP was infeasible; every row was softened.
     pub const STATUS_RELAXED_ALL: u8 = 3;
+}
+
+/// `rcl_interfaces/msg/ParameterValue`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ParameterValue {
+    /// One of `rcl_interfaces/msg/ParameterType`'s constants (1 bool, 2 integer, 3
+    /// double, 4 string, ...).
+    pub r#type: u8,
+    /// Boolean value.
+    pub bool_value: bool,
+    /// Integer value.
+    pub integer_value: i64,
+    /// Double value.
+    pub double_value: f64,
+    /// String value.
+    pub string_value: String,
+    /// Byte array value.
+    pub byte_array_value: Vec<u8>,
+    /// Boolean array value.
+    pub bool_array_value: Vec<bool>,
+    /// Integer array value.
+    pub integer_array_value: Vec<i64>,
+    /// Double array value.
+    pub double_array_value: Vec<f64>,
+    /// String array value.
+    pub string_array_value: Vec<String>,
+}
+
+impl ParameterValue {
+    /// `ParameterType.PARAMETER_DOUBLE`.
+    pub const DOUBLE: u8 = 3;
+    /// `ParameterType.PARAMETER_STRING`.
+    pub const STRING: u8 = 4;
+
+    /// A double parameter value.
+    pub fn double(v: f64) -> Self {
+        Self {
+            r#type: Self::DOUBLE,
+            double_value: v,
+            ..Self::default()
+        }
+    }
+
+    /// A string parameter value.
+    pub fn string(v: &str) -> Self {
+        Self {
+            r#type: Self::STRING,
+            string_value: v.to_string(),
+            ..Self::default()
+        }
+    }
+}
+
+/// `rcl_interfaces/msg/Parameter`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Parameter {
+    /// Parameter name.
+    pub name: String,
+    /// Its value.
+    pub value: ParameterValue,
+}
+
+/// `rcl_interfaces/msg/ParameterEvent` (`/parameter_events`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ParameterEvent {
+    /// When the event occurred.
+    pub stamp: Time,
+    /// Fully qualified name of the node.
+    pub node: String,
+    /// Parameters declared (riskshare: every parameter with its value at start).
+    pub new_parameters: Vec<Parameter>,
+    /// Parameters changed.
+    pub changed_parameters: Vec<Parameter>,
+    /// Parameters deleted.
+    pub deleted_parameters: Vec<Parameter>,
+}
+
+/// `diagnostic_msgs/msg/KeyValue`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeyValue {
+    /// Key.
+    pub key: String,
+    /// Value.
+    pub value: String,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticStatus`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    /// `OK`, `WARN`, `ERROR` or `STALE`.
+    pub level: u8,
+    /// What is described.
+    pub name: String,
+    /// A human-readable summary.
+    pub message: String,
+    /// Hardware identifier (empty).
+    pub hardware_id: String,
+    /// Key-value pairs.
+    pub values: Vec<KeyValue>,
+}
+
+impl DiagnosticStatus {
+    /// Level `OK`.
+    pub const OK: u8 = 0;
+    /// Level `WARN`.
+    pub const WARN: u8 = 1;
+    /// Level `ERROR`.
+    pub const ERROR: u8 = 2;
+    /// Level `STALE`.
+    pub const STALE: u8 = 3;
+
+    /// The value of `key`, if present.
+    pub fn value(&self, key: &str) -> Option<&str> {
+        self.values
+            .iter()
+            .find(|kv| kv.key == key)
+            .map(|kv| kv.value.as_str())
+    }
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray` (`/diagnostics`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    /// Stamp of the step described.
+    pub header: Header,
+    /// One status per agent.
+    pub status: Vec<DiagnosticStatus>,
 }

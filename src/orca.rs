@@ -76,5 +76,6 @@ pub fn orca_decide(agents: &[AgentObs], me: usize, nominal: Vec2, p: &OrcaParams
         neighbours: Vec::new(),
         status: QpStatus::Optimal,
         method: None,
+        observed: Default::default(),
     }
 }

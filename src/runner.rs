@@ -129,27 +129,32 @@ pub fn run_trial_with(
     }
     let scn = scn.for_trial(seed);
     let mut loss_rng = StdRng::seed_from_u64(seed ^ 0x1055_0b5e_7a71_0000);
-    // views[i][j]: what agent i last received of agent j.
+    // views[i][j]: what agent i last received of agent j, and its stamp.
     let mut views: Vec<Vec<AgentObs>> = Vec::new();
+    let mut view_stamps: Vec<Vec<u64>> = Vec::new();
     let mut world = World::new(&scn, seed);
     let mut metrics = MetricsAccumulator::new(&scn);
     let params = kind.params(&scn);
     let mut ws = Workspace::default();
     loop {
         let obs = world.observation();
+        let now = world.stamp_nanos();
         if views.is_empty() {
             views = vec![obs.clone(); obs.len()];
+            view_stamps = vec![vec![now; obs.len()]; obs.len()];
         } else if options.observation_loss > 0.0 {
-            for view in views.iter_mut() {
-                for (seen, fresh) in view.iter_mut().zip(&obs) {
+            for (view, stamps) in views.iter_mut().zip(view_stamps.iter_mut()) {
+                for ((seen, stamp), fresh) in view.iter_mut().zip(stamps.iter_mut()).zip(&obs) {
                     if loss_rng.random::<f64>() >= options.observation_loss {
                         seen.clone_from(fresh);
+                        *stamp = now;
                     }
                 }
             }
         } else {
-            for view in views.iter_mut() {
+            for (view, stamps) in views.iter_mut().zip(view_stamps.iter_mut()) {
                 view.clone_from(&obs);
+                stamps.fill(now);
             }
         }
         let done = world.done();
@@ -171,7 +176,16 @@ pub fn run_trial_with(
                 .collect()
         } else {
             (0..obs.len())
-                .map(|i| controller::act_with(&scn, &params, &views[i], i, &mut ws))
+                .map(|i| {
+                    let mut d = controller::act_with(&scn, &params, &views[i], i, &mut ws);
+                    // What a recording must name to recompute it: the samples it decided
+                    // from that are older than this step.
+                    d.observed.other_stamps = (0..obs.len())
+                        .filter(|&j| view_stamps[i][j] != now)
+                        .map(|j| (j, view_stamps[i][j], false))
+                        .collect();
+                    d
+                })
                 .collect()
         };
         let rec = StepRecord {

@@ -3,7 +3,9 @@
 
 use riskshare::bag::reader::bag_stats;
 use riskshare::bag::{BagError, BagMessage, BagOptions, BagReader, BagWriter, MsgType, RunInfo};
-use riskshare::model::{AgentSpec, Decision, Mat2, MethodParams, NeighbourShare, QpStatus, Vec2};
+use riskshare::model::{
+    AgentSpec, Decision, Mat2, MethodParams, NeighbourShare, Observed, QpStatus, Vec2,
+};
 use std::path::Path;
 
 fn spec(radius: f64) -> AgentSpec {
@@ -63,6 +65,16 @@ fn decision(k: usize, s: u64, n: usize) -> Decision {
                 .expect("valid")
                 .with_sensing_range(Some(2.5))
         }),
+        // Every third decision names inputs besides the state at its stamp.
+        observed: if k % 3 == 1 {
+            Observed {
+                other_stamps: vec![(0, s.saturating_sub(1) * DT_NS, s.is_multiple_of(2))],
+                published_specs: vec![(k, 17)],
+                unobserved: vec![n - 1],
+            }
+        } else {
+            Observed::default()
+        },
     }
 }
 
@@ -131,6 +143,7 @@ fn every_written_message_reads_back_identical_and_in_order() {
                 );
             }
             BagMessage::TwistStamped(_) | BagMessage::Clock(_) => {}
+            other => panic!("{}: {other:?} has no place in an in-process bag", rec.topic),
         }
     }
     assert_eq!((specs, odoms, risks), (3, 3 * 51, 3 * 50));
@@ -148,7 +161,7 @@ fn the_same_run_gives_byte_identical_bags() {
     let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
     let opts = BagOptions {
         chunk_bytes: 8 * 1024,
-        zstd: true,
+        ..BagOptions::default()
     };
     write_bag(&a, 4, 120, opts).finish().expect("finish a");
     write_bag(&b, 4, 120, opts).finish().expect("finish b");
@@ -163,7 +176,7 @@ fn a_killed_recorder_leaves_its_flushed_chunks_readable() {
     let path = dir.path().join("killed.mcap");
     let opts = BagOptions {
         chunk_bytes: 4 * 1024,
-        zstd: true,
+        ..BagOptions::default()
     };
     let w = write_bag(&path, 3, 200, opts);
     // Simulate SIGKILL: the process never finishes the bag.

@@ -85,7 +85,7 @@ fn a_truncated_bag_gives_the_summary_of_what_could_be_read() {
     let scn = swap(6);
     let opts = BagOptions {
         chunk_bytes: 16 * 1024,
-        zstd: true,
+        ..BagOptions::default()
     };
     let live = record_trial(&path, &scn, ControllerKind::Risk, 2, opts).expect("run");
     let bytes = std::fs::read(&path).expect("read");

@@ -1,7 +1,8 @@
 //! `riskshare report` recomputes every recorded decision from the bag alone (the state at
 //! its stamp, the scenario's specs, the method its `RiskState` names): a bag made with
-//! non-default method settings is given back decision by decision, and a run that decided
-//! from inputs the bag does not hold (message loss) is not.
+//! non-default method settings is given back decision by decision, and so is a run with
+//! message loss, whose decisions name the older samples they used; a bag whose record of
+//! those inputs is altered is caught.
 
 use riskshare::bag::check::check_decisions;
 use riskshare::bag::{BagOptions, BagWriter, read_trace, record_trial};
@@ -53,7 +54,7 @@ fn every_decision_of_bags_with_non_default_methods_is_recomputed_exactly() {
 }
 
 #[test]
-fn decisions_made_from_lost_observations_are_reported_inconsistent() {
+fn decisions_made_from_lost_observations_name_their_samples_and_are_recomputed_exactly() {
     let dir = tempfile::tempdir().expect("tmp");
     let scn = swap(6);
     let bag = dir.path().join("loss.mcap");
@@ -71,10 +72,23 @@ fn decisions_made_from_lost_observations_are_reported_inconsistent() {
     )
     .expect("run");
     writer.finish().expect("finish");
-    let check = check_decisions(&read_trace(&bag).expect("trace"));
+    let mut trace = read_trace(&bag).expect("trace");
+    let older: usize = trace
+        .published
+        .iter()
+        .map(|p| p.decision.observed.other_stamps.len())
+        .sum();
+    assert!(older > 100, "only {older} observations from older samples");
+    let check = check_decisions(&trace);
     assert!(check.checked > 100);
-    assert!(check.consistent < check.checked, "{}", check.summary());
-    assert!(check.first_mismatch.is_some());
+    assert_eq!(check.consistent, check.checked, "{}", check.summary());
+    // Forgetting which samples were old makes decisions that used one unrecomputable:
+    // the check is not blind to those inputs.
+    for p in trace.published.iter_mut() {
+        p.decision.observed.other_stamps.clear();
+    }
+    let blind = check_decisions(&trace);
+    assert!(blind.consistent < blind.checked, "{}", blind.summary());
 }
 
 #[test]

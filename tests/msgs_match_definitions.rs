@@ -5,7 +5,7 @@
 //! that records each primitive's exact type and each array's length).
 
 use riskshare::model::QpStatus;
-use riskshare::msgs::{AgentSpecMsg, F64Array, RiskStateMsg, Vector3};
+use riskshare::msgs::{AgentSpecMsg, F64Array, RiskStateMsg, Time, Vector3};
 use serde::ser::{self, Serialize};
 use std::fmt;
 
@@ -33,10 +33,17 @@ struct Rec {
     path: Vec<String>,
     /// Inside a tuple/seq: (element type seen, count, is_fixed).
     array: Option<(Option<String>, usize, bool)>,
+    /// Inside a struct that is an array element: its `type name` field lines.
+    elem_fields: Option<Vec<String>>,
 }
 
 impl Rec {
     fn prim(&mut self, ty: &str) -> Result<(), Unsupported> {
+        if let Some(fields) = self.elem_fields.as_mut() {
+            let name = self.path.last().cloned().unwrap_or_default();
+            fields.push(format!("{ty} {name}"));
+            return Ok(());
+        }
         if let Some((elem, count, _)) = self.array.as_mut() {
             match elem {
                 Some(t) if t != ty => return Err(Unsupported(format!("mixed array {t} / {ty}"))),
@@ -151,9 +158,11 @@ impl ser::Serializer for &mut Rec {
     }
     fn serialize_struct(self, _n: &'static str, _l: usize) -> Result<Self, Unsupported> {
         if self.array.is_some() {
-            return Err(Unsupported(
-                "array of structs (not used by riskshare)".into(),
-            ));
+            // An array of structs: its element type is written `{ty name; ...}`.
+            if self.elem_fields.is_some() {
+                return Err(Unsupported("struct inside an array's struct".into()));
+            }
+            self.elem_fields = Some(Vec::new());
         }
         Ok(self)
     }
@@ -232,7 +241,10 @@ impl ser::SerializeStruct for &mut Rec {
         r
     }
     fn end(self) -> Result<(), Unsupported> {
-        Ok(())
+        match self.elem_fields.take() {
+            Some(fields) => self.prim(&format!("{{{}}}", fields.join("; "))),
+            None => Ok(()),
+        }
     }
 }
 
@@ -292,6 +304,11 @@ fn flatten(fields: &[(String, String)], prefix: &str, out: &mut Vec<(String, Str
         } else {
             format!("{prefix}.{name}")
         };
+        if let Some(sub) = ty.strip_suffix("[]").and_then(standard) {
+            let elem: Vec<String> = sub.iter().map(|(t, n)| format!("{t} {n}")).collect();
+            out.push((path, format!("{{{}}}[]", elem.join("; "))));
+            continue;
+        }
         match standard(ty) {
             Some(sub) => {
                 let sub: Vec<(String, String)> = sub
@@ -337,6 +354,12 @@ fn risk_state_struct_matches_risk_state_msg_field_for_field() {
         neighbour_bounds: vec![1.0],
         neighbour_allowances: vec![0.5],
         nominal: Vector3::default(),
+        observed_ids: vec!["agent_2".into()],
+        observed_stamps: vec![Time::default()],
+        observed_stale: vec![false],
+        spec_ids: vec!["agent_0".into()],
+        spec_stamps: vec![Time::default()],
+        unobserved_ids: vec!["agent_3".into()],
         ..RiskStateMsg::default()
     };
     assert_eq!(layout(&sample), expected);

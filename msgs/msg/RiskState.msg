@@ -40,3 +40,17 @@ string relaxation
 float64 alpha
 float64 c
 float64 sensing_range
+# What this decision observed besides the recorded state at header.stamp, so that a
+# recording alone recomputes it (all empty in a lockstep run without message loss whose
+# specifications are the scenario's): the agents observed from a sample of another stamp
+# (message loss, realtime), that sample's stamp, and whether it was taken as stale (kept
+# where last seen, its noise covariance raised by u_max^2 I);
+string[] observed_ids
+builtin_interfaces/Time[] observed_stamps
+bool[] observed_stale
+# the agents (this one included) whose specification used is a published one that
+# differs from the scenario's, and the header stamp of that /<agent>/spec message;
+string[] spec_ids
+builtin_interfaces/Time[] spec_stamps
+# the scenario's agents not observed at all (not yet heard from).
+string[] unobserved_ids

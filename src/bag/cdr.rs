@@ -168,6 +168,12 @@ mod tests {
             alpha: 0.95,
             c: 0.1,
             sensing_range: 3.0,
+            observed_ids: vec!["a".into()],
+            observed_stamps: vec![Time::from_nanos(1_134_567_891)],
+            observed_stale: vec![true],
+            spec_ids: vec!["agent_3".into()],
+            spec_stamps: vec![Time::from_nanos(7)],
+            unobserved_ids: vec!["b".into()],
         };
         let back: RiskStateMsg = decode(&encode(&msg).expect("encodes")).expect("decodes");
         assert_eq!(back, msg);

@@ -1,21 +1,21 @@
 //! Recomputing every recorded decision of a bag from the bag alone: the state recorded at
 //! the decision's stamp (every agent's odometry), the specifications of the bag's
-//! scenario, and the method and nominal velocity the decision's own `RiskState` names.
+//! scenario, and what the decision's own `RiskState` names: its method, its nominal
+//! velocity, and what it observed besides that state (samples of other stamps, stale
+//! neighbours, published specifications, agents not yet heard from).
 //!
 //! A decision is *consistent* when the recomputation gives it back exactly: the same
-//! command (bit for bit), status, risk and shares. That holds for every decision of an
-//! in-process run without message loss and of a lockstep DDS run, whatever the method's
-//! settings, because each `RiskState` carries its rule, gate, split, relaxation, alpha,
-//! c and sensing range. A realtime run or a run with message loss decides from samples
-//! older than the recorded state, and a parameter change of `gamma` is not in the
-//! scenario: such decisions are counted as inconsistent, which says exactly that the bag
-//! does not hold their inputs. Decisions without a method (ORCA, or a `RiskState` that
-//! never arrived) cannot be recomputed and are counted apart.
+//! command (bit for bit), status, risk and shares. Every decision an agent published is
+//! checked, whether or not it reached the simulator in time: in-process runs with or
+//! without message loss, lockstep and realtime DDS runs, parameter changes and published
+//! specs included. Decisions without a method (ORCA) or stale reports (a zero command
+//! for lack of own odometry) cannot be recomputed and are counted apart.
 
 use super::replay::Trace;
 use crate::controller::{self, Solver, Workspace};
-use crate::model::{Decision, Vec2};
+use crate::model::{AgentObs, Decision, Observed, QpStatus, Vec2};
 use crate::world::observe;
+use std::collections::HashMap;
 
 /// What recomputing a bag's decisions found.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -91,18 +91,70 @@ fn difference(recorded: &Decision, again: &Decision) -> Option<String> {
     None
 }
 
+/// The observation a published decision names: the bag's state at `stamp` (or at the
+/// other stamps it lists), the scenario's specs (or the published ones it lists),
+/// without the agents it did not observe; and the agent's position in it.
+fn observation_of(
+    trace: &Trace,
+    by_stamp: &HashMap<u64, usize>,
+    agent: usize,
+    stamp: u64,
+    seen: &Observed,
+) -> Result<(Vec<AgentObs>, usize), String> {
+    let scn = &trace.scenario;
+    let states_at = |t: u64| {
+        by_stamp
+            .get(&t)
+            .map(|&i| &trace.steps[i].states)
+            .ok_or_else(|| format!("no recorded state at {t} ns"))
+    };
+    let now = states_at(stamp)?;
+    let mut obs = Vec::with_capacity(now.len());
+    let mut me = None;
+    for (j, a) in scn.agents.iter().enumerate() {
+        if seen.unobserved.contains(&j) {
+            continue;
+        }
+        let (state, stale) = match seen.other_stamps.iter().find(|e| e.0 == j) {
+            Some(&(_, t, stale)) => (states_at(t)?[j], stale),
+            None => (now[j], false),
+        };
+        let spec = match seen.published_specs.iter().find(|e| e.0 == j) {
+            Some(&(_, t)) => trace
+                .specs
+                .iter()
+                .rev()
+                .find(|s| s.agent == j && s.stamp_nanos == t)
+                .map(|s| s.spec.clone())
+                .ok_or_else(|| format!("{}'s spec stamped {t} ns is not recorded", a.name))?,
+            None => a.spec.clone(),
+        };
+        let o = AgentObs {
+            id: j,
+            position: state.position,
+            velocity: state.velocity,
+            spec,
+        };
+        if j == agent {
+            me = Some(obs.len());
+        }
+        obs.push(if stale { o.stale() } else { o });
+    }
+    let me = me.ok_or_else(|| "the deciding agent is listed as unobserved".to_string())?;
+    Ok((obs, me))
+}
+
 /// Recomputes every decision of `trace` (see the module docs).
 pub fn check_decisions(trace: &Trace) -> DecisionCheck {
     let mut out = DecisionCheck::default();
     let scn = &trace.scenario;
     let mut ws = Workspace::default();
-    let centralized = trace.run.controller == "centralized";
-    for step in &trace.steps {
-        if step.decisions.is_empty() || step.states.len() != scn.agents.len() {
-            continue;
-        }
-        let obs = observe(&step.states, &scn.agents);
-        if centralized {
+    if trace.run.controller == "centralized" {
+        for step in &trace.steps {
+            if step.decisions.is_empty() || step.states.len() != scn.agents.len() {
+                continue;
+            }
+            let obs = observe(&step.states, &scn.agents);
             let complete = step.decided.len() == scn.agents.len();
             let method = step.decisions.first().and_then(|d| d.method);
             match (complete, method) {
@@ -115,20 +167,33 @@ pub fn check_decisions(trace: &Trace) -> DecisionCheck {
                 }
                 _ => out.not_recomputable += step.decisions.len() as u64,
             }
-            continue;
         }
-        for (k, d) in step.decisions.iter().enumerate() {
-            let agent = step.decided[k];
-            let Some(method) = d
-                .method
-                .filter(|_| !matches!(d.status, crate::model::QpStatus::Stale))
-            else {
-                out.not_recomputable += 1;
-                continue;
-            };
-            let again =
-                controller::decide_with(&obs, agent, d.nominal, &method, Solver::Exact, &mut ws);
-            out.note(step.step, agent, d, &again);
+        return out;
+    }
+    let by_stamp: HashMap<u64, usize> = trace
+        .steps
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (s.stamp_nanos, i))
+        .collect();
+    let step_of = |stamp: u64| by_stamp.get(&stamp).map_or(0, |&i| trace.steps[i].step);
+    for p in &trace.published {
+        let d = &p.decision;
+        let Some(method) = d.method.filter(|_| !matches!(d.status, QpStatus::Stale)) else {
+            out.not_recomputable += 1;
+            continue;
+        };
+        match observation_of(trace, &by_stamp, p.agent, p.stamp_nanos, &d.observed) {
+            Ok((obs, me)) => {
+                let again =
+                    controller::decide_with(&obs, me, d.nominal, &method, Solver::Exact, &mut ws);
+                out.note(step_of(p.stamp_nanos), p.agent, d, &again);
+            }
+            Err(why) => {
+                out.checked += 1;
+                out.first_mismatch
+                    .get_or_insert((step_of(p.stamp_nanos), p.agent, why));
+            }
         }
     }
     out

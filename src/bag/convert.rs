@@ -7,8 +7,8 @@
 //! heading of the velocity (identity at rest); covariances are zero.
 
 use crate::model::{
-    AgentSpec, Allocation, Choice, Decision, MethodParams, NeighbourShare, QpStatus, Relaxation,
-    Split, Vec2,
+    AgentSpec, Allocation, Choice, Decision, MethodParams, NeighbourShare, Observed, QpStatus,
+    Relaxation, Split, Vec2,
 };
 use crate::msgs::{
     AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance, RiskStateMsg, Time,
@@ -121,6 +121,7 @@ pub fn risk_state(
 ) -> RiskStateMsg {
     let name_of = |id: usize| names.get(id).cloned().unwrap_or_else(|| format!("#{id}"));
     let m = decision.method;
+    let o = &decision.observed;
     RiskStateMsg {
         header: header(stamp_nanos),
         name: agent.to_string(),
@@ -141,6 +142,20 @@ pub fn risk_state(
         alpha: m.map_or(0.0, |m| m.alpha),
         c: m.map_or(0.0, |m| m.c),
         sensing_range: m.and_then(|m| m.sensing_range).unwrap_or(0.0),
+        observed_ids: o.other_stamps.iter().map(|e| name_of(e.0)).collect(),
+        observed_stamps: o
+            .other_stamps
+            .iter()
+            .map(|e| Time::from_nanos(e.1))
+            .collect(),
+        observed_stale: o.other_stamps.iter().map(|e| e.2).collect(),
+        spec_ids: o.published_specs.iter().map(|e| name_of(e.0)).collect(),
+        spec_stamps: o
+            .published_specs
+            .iter()
+            .map(|e| Time::from_nanos(e.1))
+            .collect(),
+        unobserved_ids: o.unobserved.iter().map(|&j| name_of(j)).collect(),
     }
 }
 
@@ -232,6 +247,56 @@ pub fn decision_from_risk_state(
         neighbours,
         status,
         method: method_from_risk_state(msg)?,
+        observed: observed_from_risk_state(msg, &index_of)?,
+    })
+}
+
+/// The [`Observed`] inputs a `RiskState` names; refuses ragged arrays and unknown names.
+fn observed_from_risk_state(
+    msg: &RiskStateMsg,
+    index_of: &impl Fn(&str) -> Option<usize>,
+) -> Result<Observed, String> {
+    let n = msg.observed_ids.len();
+    if msg.observed_stamps.len() != n || msg.observed_stale.len() != n {
+        return Err(format!(
+            "RiskState of {}: {n} observed ids but {} stamps and {} stale flags",
+            msg.name,
+            msg.observed_stamps.len(),
+            msg.observed_stale.len()
+        ));
+    }
+    if msg.spec_stamps.len() != msg.spec_ids.len() {
+        return Err(format!(
+            "RiskState of {}: {} spec ids but {} spec stamps",
+            msg.name,
+            msg.spec_ids.len(),
+            msg.spec_stamps.len()
+        ));
+    }
+    let index = |id: &String| {
+        index_of(id).ok_or_else(|| format!("RiskState of {}: unknown agent {id:?}", msg.name))
+    };
+    Ok(Observed {
+        other_stamps: (0..n)
+            .map(|k| {
+                Ok((
+                    index(&msg.observed_ids[k])?,
+                    msg.observed_stamps[k].to_nanos(),
+                    msg.observed_stale[k],
+                ))
+            })
+            .collect::<Result<_, String>>()?,
+        published_specs: msg
+            .spec_ids
+            .iter()
+            .zip(&msg.spec_stamps)
+            .map(|(id, t)| Ok((index(id)?, t.to_nanos())))
+            .collect::<Result<_, String>>()?,
+        unobserved: msg
+            .unobserved_ids
+            .iter()
+            .map(index)
+            .collect::<Result<_, _>>()?,
     })
 }
 
@@ -271,6 +336,11 @@ mod tests {
                     .with_share_gate(2.5)
                     .expect("valid"),
             ),
+            observed: Observed {
+                other_stamps: vec![(0, 3, true), (2, 5, false)],
+                published_specs: vec![(1, 9)],
+                unobserved: vec![],
+            },
         };
         let msg = risk_state("b", 7, &d, &names, 0.0);
         assert_eq!(msg.neighbour_ids, vec!["a", "c"]);

@@ -9,7 +9,9 @@
 use super::schemas::MsgType;
 use super::writer::RunInfo;
 use super::{BagError, RISKSHARE_METADATA, cdr};
-use crate::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, TwistStamped};
+use crate::msgs::{
+    AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg, TwistStamped,
+};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::fs::File;
@@ -29,6 +31,10 @@ pub enum BagMessage {
     AgentSpec(AgentSpecMsg),
     /// `riskshare_msgs/RiskState` (boxed: the largest message).
     RiskState(Box<RiskStateMsg>),
+    /// `rcl_interfaces/ParameterEvent`.
+    ParameterEvent(Box<ParameterEvent>),
+    /// `diagnostic_msgs/DiagnosticArray`.
+    DiagnosticArray(Box<DiagnosticArray>),
 }
 
 /// One message of a bag, as raw CDR bytes with its channel's description.
@@ -345,6 +351,12 @@ impl BagReader {
             }
             MsgType::RiskState => {
                 BagMessage::RiskState(Box::new(cdr::decode(&raw.data).map_err(decode_err)?))
+            }
+            MsgType::ParameterEvent => {
+                BagMessage::ParameterEvent(Box::new(cdr::decode(&raw.data).map_err(decode_err)?))
+            }
+            MsgType::DiagnosticArray => {
+                BagMessage::DiagnosticArray(Box::new(cdr::decode(&raw.data).map_err(decode_err)?))
             }
         };
         Ok(BagRecord {

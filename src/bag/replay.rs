@@ -1,17 +1,25 @@
 //! Rebuilding a run from its bag alone: the per-step states and decisions, and from them
 //! the same [`TrialSummary`] the live run computed.
 //!
-//! A step is the set of messages stamped with one sim time: every agent's odometry (the
-//! state) and, except on the final step, every agent's `RiskState` (the decision:
-//! command, nominal, risk, shares, status). The scenario (goals, radii, dt, thresholds)
-//! comes from the bag's `riskshare` metadata record, so no other file is needed.
+//! A step is the set of messages logged at one sim time: every agent's odometry (the
+//! state) and, except on the final step, every agent's decision: the `RiskState` it
+//! published for that stamp (command, nominal, risk, shares, status) as far as it was
+//! received within the step. A live recording (the simulator node's) also holds, on the
+//! simulator's own topics, the command it applied to each agent
+//! (`/<agent>/cmd_vel_applied`): the step's decision then carries that command, and an
+//! agent whose `RiskState` did not arrive in time gets [`Decision::missing`], exactly as
+//! the simulator scored it. Every `RiskState` as published, late ones included, is kept
+//! in [`Trace::published`] for [`super::check`]. The scenario (goals, radii, dt,
+//! thresholds) comes from the bag's `riskshare` metadata record, so no other file is
+//! needed.
 
 use super::BagError;
 use super::convert;
 use super::reader::{BagMessage, BagReader};
 use super::writer::RunInfo;
 use crate::metrics::{MetricsAccumulator, TrialSummary};
-use crate::model::Decision;
+use crate::model::{AgentSpec, Decision, Vec2};
+use crate::msgs::ParameterEvent;
 use crate::runner::StepRecord;
 use crate::scenario::Scenario;
 use crate::world::{AgentState, stamp_nanos};
@@ -64,6 +72,38 @@ pub struct Trace {
     /// Why the bag ended early (a truncated file), if it did; `steps` holds what could
     /// be read.
     pub truncated: Option<String>,
+    /// Every decision as its agent published it, in recording order.
+    pub published: Vec<Published>,
+    /// Every specification the agents published (live recordings), in recording order.
+    pub specs: Vec<RecordedSpec>,
+    /// Every `/parameter_events` message (live recordings): (log time ns, event).
+    pub parameter_events: Vec<(u64, ParameterEvent)>,
+    /// Whether this is a live recording (with the simulator's applied commands).
+    pub live: bool,
+}
+
+/// One decision as its agent published it (its `RiskState`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Published {
+    /// The agent's scenario index.
+    pub agent: usize,
+    /// The stamp of the observation it answers (ns).
+    pub stamp_nanos: u64,
+    /// When the recorder received it (ns, sim time).
+    pub log_nanos: u64,
+    /// The decision, with the agent's own command.
+    pub decision: Decision,
+}
+
+/// One specification an agent published.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedSpec {
+    /// The agent's scenario index.
+    pub agent: usize,
+    /// Its header stamp (ns), which names this version of the spec.
+    pub stamp_nanos: u64,
+    /// The specification.
+    pub spec: AgentSpec,
 }
 
 /// A trial recovered from a bag: its summary, and whether the bag was complete.
@@ -101,7 +141,10 @@ impl Trace {
 struct Pending {
     stamp: u64,
     states: Vec<Option<AgentState>>,
+    /// Per agent: its last `RiskState` for this stamp received within the step.
     decisions: Vec<Option<Decision>>,
+    /// Per agent: the command the simulator applied (live recordings).
+    applied: Vec<Option<Vec2>>,
 }
 
 /// Reads a riskshare bag into a [`Trace`]. A truncated bag gives the steps before the
@@ -127,6 +170,10 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
     let mut steps: Vec<TraceStep> = Vec::new();
     let mut pending: Option<Pending> = None;
     let mut truncated = None;
+    let mut published = Vec::new();
+    let mut specs = Vec::new();
+    let mut parameter_events = Vec::new();
+    let mut live = false;
     let dt = scenario.dt;
     let close = |p: Pending, steps: &mut Vec<TraceStep>| -> Result<(), BagError> {
         let step = steps.len() as u64;
@@ -150,7 +197,25 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
         }
         let mut decided = Vec::new();
         let mut decisions = Vec::new();
-        for (k, d) in p.decisions.into_iter().enumerate() {
+        let live_step = p.applied.iter().any(Option::is_some);
+        for (k, (d, applied)) in p.decisions.into_iter().zip(p.applied).enumerate() {
+            let d = match (live_step, applied) {
+                (false, _) => d,
+                (true, Some(u)) => Some(match d {
+                    Some(d) => Decision { command: u, ..d },
+                    None => Decision::missing(u),
+                }),
+                (true, None) => {
+                    return Err(BagError::Content {
+                        path: path.to_path_buf(),
+                        what: format!(
+                            "step at {} ns has applied commands for some agents but not for \
+                             agent {k}",
+                            p.stamp
+                        ),
+                    });
+                }
+            };
             if let Some(d) = d {
                 decided.push(k);
                 decisions.push(d);
@@ -179,18 +244,58 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
         let agent_of = |name: &str| {
             index_of(name).ok_or_else(|| content(format!("{}: unknown agent {name:?}", rec.topic)))
         };
-        let (k, state, decision) = match &rec.message {
+        enum Item {
+            State(AgentState),
+            Decision(Decision),
+            Applied(Vec2),
+        }
+        let (k, item) = match &rec.message {
             BagMessage::Odometry(m) => {
                 let (position, velocity) = convert::odometry_state(m);
                 (
                     agent_of(&m.child_frame_id)?,
-                    Some(AgentState { position, velocity }),
-                    None,
+                    Item::State(AgentState { position, velocity }),
                 )
             }
             BagMessage::RiskState(m) => {
                 let d = convert::decision_from_risk_state(m, index_of).map_err(content)?;
-                (agent_of(&m.name)?, None, Some(d))
+                let agent = agent_of(&m.name)?;
+                let stamp = m.header.stamp.to_nanos();
+                published.push(Published {
+                    agent,
+                    stamp_nanos: stamp,
+                    log_nanos: rec.log_time,
+                    decision: d.clone(),
+                });
+                if stamp != rec.log_time {
+                    // A late answer (realtime): recorded, but not this step's decision.
+                    continue;
+                }
+                (agent, Item::Decision(d))
+            }
+            BagMessage::TwistStamped(m) if rec.topic.ends_with("/cmd_vel_applied") => {
+                live = true;
+                let name = rec
+                    .topic
+                    .strip_prefix('/')
+                    .and_then(|t| t.strip_suffix("/cmd_vel_applied"))
+                    .unwrap_or_default();
+                (agent_of(name)?, Item::Applied(convert::command_velocity(m)))
+            }
+            BagMessage::AgentSpec(m) => {
+                let agent = agent_of(&m.name)?;
+                let spec = crate::validate::agent_spec(m)
+                    .map_err(|e| content(format!("{}: {e}", rec.topic)))?;
+                specs.push(RecordedSpec {
+                    agent,
+                    stamp_nanos: m.header.stamp.to_nanos(),
+                    spec,
+                });
+                continue;
+            }
+            BagMessage::ParameterEvent(m) => {
+                parameter_events.push((rec.log_time, (**m).clone()));
+                continue;
             }
             _ => continue,
         };
@@ -207,12 +312,12 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
             stamp: rec.log_time,
             states: vec![None; n],
             decisions: vec![None; n],
+            applied: vec![None; n],
         });
-        if let Some(s) = state {
-            p.states[k] = Some(s);
-        }
-        if let Some(d) = decision {
-            p.decisions[k] = Some(d);
+        match item {
+            Item::State(s) => p.states[k] = Some(s),
+            Item::Decision(d) => p.decisions[k] = Some(d),
+            Item::Applied(u) => p.applied[k] = Some(u),
         }
     }
     if let Some(p) = pending {
@@ -233,6 +338,10 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
         names,
         steps,
         truncated,
+        published,
+        specs,
+        parameter_events,
+        live,
     })
 }
 

@@ -27,6 +27,16 @@ const TWIST_STAMPED: &str = "std_msgs/Header header\nTwist twist\n";
 const ODOMETRY: &str = "std_msgs/Header header\nstring child_frame_id\n\
 geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n";
 const CLOCK: &str = "builtin_interfaces/Time clock\n";
+const PARAMETER_EVENT: &str = "builtin_interfaces/Time stamp\nstring node\n\
+Parameter[] new_parameters\nParameter[] changed_parameters\nParameter[] deleted_parameters\n";
+const PARAMETER: &str = "string name\nParameterValue value\n";
+const PARAMETER_VALUE: &str = "uint8 type\nbool bool_value\nint64 integer_value\n\
+float64 double_value\nstring string_value\nbyte[] byte_array_value\nbool[] bool_array_value\n\
+int64[] integer_array_value\nfloat64[] double_array_value\nstring[] string_array_value\n";
+const DIAGNOSTIC_ARRAY: &str = "std_msgs/Header header\nDiagnosticStatus[] status\n";
+const DIAGNOSTIC_STATUS: &str = "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n\
+byte level\nstring name\nstring message\nstring hardware_id\nKeyValue[] values\n";
+const KEY_VALUE: &str = "string key\nstring value\n";
 const AGENT_SPEC: &str = include_str!("../../msgs/msg/AgentSpec.msg");
 const RISK_STATE: &str = include_str!("../../msgs/msg/RiskState.msg");
 
@@ -43,16 +53,22 @@ pub enum MsgType {
     AgentSpec,
     /// `riskshare_msgs/msg/RiskState` (`/<agent>/risk`).
     RiskState,
+    /// `rcl_interfaces/msg/ParameterEvent` (`/parameter_events`).
+    ParameterEvent,
+    /// `diagnostic_msgs/msg/DiagnosticArray` (`/diagnostics`).
+    DiagnosticArray,
 }
 
 impl MsgType {
     /// Every type, in the order the writer registers their schemas.
-    pub const ALL: [MsgType; 5] = [
+    pub const ALL: [MsgType; 7] = [
         MsgType::Clock,
         MsgType::AgentSpec,
         MsgType::Odometry,
         MsgType::TwistStamped,
         MsgType::RiskState,
+        MsgType::ParameterEvent,
+        MsgType::DiagnosticArray,
     ];
 
     /// The full ROS 2 type name, as rosbag2 writes it in the schema name.
@@ -63,6 +79,8 @@ impl MsgType {
             MsgType::Clock => "rosgraph_msgs/msg/Clock",
             MsgType::AgentSpec => "riskshare_msgs/msg/AgentSpec",
             MsgType::RiskState => "riskshare_msgs/msg/RiskState",
+            MsgType::ParameterEvent => "rcl_interfaces/msg/ParameterEvent",
+            MsgType::DiagnosticArray => "diagnostic_msgs/msg/DiagnosticArray",
         }
     }
 
@@ -111,6 +129,23 @@ impl MsgType {
                     ("std_msgs/Header", HEADER),
                     ("builtin_interfaces/Time", TIME),
                     ("geometry_msgs/Vector3", VECTOR3),
+                ],
+            ),
+            MsgType::ParameterEvent => (
+                PARAMETER_EVENT,
+                &[
+                    ("builtin_interfaces/Time", TIME),
+                    ("rcl_interfaces/Parameter", PARAMETER),
+                    ("rcl_interfaces/ParameterValue", PARAMETER_VALUE),
+                ],
+            ),
+            MsgType::DiagnosticArray => (
+                DIAGNOSTIC_ARRAY,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("diagnostic_msgs/DiagnosticStatus", DIAGNOSTIC_STATUS),
+                    ("diagnostic_msgs/KeyValue", KEY_VALUE),
                 ],
             ),
         };

@@ -4,7 +4,9 @@ use super::convert;
 use super::schemas::MsgType;
 use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, agent_topic, cdr};
 use crate::model::{AgentSpec, Decision, Vec2};
-use crate::msgs::{Clock, Time};
+use crate::msgs::{
+    AgentSpecMsg, Clock, DiagnosticArray, ParameterEvent, RiskStateMsg, Time, TwistStamped,
+};
 use crate::runner::{ControllerKind, StepRecord, StepSink};
 use crate::scenario::Scenario;
 use serde::Serialize;
@@ -14,8 +16,10 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// The version of the `riskshare` metadata record and of the message layout it goes with
-/// (2: `RiskState` with bounds, allowances and the method of every decision).
-pub const BAG_FORMAT: &str = "2";
+/// (3: `RiskState` with bounds, allowances, the method of every decision and what it
+/// observed besides the state at its stamp; live recordings with the agents' messages
+/// as published and the simulator's own topics).
+pub const BAG_FORMAT: &str = "3";
 
 /// What a bag records about the run besides its messages: enough to recompute the
 /// run's metrics from the bag alone. Stored in the `riskshare` metadata record.
@@ -131,6 +135,10 @@ pub struct BagOptions {
     /// Compress chunks with zstd (single-threaded, so deterministic). Every reader we
     /// target (rosbag2, Foxglove, mcap, rosbags) reads zstd chunks.
     pub zstd: bool,
+    /// A recording of a live run (the simulator node): the agents' specs are written as
+    /// they arrive (not the scenario's at stamp 0), and the simulator's own topics are
+    /// added: `/<agent>/cmd_vel_applied`, `/diagnostics` and `/parameter_events`.
+    pub live: bool,
 }
 
 impl Default for BagOptions {
@@ -138,6 +146,17 @@ impl Default for BagOptions {
         Self {
             chunk_bytes: 256 * 1024,
             zstd: true,
+            live: false,
+        }
+    }
+}
+
+impl BagOptions {
+    /// The options of a live recording (see [`BagOptions::live`]).
+    pub fn live() -> Self {
+        Self {
+            live: true,
+            ..Self::default()
         }
     }
 }
@@ -163,6 +182,8 @@ struct AgentChannels {
     cmd_vel: u16,
     spec: u16,
     risk: u16,
+    /// Live recordings only: the command the simulator applied.
+    applied: Option<u16>,
 }
 
 struct ChannelInfo {
@@ -187,6 +208,9 @@ pub struct BagWriter {
     names: Vec<String>,
     agents: Vec<AgentChannels>,
     clock: u16,
+    /// Live recordings only: `/diagnostics` and `/parameter_events`.
+    diagnostics: Option<u16>,
+    parameter_events: Option<u16>,
     channels: BTreeMap<u16, ChannelInfo>,
     options: BagOptions,
     bytes_since_flush: usize,
@@ -244,6 +268,8 @@ impl BagWriter {
             names,
             agents: Vec::new(),
             clock: 0,
+            diagnostics: None,
+            parameter_events: None,
             channels: BTreeMap::new(),
             options,
             bytes_since_flush: 0,
@@ -320,12 +346,40 @@ impl BagWriter {
                 MsgType::RiskState,
                 false,
             )?;
+            let applied = if options.live {
+                Some(add(
+                    &mut writer,
+                    &mut mcap,
+                    agent_topic(&name, "cmd_vel_applied"),
+                    MsgType::TwistStamped,
+                    false,
+                )?)
+            } else {
+                None
+            };
             writer.agents.push(AgentChannels {
                 odom,
                 cmd_vel,
                 spec,
                 risk,
+                applied,
             });
+        }
+        if options.live {
+            writer.diagnostics = Some(add(
+                &mut writer,
+                &mut mcap,
+                "/diagnostics".into(),
+                MsgType::DiagnosticArray,
+                false,
+            )?);
+            writer.parameter_events = Some(add(
+                &mut writer,
+                &mut mcap,
+                "/parameter_events".into(),
+                MsgType::ParameterEvent,
+                false,
+            )?);
         }
         mcap.write_metadata(&mcap::records::Metadata {
             name: RISKSHARE_METADATA.into(),
@@ -333,7 +387,8 @@ impl BagWriter {
         })
         .map_err(|e| writer.mcap_err(e))?;
         writer.inner = Some(mcap);
-        for (k, (name, spec)) in agents.iter().enumerate() {
+        // A live recording writes the specs the agents publish, as they arrive.
+        for (k, (name, spec)) in agents.iter().enumerate().filter(|_| !options.live) {
             let msg = convert::spec_msg(name, 0, spec);
             let ch = writer.agents[k].spec;
             writer.write_on(ch, 0, &msg)?;
@@ -474,6 +529,77 @@ impl BagWriter {
             solve_time_us,
         );
         self.write_on(ch.risk, stamp_nanos, &risk)
+    }
+
+    /// Writes a `RiskState` as an agent published it, at log time `log_nanos` (when the
+    /// recorder received it).
+    pub fn write_risk_msg(
+        &mut self,
+        agent: usize,
+        log_nanos: u64,
+        msg: &RiskStateMsg,
+    ) -> Result<(), BagError> {
+        let ch = self.agent(agent)?;
+        self.write_on(ch.risk, log_nanos, msg)
+    }
+
+    /// Writes a `cmd_vel` as an agent published it, at log time `log_nanos`.
+    pub fn write_cmd_msg(
+        &mut self,
+        agent: usize,
+        log_nanos: u64,
+        msg: &TwistStamped,
+    ) -> Result<(), BagError> {
+        let ch = self.agent(agent)?;
+        self.write_on(ch.cmd_vel, log_nanos, msg)
+    }
+
+    /// Writes a spec as an agent published it, at log time `log_nanos`.
+    pub fn write_spec_msg(
+        &mut self,
+        agent: usize,
+        log_nanos: u64,
+        msg: &AgentSpecMsg,
+    ) -> Result<(), BagError> {
+        let ch = self.agent(agent)?;
+        self.write_on(ch.spec, log_nanos, msg)
+    }
+
+    fn live_channel(&self, ch: Option<u16>, what: &str) -> Result<u16, BagError> {
+        ch.ok_or_else(|| {
+            BagError::Usage(format!("{what} needs a live recording (BagOptions::live)"))
+        })
+    }
+
+    /// Live recordings: the command the simulator applied to `agent` at step `stamp_nanos`.
+    pub fn write_applied(
+        &mut self,
+        agent: usize,
+        stamp_nanos: u64,
+        applied: Vec2,
+    ) -> Result<(), BagError> {
+        let ch = self.live_channel(self.agent(agent)?.applied, "cmd_vel_applied")?;
+        self.write_on(ch, stamp_nanos, &convert::command(stamp_nanos, applied))
+    }
+
+    /// Live recordings: the simulator's `/diagnostics` of step `stamp_nanos`.
+    pub fn write_diagnostics(
+        &mut self,
+        stamp_nanos: u64,
+        msg: &DiagnosticArray,
+    ) -> Result<(), BagError> {
+        let ch = self.live_channel(self.diagnostics, "/diagnostics")?;
+        self.write_on(ch, stamp_nanos, msg)
+    }
+
+    /// Live recordings: a `/parameter_events` message, at log time `log_nanos`.
+    pub fn write_parameter_event(
+        &mut self,
+        log_nanos: u64,
+        msg: &ParameterEvent,
+    ) -> Result<(), BagError> {
+        let ch = self.live_channel(self.parameter_events, "/parameter_events")?;
+        self.write_on(ch, log_nanos, msg)
     }
 
     /// Writes one whole step: `/clock`, every agent's odometry, then (unless

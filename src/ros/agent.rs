@@ -46,8 +46,9 @@
 //! exits with an error. (The older one logs a warning and carries on.)
 
 use crate::controller::{self, Workspace};
+use crate::model::Observed;
 use crate::model::{
-    AgentObs, AgentSpec, Allocation, Choice, Decision, Mat2, MethodParams, Relaxation, Split, Vec2,
+    AgentObs, AgentSpec, Allocation, Choice, Decision, MethodParams, Relaxation, Split, Vec2,
 };
 use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert::{self, OdomState};
@@ -347,10 +348,7 @@ impl Settings {
 /// noise covariance raised by `u_max^2 I` (what an unobserved, bound-respecting velocity
 /// could add). See the module docs for why.
 pub fn stale_view(obs: &AgentObs) -> AgentObs {
-    let mut out = obs.clone();
-    let u2 = obs.spec.u_max * obs.spec.u_max;
-    out.spec.noise_cov = obs.spec.noise_cov + Mat2::identity() * u2;
-    out
+    obs.stale()
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -369,6 +367,9 @@ pub struct AgentCore {
     settings: Settings,
     params: MethodParams,
     specs: Vec<AgentSpec>,
+    /// The header stamp of the published spec in `specs[j]`, if one replaced the
+    /// scenario's (own: the one this agent published last).
+    spec_stamps: Vec<Option<u64>>,
     latest: Vec<Option<Sample>>,
     own_step_opened: Option<(u64, Instant)>,
     answered: Option<u64>,
@@ -424,6 +425,7 @@ impl AgentCore {
             settings,
             params,
             specs,
+            spec_stamps: vec![None; n],
             latest: vec![None; n],
             own_step_opened: None,
             answered: None,
@@ -491,12 +493,26 @@ impl AgentCore {
         Ok(())
     }
 
-    /// A neighbour's published specification replaces the scenario's.
-    pub fn on_spec(&mut self, idx: usize, spec: AgentSpec) {
+    /// A neighbour's published specification (header stamp `stamp` ns) replaces the
+    /// scenario's.
+    pub fn on_spec(&mut self, idx: usize, spec: AgentSpec, stamp: u64) {
         if idx != self.me && idx < self.specs.len() {
             self.specs[idx] = spec;
+            self.spec_stamps[idx] = Some(stamp);
             self.spec_seen[idx] = true;
         }
+    }
+
+    /// The header stamp (ns) for publishing the own spec at wall time `wall` (ns): never
+    /// earlier than, nor equal to, the previous one, so that a stamp names one version
+    /// of the spec. Recorded as the stamp of the own spec in use.
+    pub fn own_spec_stamp(&mut self, wall: u64) -> u64 {
+        let stamp = match self.spec_stamps[self.me] {
+            Some(prev) if wall <= prev => prev + 1,
+            _ => wall,
+        };
+        self.spec_stamps[self.me] = Some(stamp);
+        stamp
     }
 
     /// Takes one odometry sample of agent `idx`; an older sample than the one held is
@@ -568,36 +584,51 @@ impl AgentCore {
     }
 
     /// The observation of step `k`: everyone with a sample, scenario order, stale
-    /// neighbours through [`stale_view`]; and this agent's position in it.
-    pub fn observation(&self, k: u64) -> (Vec<AgentObs>, usize) {
+    /// neighbours through [`stale_view`]; this agent's position in it; and what it holds
+    /// besides the state at `k` and the scenario's specs (recorded with the decision).
+    pub fn observation(&self, k: u64) -> (Vec<AgentObs>, usize, Observed) {
         let mut obs = Vec::with_capacity(self.latest.len());
         let mut me = 0;
+        let mut noted = Observed::default();
         for (j, sample) in self.latest.iter().enumerate() {
-            let Some(s) = sample else { continue };
+            if let Some(stamp) = self.spec_stamps[j]
+                && self.specs[j] != self.scn.agents[j].spec
+            {
+                noted.published_specs.push((j, stamp));
+            }
+            let Some(s) = sample else {
+                noted.unobserved.push(j);
+                continue;
+            };
             let o = AgentObs {
                 id: j,
                 position: s.state.position,
                 velocity: s.state.velocity,
                 spec: self.specs[j].clone(),
             };
+            let stale = j != self.me && self.is_stale(j, k);
+            if s.state.stamp_nanos != k {
+                noted.other_stamps.push((j, s.state.stamp_nanos, stale));
+            }
             if j == self.me {
                 me = obs.len();
                 obs.push(o);
-            } else if self.is_stale(j, k) {
+            } else if stale {
                 obs.push(stale_view(&o));
             } else {
                 obs.push(o);
             }
         }
-        (obs, me)
+        (obs, me, noted)
     }
 
     /// Answers the open step if it is ready (at most once per step).
     pub fn try_answer(&mut self, now: Instant) -> Option<Answer> {
         let k = self.ready(now)?;
-        let (obs, me) = self.observation(k);
+        let (obs, me, observed) = self.observation(k);
         let t0 = Instant::now();
-        let decision = controller::act_with(&self.scn, &self.params, &obs, me, &mut self.ws);
+        let mut decision = controller::act_with(&self.scn, &self.params, &obs, me, &mut self.ws);
+        decision.observed = observed;
         let solve_time_us = t0.elapsed().as_secs_f64() * 1e6;
         self.answered = Some(k);
         self.own_step_opened = None;
@@ -884,16 +915,16 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         ros::create_publisher(&mut node, &me_name, TopicKind::Risk)?;
 
     let started = wall_time();
-    let publish_spec = |core: &AgentCore| -> anyhow::Result<()> {
+    // Each publication of the own spec carries a stamp of its own (the first: the start
+    // time, which also tells a duplicate process which of the two came first), so that
+    // a decision can name the version it used.
+    let publish_spec = |core: &mut AgentCore, wall: Time| -> anyhow::Result<()> {
+        let stamp = core.own_spec_stamp(wall.to_nanos());
         spec_pub
-            .publish(convert::spec_msg(
-                &me_name,
-                started.to_nanos(),
-                core.own_spec(),
-            ))
+            .publish(convert::spec_msg(&me_name, stamp, core.own_spec()))
             .map_err(|e| anyhow::anyhow!("cannot publish spec: {e:?}"))
     };
-    publish_spec(&core)?;
+    publish_spec(&mut core, started)?;
     let own_spec_gid = spec_pub.gid();
     ros2_client::rosout!(
         node,
@@ -946,7 +977,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                         tracing::warn!("spec on {}'s topic names {:?}; ignored", names[j], msg.name);
                     } else {
                         match convert::spec_from_msg(&msg) {
-                            Ok(spec) => core.on_spec(j, spec),
+                            Ok(spec) => core.on_spec(j, spec, msg.header.stamp.to_nanos()),
                             Err(e) => warn_rejected(&node, &mut rejects, &format!("/{}/spec", names[j]), &e),
                         }
                     }
@@ -961,7 +992,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             match core.set_settings(next) {
                 Ok(()) => {
                     tracing::info!(settings = ?core.settings(), "parameters changed");
-                    if gamma_changed && let Err(e) = publish_spec(&core) {
+                    if gamma_changed && let Err(e) = publish_spec(&mut core, wall_time()) {
                         break Err(e);
                     }
                 }
@@ -1174,14 +1205,14 @@ circle_radius = 2.0
         for j in 0..2 {
             core.on_odom(j, st(0, s.dt, Vec2::new(j as f64, 0.0)), t);
         }
-        core.on_spec(1, s.agents[1].spec.clone());
+        core.on_spec(1, s.agents[1].spec.clone(), 0);
         assert!(
             core.try_answer(late).is_none(),
             "agent 2 never seen: no decision, however long the gather timeout has passed"
         );
         core.on_odom(2, st(0, s.dt, Vec2::new(2.0, 0.0)), late);
         assert!(core.try_answer(late).is_none(), "agent 2's spec not yet in");
-        core.on_spec(2, s.agents[2].spec.clone());
+        core.on_spec(2, s.agents[2].spec.clone(), 0);
         let ans = core.try_answer(late).expect("everyone seen");
         assert_eq!(ans.decision.neighbours.len(), 2);
         // An open-ended crowd: after the grace, go ahead with whoever was seen.
@@ -1229,7 +1260,7 @@ circle_radius = 2.0
             "an older own sample must not open a step"
         );
         assert_eq!(core.own_stamp(), crate::world::stamp_nanos(5, s.dt));
-        let (obs, _) = core.observation(crate::world::stamp_nanos(5, s.dt));
+        let (obs, _, _) = core.observation(crate::world::stamp_nanos(5, s.dt));
         assert_eq!(
             obs[0].position,
             Vec2::new(0.0, 0.0),
@@ -1310,7 +1341,7 @@ circle_radius = 2.0
         core.on_odom(0, st(10, s.dt, p0), t);
         core.on_odom(2, st(10, s.dt, Vec2::new(-10.0, 10.0)), t);
         let k = crate::world::stamp_nanos(10, s.dt);
-        let (obs, me) = core.observation(k);
+        let (obs, me, _) = core.observation(k);
         assert_eq!(obs.len(), 3, "the stale neighbour is not dropped");
         assert_eq!(obs[1].position, p1, "kept at its last observed position");
         assert_eq!(obs[2].spec, s.agents[2].spec, "fresh neighbours untouched");
@@ -1423,7 +1454,7 @@ circle_radius = 2.0
             .unwrap();
         core.set_settings(next).unwrap();
         assert_eq!(core.own_spec().gamma, 2.0);
-        let (obs, _) = {
+        let (obs, _, _) = {
             let t = Instant::now();
             for j in 0..3 {
                 core.on_odom(j, st(0, s.dt, Vec2::new(j as f64, 0.0)), t);

@@ -157,6 +157,7 @@ mod tests {
             ],
             status: QpStatus::Relaxed,
             method: Some(crate::model::MethodParams::default()),
+            observed: Default::default(),
         };
         let msg = risk_state("b", 9, &d, &names, 12.0);
         assert_eq!(msg.neighbour_ids, vec!["a", "c"]);

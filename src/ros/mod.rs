@@ -34,7 +34,7 @@ pub use context::{DiscoveryRange, RosContextConfig, make_context};
 /// The `world` frame every pose and twist is expressed in.
 pub use crate::bag::convert::WORLD_FRAME;
 
-/// The five kinds of riskshare topics, with their ROS 2 type and QoS.
+/// The kinds of riskshare topics, with their ROS 2 type and QoS.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TopicKind {
     /// `/<agent>/odom`, `nav_msgs/msg/Odometry`.
@@ -47,6 +47,14 @@ pub enum TopicKind {
     Risk,
     /// `/clock`, `rosgraph_msgs/msg/Clock`.
     Clock,
+    /// `/<agent>/cmd_vel_applied`, `geometry_msgs/msg/TwistStamped`: what the simulator
+    /// integrated for the agent at each step (its own view, published by the simulator).
+    AppliedCmd,
+    /// `/parameter_events`, `rcl_interfaces/msg/ParameterEvent`.
+    ParameterEvents,
+    /// `/diagnostics`, `diagnostic_msgs/msg/DiagnosticArray`: the simulator's account of
+    /// each agent at each step (answered, missed, clamped).
+    Diagnostics,
 }
 
 impl TopicKind {
@@ -58,6 +66,9 @@ impl TopicKind {
             TopicKind::Spec => "spec",
             TopicKind::Risk => "risk",
             TopicKind::Clock => "clock",
+            TopicKind::AppliedCmd => "cmd_vel_applied",
+            TopicKind::ParameterEvents => "parameter_events",
+            TopicKind::Diagnostics => "diagnostics",
         }
     }
 
@@ -69,7 +80,19 @@ impl TopicKind {
             TopicKind::Spec => ("riskshare_msgs", "AgentSpec"),
             TopicKind::Risk => ("riskshare_msgs", "RiskState"),
             TopicKind::Clock => ("rosgraph_msgs", "Clock"),
+            TopicKind::AppliedCmd => ("geometry_msgs", "TwistStamped"),
+            TopicKind::ParameterEvents => ("rcl_interfaces", "ParameterEvent"),
+            TopicKind::Diagnostics => ("diagnostic_msgs", "DiagnosticArray"),
         }
+    }
+
+    /// Whether the topic is one for the whole run (`/clock`, `/parameter_events`,
+    /// `/diagnostics`) rather than one per agent.
+    pub fn is_global(self) -> bool {
+        matches!(
+            self,
+            TopicKind::Clock | TopicKind::ParameterEvents | TopicKind::Diagnostics
+        )
     }
 
     /// The ros2-client type name (its DDS form is `pkg::msg::dds_::Type_`).
@@ -81,9 +104,14 @@ impl TopicKind {
     /// The QoS profile both ends of this topic use.
     pub fn qos(self) -> QosProfile {
         match self {
-            TopicKind::Odom | TopicKind::CmdVel | TopicKind::Risk => reliable_qos(),
+            TopicKind::Odom | TopicKind::CmdVel | TopicKind::Risk | TopicKind::AppliedCmd => {
+                reliable_qos()
+            }
             TopicKind::Spec => spec_qos(),
             TopicKind::Clock => QosProfile::subscription_default(),
+            // rclcpp's parameter-events profile: reliable, volatile, keep last 1000.
+            TopicKind::ParameterEvents => reliable_qos().history(History::KeepLast { depth: 1000 }),
+            TopicKind::Diagnostics => reliable_qos().history(History::KeepLast { depth: 10 }),
         }
     }
 }
@@ -107,21 +135,23 @@ pub fn spec_qos() -> QosProfile {
 
 /// The ROS topic name of `kind` for `agent` (`/agent_0/odom`; `/clock` ignores `agent`).
 pub fn topic_name(agent: &str, kind: TopicKind) -> String {
-    match kind {
-        TopicKind::Clock => "/clock".to_string(),
-        _ => format!("/{agent}/{}", kind.base_name()),
+    if kind.is_global() {
+        format!("/{}", kind.base_name())
+    } else {
+        format!("/{agent}/{}", kind.base_name())
     }
 }
 
 /// The ros2-client [`Name`] of `kind` for `agent`; fails on an agent name that is not a
 /// valid ROS name token (letters, digits, single underscores, not starting with a digit).
 pub fn topic_ros_name(agent: &str, kind: TopicKind) -> anyhow::Result<Name> {
-    if agent.is_empty() && kind != TopicKind::Clock {
+    if agent.is_empty() && !kind.is_global() {
         anyhow::bail!("an agent name must not be empty");
     }
-    let name = match kind {
-        TopicKind::Clock => Name::new("/", "clock"),
-        _ => Name::new(&format!("/{agent}"), kind.base_name()),
+    let name = if kind.is_global() {
+        Name::new("/", kind.base_name())
+    } else {
+        Name::new(&format!("/{agent}"), kind.base_name())
     };
     name.map_err(|e| {
         anyhow::anyhow!(

@@ -24,7 +24,10 @@
 //! channel whose schema riskshare does not know is skipped with a warning.
 
 use crate::bag::{BagError, BagMessage, BagReader, MsgType};
-use crate::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
+use crate::msgs::{
+    AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg, Time,
+    TwistStamped,
+};
 use crate::ros::agent::shutdown_signal;
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
 use anyhow::{Context as _, bail};
@@ -303,6 +306,9 @@ pub fn node_qos_for(topic: &str) -> Option<QosProfile> {
         "cmd_vel" => TopicKind::CmdVel,
         "spec" => TopicKind::Spec,
         "risk" => TopicKind::Risk,
+        "cmd_vel_applied" => TopicKind::AppliedCmd,
+        _ if topic == "/parameter_events" => TopicKind::ParameterEvents,
+        _ if topic == "/diagnostics" => TopicKind::Diagnostics,
         _ => return None,
     };
     Some(kind.qos())
@@ -327,6 +333,8 @@ enum AnyPublisher {
     TwistStamped(Publisher<TwistStamped>),
     AgentSpec(Publisher<AgentSpecMsg>),
     RiskState(Publisher<RiskStateMsg>),
+    ParameterEvent(Publisher<ParameterEvent>),
+    DiagnosticArray(Publisher<DiagnosticArray>),
 }
 
 impl AnyPublisher {
@@ -351,6 +359,12 @@ impl AnyPublisher {
             MsgType::RiskState => {
                 AnyPublisher::RiskState(node.create_publisher(&t, q).map_err(err)?)
             }
+            MsgType::ParameterEvent => {
+                AnyPublisher::ParameterEvent(node.create_publisher(&t, q).map_err(err)?)
+            }
+            MsgType::DiagnosticArray => {
+                AnyPublisher::DiagnosticArray(node.create_publisher(&t, q).map_err(err)?)
+            }
         })
     }
 
@@ -364,6 +378,12 @@ impl AnyPublisher {
             (AnyPublisher::TwistStamped(p), BagMessage::TwistStamped(m)) => p.publish(m).map_err(e),
             (AnyPublisher::AgentSpec(p), BagMessage::AgentSpec(m)) => p.publish(m).map_err(e),
             (AnyPublisher::RiskState(p), BagMessage::RiskState(m)) => p.publish(*m).map_err(e),
+            (AnyPublisher::ParameterEvent(p), BagMessage::ParameterEvent(m)) => {
+                p.publish(*m).map_err(e)
+            }
+            (AnyPublisher::DiagnosticArray(p), BagMessage::DiagnosticArray(m)) => {
+                p.publish(*m).map_err(e)
+            }
             _ => Err("the message's type differs from the topic's first message".into()),
         }
     }
@@ -375,6 +395,8 @@ impl AnyPublisher {
             AnyPublisher::TwistStamped(p) => p.get_subscription_count(node),
             AnyPublisher::AgentSpec(p) => p.get_subscription_count(node),
             AnyPublisher::RiskState(p) => p.get_subscription_count(node),
+            AnyPublisher::ParameterEvent(p) => p.get_subscription_count(node),
+            AnyPublisher::DiagnosticArray(p) => p.get_subscription_count(node),
         }
     }
 }

@@ -17,7 +17,7 @@
 
 use crate::cli::bad;
 use crate::metrics::{MetricsAccumulator, RunSummary};
-use crate::model::{Decision, NeighbourShare, QpStatus, Vec2};
+use crate::model::{Decision, Vec2};
 use crate::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
 use crate::ros::agent::{load_scenario, shutdown_signal};
 use crate::ros::convert;
@@ -466,10 +466,10 @@ impl Sim {
                 }
                 Err(e) => {
                     tracing::warn!("{e:#}");
-                    missing_decision(applied)
+                    Decision::missing(applied)
                 }
             },
-            None => missing_decision(applied),
+            None => Decision::missing(applied),
         }
     }
 }
@@ -485,20 +485,6 @@ const DISCOVERY_POLL: Duration = Duration::from_millis(250);
 fn note_miss(link: &mut AgentLink) {
     link.consecutive_misses += 1;
     link.max_consecutive_misses = link.max_consecutive_misses.max(link.consecutive_misses);
-}
-
-/// The record of an agent whose diagnostics did not arrive: the command applied, with
-/// status `Stale` and no neighbours. Its nominal is unknown and taken as the command,
-/// so it adds no deviation to the metrics.
-fn missing_decision(applied: Vec2) -> Decision {
-    Decision {
-        command: applied,
-        nominal: applied,
-        risk: 0.0,
-        neighbours: Vec::<NeighbourShare>::new(),
-        status: QpStatus::Stale,
-        method: None,
-    }
 }
 
 /// Runs the simulator. `sink` receives every step record (the bag writer) and is

@@ -245,6 +245,7 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
         ],
         status: QpStatus::Relaxed,
         method: Some(MethodParams::default()),
+        observed: Default::default(),
     };
     let names = vec!["agent_0".to_string(), "a".into(), "agent_1".into()];
     let enc = |r: Result<Vec<u8>, cdr::CdrError>| r.expect("a valid message encodes");
