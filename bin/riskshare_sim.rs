@@ -26,9 +26,9 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
     if args.list_agents {
         return list_agents(&args);
     }
-    // The bag records what the simulator applied; it is closed when the run ends,
-    // also on SIGINT/SIGTERM.
-    let sink: Option<Box<dyn riskshare::runner::StepSink>> = match &args.out {
+    // A live recording: the agents' messages as they arrived, and the simulator's own
+    // view; finished when the run ends, also on SIGINT/SIGTERM.
+    let bag: Option<riskshare::bag::BagWriter> = match &args.out {
         Some(path) => {
             let base = riskshare::scenario::Scenario::from_file(&args.scenario)
                 .map_err(|e| riskshare::cli::bad(e.to_string()))?;
@@ -45,10 +45,10 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
                 &base,
                 kind,
                 seed,
-                riskshare::bag::BagOptions::default(),
+                riskshare::bag::BagOptions::live(),
             )
             .map_err(|e| anyhow::anyhow!("cannot create bag {}: {e}", path.display()))?;
-            Some(Box::new(writer))
+            Some(writer)
         }
         None => None,
     };
@@ -57,7 +57,7 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
-    let summary = runtime.block_on(run_sim(args, sink))?;
+    let summary = runtime.block_on(run_sim(args, bag))?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }

@@ -4,6 +4,17 @@
 
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
+use statrs::distribution::{Continuous, ContinuousCDF, Normal};
+
+/// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`: the CVaR of a standard normal at level
+/// `alpha`, so that `CVaR_alpha(X) = m + s k_alpha` for `X ~ N(m, s^2)`. Here, with the
+/// parameters that cache it, so that the model depends on nothing else of the crate.
+pub fn cvar_factor(alpha: f64) -> f64 {
+    // `Normal::standard()` cannot fail; `new(0, 1)` is the same without an expect.
+    let n = Normal::standard();
+    let q = n.inverse_cdf(alpha);
+    n.pdf(q) / (1.0 - alpha)
+}
 
 /// A vector in the plane (m, or m/s).
 pub type Vec2 = Vector2<f64>;
@@ -276,7 +287,7 @@ pub struct MethodParams {
     pub split: Split,
     /// What is given up when the QP is infeasible (default [`Relaxation::Staged`]).
     pub relaxation: Relaxation,
-    /// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`, cached (see [`crate::risk::cvar_factor`]).
+    /// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`, cached (see [`cvar_factor`]).
     k_alpha: f64,
 }
 
@@ -299,7 +310,7 @@ impl MethodParams {
             sensing_range: None,
             split: Split::default(),
             relaxation: Relaxation::default(),
-            k_alpha: crate::risk::cvar_factor(alpha),
+            k_alpha: cvar_factor(alpha),
         })
     }
 
@@ -378,7 +389,7 @@ impl Default for MethodParams {
             sensing_range: None,
             split: Split::default(),
             relaxation: Relaxation::default(),
-            k_alpha: crate::risk::cvar_factor(0.95),
+            k_alpha: cvar_factor(0.95),
         }
     }
 }

@@ -3,16 +3,8 @@
 //! responsibility"; the paper's Eq. 3-4 and Theorem 1, with the sign change of method.md).
 
 use crate::model::{AgentObs, Allocation, MethodParams, Vec2};
-use statrs::distribution::{Continuous, ContinuousCDF, Normal};
 
-/// `k_alpha = phi(Phi^-1(alpha)) / (1 - alpha)`: the CVaR of a standard normal at level
-/// `alpha`, so that `CVaR_alpha(X) = m + s k_alpha` for `X ~ N(m, s^2)`.
-pub fn cvar_factor(alpha: f64) -> f64 {
-    // `Normal::standard()` cannot fail; `new(0, 1)` is the same without an expect.
-    let n = Normal::standard();
-    let q = n.inverse_cdf(alpha);
-    n.pdf(q) / (1.0 - alpha)
-}
+pub use crate::model::cvar_factor;
 
 /// The pairwise terms of agents `i` and `j` that both the loss and the constraint use.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -59,6 +59,8 @@ pub enum Reason {
     InvalidBound,
     /// Not a rejection: a command outside the box that was clamped into it.
     Clamped,
+    /// Fields that do not fit together (ragged arrays, unknown codes or names).
+    Malformed,
 }
 
 impl Reason {
@@ -70,6 +72,7 @@ impl Reason {
             Reason::InvalidSpec => "invalid_spec",
             Reason::InvalidBound => "invalid_bound",
             Reason::Clamped => "clamped",
+            Reason::Malformed => "malformed",
         }
     }
 }
@@ -114,6 +117,9 @@ pub enum InputError {
     /// The receiver's own velocity bound is unusable (a bug upstream, never input).
     #[error("velocity bound u_max must be finite and > 0, got {0}")]
     InvalidBound(f64),
+    /// Fields that do not fit together (ragged arrays, unknown codes or names).
+    #[error("{0}")]
+    Malformed(String),
 }
 
 impl InputError {
@@ -123,7 +129,7 @@ impl InputError {
             InputError::NonFinite { field, .. }
             | InputError::TooLarge { field, .. }
             | InputError::InvalidSpec { field, .. } => field,
-            InputError::InvalidBound(_) => "",
+            InputError::InvalidBound(_) | InputError::Malformed(_) => "",
         }
     }
 
@@ -134,6 +140,7 @@ impl InputError {
             InputError::TooLarge { .. } => Reason::TooLarge,
             InputError::InvalidSpec { .. } => Reason::InvalidSpec,
             InputError::InvalidBound(_) => Reason::InvalidBound,
+            InputError::Malformed(_) => Reason::Malformed,
         }
     }
 }

@@ -426,6 +426,17 @@ exit $rc"#,
     let stats: SimStats = read_json(&stats);
     let trace = read_trace(&bag).expect("bag");
     assert_bag_has_every_step(&trace, &stats, trace.scenario.dt);
+    // Decisions made from lost or late samples name the samples they used, so the bag
+    // alone gives every one back.
+    let check = riskshare::bag::check::check_decisions(&trace);
+    eprintln!("p = {p}: {}", check.summary());
+    assert!(check.checked > 0, "p = {p}: {}", check.summary());
+    assert_eq!(
+        check.consistent,
+        check.checked,
+        "p = {p}: {}",
+        check.summary()
+    );
     Some(Ok(LossRow {
         p,
         method,

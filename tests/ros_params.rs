@@ -5,6 +5,10 @@
 //! loopback) and there starts a simulator and one agent, then talks to the agent's
 //! `get_parameters` / `set_parameters` services as a ROS 2 client would.
 
+use riskshare::bag::check::check_decisions;
+use riskshare::bag::{read_trace, trial_from_bag};
+use riskshare::metrics::RunSummary;
+use riskshare::model::Split;
 use riskshare::msgs::AgentSpecMsg;
 use riskshare::ros::{self, RosContextConfig, TopicKind};
 use ros2_client::rcl_interfaces::{
@@ -19,7 +23,7 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 mod support;
-use support::{bin_dir, root, run_inside};
+use support::{bin_dir, root, run_inside, serial};
 
 struct Kill(Vec<Child>);
 impl Drop for Kill {
@@ -264,8 +268,225 @@ async fn inside() {
 
 #[test]
 fn agent_parameters_are_readable_validated_settable_and_applied() {
+    let _serial = serial();
     run_inside(
         "agent_parameters_are_readable_validated_settable_and_applied",
         inside,
+    );
+}
+
+/// The parameter clients of agent `name` on `node`.
+fn clients(
+    node: &mut Node,
+    name: &str,
+) -> (
+    Client<GetParametersRequest, GetParametersResponse>,
+    Client<SetParametersRequest, SetParametersResponse>,
+) {
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let ns = format!("/{name}");
+    let getter = node
+        .create_client::<GetParametersRequest, GetParametersResponse>(
+            ServiceMapping::Enhanced,
+            &Name::new(&ns, "get_parameters").unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", "GetParameters"),
+            qos.clone(),
+            qos.clone(),
+        )
+        .expect("get client");
+    let setter = node
+        .create_client::<SetParametersRequest, SetParametersResponse>(
+            ServiceMapping::Enhanced,
+            &Name::new(&ns, "set_parameters").unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", "SetParameters"),
+            qos.clone(),
+            qos,
+        )
+        .expect("set client");
+    (getter, setter)
+}
+
+/// A realtime swap whose agents run a non-default method (alpha, c, share rule, split,
+/// sensing range, one agent's gamma), two parameters changed mid-run: the simulator's
+/// bag alone gives back the run's summary and every decision an agent published.
+async fn bag_alone_inside() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("live.mcap");
+    let summary_path = dir.path().join("summary.json");
+    let scn = root().join("scenarios/swap6.toml");
+    let mut children = vec![
+        Command::new(bin_dir().join("riskshare-sim"))
+            .arg("--scenario")
+            .arg(&scn)
+            .args(["--mode", "realtime", "--rate", "20", "--out"])
+            .arg(&bag)
+            .stdout(std::fs::File::create(&summary_path).expect("summary file"))
+            .spawn()
+            .expect("start sim"),
+    ];
+    for k in 0..6 {
+        let mut cmd = Command::new(bin_dir().join("riskshare-agent"));
+        cmd.arg("--scenario").arg(&scn).args([
+            "--name",
+            &format!("agent_{k}"),
+            "--mode",
+            "realtime",
+            "--alpha",
+            "0.9",
+            "--c",
+            "0.3",
+            "--allocation",
+            "paper",
+            "--split",
+            "world",
+            "--sensing-range",
+            "6",
+        ]);
+        if k == 2 {
+            cmd.args(["--gamma", "1.5"]);
+        }
+        children.push(cmd.spawn().expect("start agent"));
+    }
+    let mut children = Kill(children);
+
+    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
+    let context = ros::make_context(&cfg, 8).expect("context");
+    let mut node = context
+        .new_node(
+            ros::node_name("bag_test").unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
+        .expect("node");
+    let spinner = node.spinner().expect("spinner");
+    tokio::spawn(spinner.spin());
+    let (_, set0) = clients(&mut node, "agent_0");
+    let (_, set1) = clients(&mut node, "agent_1");
+    // Mid-run: once the simulator is 2 s into the run (sim time), well before the swap
+    // completes (about 15 s of sim time, under 8 s of wall time at 20 steps/s).
+    let clock_topic = ros::create_topic(&node, "", TopicKind::Clock).expect("clock topic");
+    let clock = node
+        .create_subscription::<riskshare::msgs::Clock>(&clock_topic, None)
+        .expect("clock subscription");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(
+            Instant::now() < deadline,
+            "the simulator did not start stepping"
+        );
+        match clock.take() {
+            Ok(Some((c, _))) if c.clock.to_nanos() >= 2_000_000_000 => break,
+            _ => tokio::time::sleep(Duration::from_millis(20)).await,
+        }
+    }
+    let (ok, reason) = set(
+        &node,
+        &set0,
+        "split",
+        ParameterValue::String("relclip".into()),
+    )
+    .await;
+    assert!(ok, "{reason}");
+    let (ok, reason) = set(&node, &set1, "gamma", ParameterValue::Double(2.5)).await;
+    assert!(ok, "{reason}");
+
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(st) = children.0[0].try_wait().expect("sim status") {
+            break st;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the simulator did not finish in 60 s"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert!(status.success(), "riskshare-sim failed: {status}");
+    let live: RunSummary =
+        serde_json::from_str(&std::fs::read_to_string(&summary_path).expect("summary"))
+            .expect("summary JSON");
+
+    // The summary, from the bag alone.
+    let recovered = trial_from_bag(&bag).expect("bag");
+    assert_eq!(
+        vec![recovered.summary],
+        live.trials,
+        "bag summary differs from the live one"
+    );
+    // Every decision as published, from the bag alone.
+    let trace = read_trace(&bag).expect("trace");
+    assert!(trace.live);
+    let check = check_decisions(&trace);
+    eprintln!("realtime swap6, changed mid-run: {}", check.summary());
+    let older: usize = trace
+        .published
+        .iter()
+        .map(|p| p.decision.observed.other_stamps.len())
+        .sum();
+    eprintln!("observations from samples of another stamp: {older}");
+    assert!(check.checked > 500, "{}", check.summary());
+    assert_eq!(check.consistent, check.checked, "{}", check.summary());
+    // ... which needed what the decisions name: published specs (agent_2's from the
+    // start, agent_1's after the change) and the settings in force.
+    let named_spec = |agent: usize| {
+        trace.published.iter().any(|p| {
+            p.decision
+                .observed
+                .published_specs
+                .iter()
+                .any(|e| e.0 == agent)
+        })
+    };
+    assert!(
+        named_spec(2) && named_spec(1),
+        "decisions name no published spec"
+    );
+    let gammas: Vec<f64> = trace
+        .specs
+        .iter()
+        .filter(|s| s.agent == 1)
+        .map(|s| s.spec.gamma)
+        .collect();
+    assert_eq!(gammas, vec![1.0, 2.5], "agent_1's specs as published");
+    let splits: Vec<Split> = trace
+        .published
+        .iter()
+        .filter(|p| p.agent == 0)
+        .filter_map(|p| p.decision.method.map(|m| m.split))
+        .collect();
+    assert_eq!(splits.first(), Some(&Split::World));
+    assert_eq!(
+        splits.last(),
+        Some(&Split::RelClip),
+        "the split change is not in effect"
+    );
+    // The settings themselves: every agent's start-up parameters, and both changes.
+    for k in 0..6 {
+        let node_name = format!("/agent_{k}");
+        assert!(
+            trace
+                .parameter_events
+                .iter()
+                .any(|(_, e)| e.node == node_name
+                    && e.new_parameters
+                        .iter()
+                        .any(|p| p.name == "alpha" && p.value.double_value == 0.9)),
+            "no start-up parameter event of {node_name}"
+        );
+    }
+    let changed = |node: &str, name: &str| {
+        trace
+            .parameter_events
+            .iter()
+            .any(|(_, e)| e.node == node && e.changed_parameters.iter().any(|p| p.name == name))
+    };
+    assert!(changed("/agent_0", "split") && changed("/agent_1", "gamma"));
+}
+
+#[test]
+fn a_live_bag_alone_recomputes_its_summary_and_every_published_decision() {
+    let _serial = serial();
+    run_inside(
+        "a_live_bag_alone_recomputes_its_summary_and_every_published_decision",
+        bag_alone_inside,
     );
 }

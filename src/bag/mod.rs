@@ -17,10 +17,13 @@
 //!   written when the bag is finished, like rosbag2 does on close;
 //! - chunked (zstd), with message indexes, chunk indexes, statistics and summary offsets.
 //!
-//! Topics, all stamped in sim time (nanoseconds; log time = publish time = stamp):
-//! `/clock`, and for every agent `/<agent>/odom` (`nav_msgs/Odometry`), `/<agent>/cmd_vel`
-//! (`geometry_msgs/TwistStamped`), `/<agent>/spec` (`riskshare_msgs/AgentSpec`, once, at
-//! the start), `/<agent>/risk` (`riskshare_msgs/RiskState`).
+//! Topics, all in sim time (nanoseconds): `/clock`, and for every agent `/<agent>/odom`
+//! (`nav_msgs/Odometry`), `/<agent>/cmd_vel` (`geometry_msgs/TwistStamped`),
+//! `/<agent>/spec` (`riskshare_msgs/AgentSpec`), `/<agent>/risk`
+//! (`riskshare_msgs/RiskState`). In-process bags log every message at its own stamp.
+//! Live bags (the simulator node's, [`BagOptions::live`]) hold what each agent published
+//! as it arrived (log time = the sim time of arrival), every node's `/parameter_events`,
+//! and the simulator's own view: `/<agent>/cmd_vel_applied` and `/diagnostics`.
 
 pub mod cdr;
 pub mod check;

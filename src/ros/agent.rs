@@ -50,7 +50,7 @@ use crate::model::Observed;
 use crate::model::{
     AgentObs, AgentSpec, Allocation, Choice, Decision, MethodParams, Relaxation, Split, Vec2,
 };
-use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg, Time, TwistStamped};
+use crate::msgs::{AgentSpecMsg, Odometry, ParameterEvent, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert::{self, OdomState};
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
 use crate::scenario::Scenario;
@@ -913,6 +913,32 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         ros::create_publisher(&mut node, &me_name, TopicKind::CmdVel)?;
     let risk_pub: Publisher<RiskStateMsg> =
         ros::create_publisher(&mut node, &me_name, TopicKind::Risk)?;
+    // The effective settings at start, as rclcpp announces declared parameters: one
+    // `/parameter_events` message with every parameter in `new_parameters`, kept by a
+    // transient-local writer so that a recorder that joins later still gets it (the
+    // changes go out on the node's own volatile writer, as ros2-client publishes them).
+    let start_events: Publisher<ParameterEvent> = {
+        let topic = ros::create_topic(&node, "", TopicKind::ParameterEvents)?;
+        let qos = TopicKind::ParameterEvents
+            .qos()
+            .durability(ros2_client::qos::Durability::TransientLocal);
+        node.create_publisher(&topic, Some(qos))
+            .map_err(|e| anyhow::anyhow!("cannot create the /parameter_events writer: {e:?}"))?
+    };
+    let start_event = ParameterEvent {
+        stamp: wall_time(),
+        node: format!("/{me_name}"),
+        new_parameters: core
+            .settings()
+            .declarations()
+            .iter()
+            .map(|(name, value)| convert::parameter(name, value))
+            .collect(),
+        ..ParameterEvent::default()
+    };
+    if let Err(e) = start_events.publish(start_event) {
+        tracing::warn!("cannot publish the start-up parameter event: {e:?}");
+    }
 
     let started = wall_time();
     // Each publication of the own spec carries a stamp of its own (the first: the start
@@ -1044,7 +1070,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     tracing::info!(agent = %me_name, answers, "agent shutting down");
     ros::stop_tasks(tasks).await;
     // Endpoints before the node, the node before the participant.
-    drop((cmd_pub, risk_pub, spec_pub));
+    drop((cmd_pub, risk_pub, spec_pub, start_events));
     ros::close_node(node, spinner, context).await;
     outcome
 }

@@ -49,6 +49,27 @@ pub fn decision_from_risk(
     crate::bag::convert::decision_from_risk_state(msg, index_of).map_err(anyhow::Error::msg)
 }
 
+/// A ros2-client parameter as `rcl_interfaces/msg/Parameter` (riskshare's mirror, which
+/// bags record).
+pub fn parameter(name: &str, value: &ros2_client::ParameterValue) -> crate::msgs::Parameter {
+    let raw: ros2_client::parameters::raw::ParameterValue = value.clone().into();
+    crate::msgs::Parameter {
+        name: name.to_string(),
+        value: crate::msgs::ParameterValue {
+            r#type: raw.ptype,
+            bool_value: raw.boolean_value,
+            integer_value: raw.int_value,
+            double_value: raw.double_value,
+            string_value: raw.string_value,
+            byte_array_value: raw.byte_array,
+            bool_array_value: raw.bool_array,
+            integer_array_value: raw.int_array,
+            double_array_value: raw.double_array,
+            string_array_value: raw.string_array,
+        },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,6 +185,21 @@ mod tests {
         assert_eq!(msg.status, RiskStateMsg::STATUS_RELAXED);
         let back = decision_from_risk(&msg, |n| names.iter().position(|m| m == n)).unwrap();
         assert_eq!(back, d);
+    }
+
+    #[test]
+    fn parameters_keep_their_type_code_and_value() {
+        let d = parameter("alpha", &ros2_client::ParameterValue::Double(0.9));
+        assert_eq!((d.name.as_str(), d.value.r#type), ("alpha", 3));
+        assert_eq!(d.value.double_value, 0.9);
+        let s = parameter(
+            "split",
+            &ros2_client::ParameterValue::String("world".into()),
+        );
+        assert_eq!(
+            (s.value.r#type, s.value.string_value.as_str()),
+            (4, "world")
+        );
     }
 
     #[test]

@@ -14,15 +14,26 @@
 //! Before step 0 it waits until every required agent is discovered (its `spec`
 //! received, and its readers and writers matched), or fails with the missing names.
 //! At the end it prints the `RunSummary` JSON (as `riskshare run`) on stdout.
+//!
+//! Besides odometry and `/clock` it publishes its own view of every step:
+//! `/<agent>/cmd_vel_applied` (the command integrated) and `/diagnostics` (answered,
+//! held, missed, clamped, risk scored). With `--out` it records a live bag: those, and
+//! every message the agents published as it arrived (specs, commands, `RiskState`s,
+//! `/parameter_events`), so that `riskshare report` recomputes the summary and every
+//! decision from the bag alone.
 
+use crate::bag::BagWriter;
 use crate::cli::bad;
 use crate::metrics::{MetricsAccumulator, RunSummary};
 use crate::model::{Decision, Vec2};
-use crate::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
+use crate::msgs::{
+    AgentSpecMsg, Clock, DiagnosticArray, DiagnosticStatus, KeyValue, Odometry, ParameterEvent,
+    RiskStateMsg, Time, TwistStamped,
+};
 use crate::ros::agent::{load_scenario, shutdown_signal};
 use crate::ros::convert;
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
-use crate::runner::{ControllerKind, StepRecord, StepSink};
+use crate::runner::{ControllerKind, StepRecord};
 use crate::scenario::Scenario;
 use crate::world::World;
 use anyhow::{Context as _, bail};
@@ -271,13 +282,27 @@ enum Event {
     Cmd(usize, TwistStamped, Instant),
     Risk(usize, Box<RiskStateMsg>),
     Spec(usize, AgentSpecMsg, Gid),
+    /// A `/parameter_events` message, and whether it came through the transient-local
+    /// reader (the agents' start-up events) or the volatile one (changes).
+    Param(Box<ParameterEvent>, bool),
     Bad(String),
+}
+
+/// A message received from an agent (or any node's `/parameter_events`), kept for the
+/// bag until the step it arrived in is written.
+enum Received {
+    Cmd(usize, TwistStamped),
+    Risk(usize, Box<RiskStateMsg>),
+    Spec(usize, AgentSpecMsg),
+    Param(Box<ParameterEvent>),
 }
 
 #[derive(Clone, Debug, Default)]
 struct AgentLink {
     spec_gid: Option<Gid>,
     cmd: Option<(u64, Vec2, Instant)>,
+    /// Whether the held command was clamped into the box.
+    cmd_clamped: bool,
     risk: Option<RiskStateMsg>,
     consecutive_misses: u32,
     max_consecutive_misses: u32,
@@ -305,6 +330,8 @@ pub fn stamp_acceptable(stamp: u64, held: Option<u64>, current: u64) -> bool {
 struct Dds {
     odom: Vec<Publisher<Odometry>>,
     clock: Publisher<Clock>,
+    applied: Vec<Publisher<TwistStamped>>,
+    diagnostics: Publisher<DiagnosticArray>,
     node: Node,
     context: ros2_client::Context,
 }
@@ -321,10 +348,21 @@ struct Sim {
     rejected_stamps: u64,
     rx: mpsc::UnboundedReceiver<Event>,
     dds: Dds,
+    /// Whether received messages are kept for a bag.
+    recording: bool,
+    /// Received since the last step was written: (sim stamp at arrival, message).
+    received: Vec<(u64, Received)>,
 }
 
 impl Sim {
     fn handle(&mut self, ev: Event) {
+        // Every command is recorded as it arrived, whatever is made of it.
+        if let Event::Cmd(j, msg, _) = &ev
+            && self.recording
+        {
+            self.received
+                .push((self.current_stamp, Received::Cmd(*j, msg.clone())));
+        }
         match ev {
             Event::Cmd(j, msg, at) => match crate::validate::command(&msg, self.u_max[j]) {
                 Ok(checked) => {
@@ -351,6 +389,7 @@ impl Sim {
                                 link.max_command_gap.max(at.saturating_duration_since(prev));
                         }
                         link.cmd = Some((stamp, u, at));
+                        link.cmd_clamped = checked.clamped;
                     } else {
                         self.rejected_stamps += 1;
                         tracing::warn!(
@@ -370,6 +409,23 @@ impl Sim {
                 }
             },
             Event::Risk(j, msg) => {
+                // Only a well-formed RiskState is recorded and scored (a malformed one is
+                // refused and counted, like a malformed command).
+                let names = &self.names;
+                if let Err(e) =
+                    convert::decision_from_risk(&msg, |n| names.iter().position(|m| m == n))
+                {
+                    let topic = format!("/{}/risk", self.names[j]);
+                    let err = crate::validate::InputError::Malformed(format!("{e:#}"));
+                    if let Some(line) = self.rejects.reject(&topic, &err, Instant::now()) {
+                        tracing::warn!("{line}");
+                    }
+                    return;
+                }
+                if self.recording {
+                    self.received
+                        .push((self.current_stamp, Received::Risk(j, msg.clone())));
+                }
                 let stamp = msg.header.stamp.to_nanos();
                 let held = self.links[j]
                     .risk
@@ -390,9 +446,24 @@ impl Sim {
                     );
                 } else if let Err(e) = convert::spec_from_msg(&msg) {
                     tracing::warn!("{e:#}");
-                } else if self.links[j].spec_gid.is_none() {
-                    tracing::info!(agent = %self.names[j], "agent discovered");
-                    self.links[j].spec_gid = Some(gid);
+                } else {
+                    if self.recording {
+                        self.received
+                            .push((self.current_stamp, Received::Spec(j, msg)));
+                    }
+                    if self.links[j].spec_gid.is_none() {
+                        tracing::info!(agent = %self.names[j], "agent discovered");
+                        self.links[j].spec_gid = Some(gid);
+                    }
+                }
+            }
+            Event::Param(ev, durable) => {
+                // The agents' start-up events (every parameter as `new_parameters`) come
+                // through the transient-local reader; the volatile one, which may see
+                // them too, keeps only the changes.
+                if self.recording && (durable || ev.new_parameters.is_empty()) {
+                    self.received
+                        .push((self.current_stamp, Received::Param(ev)));
                 }
             }
             Event::Bad(e) => tracing::warn!("undecodable sample: {e}"),
@@ -455,6 +526,121 @@ impl Sim {
         Ok(())
     }
 
+    /// The simulator's account of step `k`: per agent, whether it answered in time, the
+    /// stamp of the command applied (`answered`), whether that was clamped, and whether
+    /// its `RiskState` for `k` was there to be scored.
+    fn diagnostics(&self, k: u64, commands: &[Vec2], answered: &[Option<u64>]) -> DiagnosticArray {
+        let status = (0..self.names.len())
+            .map(|j| {
+                let link = &self.links[j];
+                let clamped = answered[j].is_some() && link.cmd_clamped;
+                let (level, mut message) = match answered[j] {
+                    Some(s) if s == k => (DiagnosticStatus::OK, "answered".to_string()),
+                    Some(s) => (
+                        DiagnosticStatus::WARN,
+                        format!("held the command stamped {s} ns"),
+                    ),
+                    None => (DiagnosticStatus::ERROR, "no command: zero".to_string()),
+                };
+                if clamped {
+                    message.push_str("; clamped into the box");
+                }
+                let kv = |key: &str, value: String| KeyValue {
+                    key: key.to_string(),
+                    value,
+                };
+                DiagnosticStatus {
+                    level: if clamped {
+                        level.max(DiagnosticStatus::WARN)
+                    } else {
+                        level
+                    },
+                    name: format!("riskshare_sim: {}", self.names[j]),
+                    message,
+                    hardware_id: self.names[j].clone(),
+                    values: vec![
+                        kv(
+                            "command_stamp_ns",
+                            answered[j].map_or_else(String::new, |s| s.to_string()),
+                        ),
+                        kv("applied_x", format!("{:?}", commands[j].x)),
+                        kv("applied_y", format!("{:?}", commands[j].y)),
+                        kv("clamped", clamped.to_string()),
+                        kv(
+                            "risk",
+                            if link.risk_of(k).is_some() {
+                                "scored"
+                            } else {
+                                "missing"
+                            }
+                            .into(),
+                        ),
+                        kv("consecutive_misses", link.consecutive_misses.to_string()),
+                    ],
+                }
+            })
+            .collect();
+        DiagnosticArray {
+            header: crate::msgs::Header {
+                stamp: Time::from_nanos(k),
+                frame_id: String::new(),
+            },
+            status,
+        }
+    }
+
+    /// Publishes the simulator's own view of step `k` (applied commands, diagnostics);
+    /// a failure is logged, never fatal: nobody needs these to carry on.
+    fn publish_view(&self, k: u64, commands: &[Vec2], diagnostics: &DiagnosticArray) {
+        for (j, p) in self.dds.applied.iter().enumerate() {
+            if let Err(e) = p.publish(convert::command(k, commands[j])) {
+                tracing::warn!(
+                    "cannot publish the applied command of {}: {e:?}",
+                    self.names[j]
+                );
+            }
+        }
+        if let Err(e) = self.dds.diagnostics.publish(diagnostics.clone()) {
+            tracing::warn!("cannot publish /diagnostics: {e:?}");
+        }
+    }
+
+    /// Writes one step into the live recording: `/clock` and the odometry published,
+    /// every message received since the last step (at the stamp current when it
+    /// arrived), then, unless it is the terminal record, the commands applied and the
+    /// diagnostics.
+    fn write_step(
+        &mut self,
+        bag: &mut BagWriter,
+        rec: &StepRecord<'_>,
+        commands: &[Vec2],
+        diagnostics: &DiagnosticArray,
+    ) -> anyhow::Result<()> {
+        let k = rec.stamp_nanos;
+        let e = |e: crate::bag::BagError| anyhow::anyhow!("cannot write the bag: {e}");
+        bag.write_clock(k).map_err(e)?;
+        for (j, st) in rec.states.iter().enumerate() {
+            bag.write_odometry(j, k, st.position, st.velocity)
+                .map_err(e)?;
+        }
+        for (at, r) in self.received.drain(..) {
+            match r {
+                Received::Cmd(j, m) => bag.write_cmd_msg(j, at, &m),
+                Received::Risk(j, m) => bag.write_risk_msg(j, at, &m),
+                Received::Spec(j, m) => bag.write_spec_msg(j, at, &m),
+                Received::Param(m) => bag.write_parameter_event(at, &m),
+            }
+            .map_err(e)?;
+        }
+        if !rec.decisions.is_empty() {
+            for (j, u) in commands.iter().enumerate() {
+                bag.write_applied(j, k, *u).map_err(e)?;
+            }
+            bag.write_diagnostics(k, diagnostics).map_err(e)?;
+        }
+        bag.end_step().map_err(e)
+    }
+
     /// The decision of agent `j` at stamp `k` with the command actually applied.
     fn decision(&self, j: usize, k: u64, applied: Vec2, scn: &Scenario) -> Decision {
         let index_of = |n: &str| scn.agent_index(n);
@@ -487,13 +673,11 @@ fn note_miss(link: &mut AgentLink) {
     link.max_consecutive_misses = link.max_consecutive_misses.max(link.consecutive_misses);
 }
 
-/// Runs the simulator. `sink` receives every step record (the bag writer) and is
-/// dropped (closed) at the end, also on SIGINT/SIGTERM. Returns the summary that was
-/// printed.
-pub async fn run_sim(
-    args: SimArgs,
-    mut sink: Option<Box<dyn StepSink>>,
-) -> anyhow::Result<RunSummary> {
+/// Runs the simulator. `bag` (a live recording, [`crate::bag::BagOptions::live`])
+/// receives every step: the simulator's own odometry, `/clock`, applied commands and
+/// diagnostics, and every message the agents published as it arrived; it is finished
+/// at the end, also on SIGINT/SIGTERM. Returns the summary that was printed.
+pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Result<RunSummary> {
     let (mut scn, seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
     if let Some(m) = args.max_steps {
         scn.max_steps = m;
@@ -609,8 +793,39 @@ pub async fn run_sim(
             Event::Bad,
         ));
     }
+    // Every node's parameter events, for the bag: the agents' start-up events (their
+    // effective settings) through a transient-local reader, which gets them however
+    // late this reader matched, and the changes through a volatile one.
+    for durable in [false, true] {
+        let qos = if durable {
+            TopicKind::ParameterEvents
+                .qos()
+                .durability(ros2_client::qos::Durability::TransientLocal)
+        } else {
+            TopicKind::ParameterEvents.qos()
+        };
+        let sub = ros::subscribe_retrying::<ParameterEvent>(
+            &mut node,
+            "",
+            TopicKind::ParameterEvents,
+            qos,
+        )
+        .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Param(Box::new(m), durable),
+            Event::Bad,
+        ));
+    }
     drop(tx);
     let clock = ros::create_publisher::<Clock>(&mut node, "", TopicKind::Clock)?;
+    let applied_pubs = names
+        .iter()
+        .map(|n| ros::create_publisher::<TwistStamped>(&mut node, n, TopicKind::AppliedCmd))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let diagnostics_pub =
+        ros::create_publisher::<DiagnosticArray>(&mut node, "", TopicKind::Diagnostics)?;
 
     let mut sim = Sim {
         names: names.clone(),
@@ -625,7 +840,11 @@ pub async fn run_sim(
             context,
             odom,
             clock,
+            applied: applied_pubs,
+            diagnostics: diagnostics_pub,
         },
+        recording: bag.is_some(),
+        received: Vec::new(),
     };
 
     let shutdown = shutdown_signal();
@@ -733,6 +952,9 @@ pub async fn run_sim(
         let k = world.stamp_nanos();
         let mut decisions: Vec<Decision> = Vec::new();
         let mut commands: Vec<Vec2> = vec![Vec2::zeros(); n];
+        // The stamp of the command applied to each agent (None: zero, for lack of one).
+        let mut answered: Vec<Option<u64>> = vec![None; n];
+        let mut diagnostics = DiagnosticArray::default();
         if !done {
             sim.current_stamp = k;
             sim.publish_state(&world)?;
@@ -764,6 +986,7 @@ pub async fn run_sim(
                         match sim.links[j].cmd {
                             Some((s, u, at)) if s == k => {
                                 *command = u;
+                                answered[j] = Some(s);
                                 latencies
                                     .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
                                 sim.links[j].consecutive_misses = 0;
@@ -792,6 +1015,7 @@ pub async fn run_sim(
                         if let Some((s, u, at)) = sim.links[j].cmd {
                             if now.duration_since(at) <= cmd_timeout {
                                 *command = u;
+                                answered[j] = Some(s);
                                 let age =
                                     (k.saturating_sub(s) as f64 / step_nanos).round() as usize;
                                 applied_age[age.min(AGE_BUCKETS - 1)] += 1;
@@ -820,6 +1044,7 @@ pub async fn run_sim(
             decisions = (0..n)
                 .map(|j| sim.decision(j, k, commands[j], &scn))
                 .collect();
+            diagnostics = sim.diagnostics(k, &commands, &answered);
         }
         let rec = StepRecord {
             step: world.step_index(),
@@ -829,8 +1054,11 @@ pub async fn run_sim(
             decisions: &decisions,
         };
         metrics.record(&rec);
-        if let Some(s) = sink.as_mut() {
-            s.on_step(&rec)?;
+        if !done {
+            sim.publish_view(k, &commands, &diagnostics);
+        }
+        if let Some(b) = bag.as_mut() {
+            sim.write_step(b, &rec, &commands, &diagnostics)?;
         }
         if let Some(d) = dump.as_mut() {
             serde_json::to_writer(&mut *d, &StateLine::of(&rec))?;
@@ -845,7 +1073,10 @@ pub async fn run_sim(
     if let Some(mut d) = dump.take() {
         d.flush()?;
     }
-    drop(sink);
+    if let Some(mut b) = bag.take() {
+        b.finish()
+            .map_err(|e| anyhow::anyhow!("cannot finish the bag: {e}"))?;
+    }
     let steps = world.step_index();
     // Clamped commands were applied (inside the box); the rest of the counter was refused.
     let clamped_commands: u64 = sim
@@ -918,10 +1149,12 @@ pub async fn run_sim(
     let Dds {
         odom,
         clock,
+        applied,
+        diagnostics,
         node,
         context,
     } = sim.dds;
-    drop((odom, clock));
+    drop((odom, clock, applied, diagnostics));
     ros::close_node(node, spinner, context).await;
     Ok(summary)
 }

@@ -57,6 +57,7 @@ def read_with_mcap(path):
         for schema in summary.schemas.values():
             if schema.encoding != "ros2msg":
                 fail(f"schema {schema.name} has encoding {schema.encoding!r}")
+        live = any(c.topic.endswith("/cmd_vel_applied") for c in summary.channels.values())
         for channel in summary.channels.values():
             if channel.message_encoding != "cdr":
                 fail(f"{channel.topic}: message encoding {channel.message_encoding!r}")
@@ -83,7 +84,20 @@ def read_with_mcap(path):
                 stamp = ros_msg.header.stamp.sec * 10**9 + ros_msg.header.stamp.nanosec
             elif schema.name == "rosgraph_msgs/msg/Clock":
                 stamp = ros_msg.clock.sec * 10**9 + ros_msg.clock.nanosec
-            if stamp is not None and stamp != message.log_time:
+            # What the recorder published itself (odometry, /clock, the simulator's applied
+            # commands and diagnostics) is logged at its own stamp. What it received from
+            # the agents (live recordings: cmd_vel, risk) is logged at the sim time it
+            # arrived, never before the stamp it answers; specs carry their publication
+            # time.
+            received = live and (channel.topic.endswith("/cmd_vel")
+                                 or channel.topic.endswith("/risk"))
+            if schema.name == "riskshare_msgs/msg/AgentSpec" and live:
+                stamp = None
+            if stamp is not None and received:
+                if stamp > message.log_time:
+                    fail(f"{channel.topic}: answers stamp {stamp}, logged earlier at "
+                         f"{message.log_time}")
+            elif stamp is not None and stamp != message.log_time:
                 fail(f"{channel.topic}: stamp {stamp} != log time {message.log_time}")
             if schema.name == "nav_msgs/msg/Odometry":
                 p = ros_msg.pose.pose.position
