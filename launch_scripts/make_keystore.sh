@@ -15,7 +15,8 @@
 # each node uses DIR/enclaves/<its name>. The permissions encode the topic graph:
 #   an agent publishes only its own cmd_vel, risk and spec, and reads every odom and
 #   spec and /clock;
-#   the simulator publishes every odom and /clock, and reads every cmd_vel, risk, spec;
+#   the simulator publishes every odom, /clock, every cmd_vel_applied and /diagnostics
+#   (its own view of each step), and reads every cmd_vel, risk, spec;
 # plus what every ROS 2 node needs (rosout, parameter_events, ros_discovery_info, its
 # own parameter services). The governance refuses unauthenticated participants and
 # encrypts data and metadata on the riskshare topics.
@@ -137,7 +138,7 @@ enclave() {
 ros_common="ros_discovery_info rt/rosout rt/parameter_events"
 services() { echo "rq/$1/* rr/$1/*"; }
 
-enclave riskshare_sim "rt/*/odom rt/clock $ros_common $(services riskshare_sim)" \
+enclave riskshare_sim "rt/*/odom rt/clock rt/*/cmd_vel_applied rt/diagnostics $ros_common $(services riskshare_sim)" \
   "rt/*/cmd_vel rt/*/risk rt/*/spec rt/clock $ros_common $(services riskshare_sim)"
 count=0
 while IFS= read -r name; do
