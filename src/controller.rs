@@ -9,11 +9,10 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, Decision, MethodParams, NeighbourShare, QpStatus, Relaxation, Split, Vec2,
+    AgentObs, Decision, MethodParams, Mission, NeighbourShare, QpStatus, Relaxation, Split, Vec2,
 };
 use crate::qp::{self, ClarabelOutcome, HalfPlane, QpProblem};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
-use crate::scenario::Scenario;
 
 /// Which solver decides the per-agent QP.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -388,19 +387,24 @@ fn finite_or_zero(u: Vec2, u_max: f64) -> Vec2 {
 
 /// The per-agent policy: the scenario's nominal controller for `agents[me]`, filtered by
 /// [`decide`]. Every decentralized decision in the product goes through here.
-pub fn act(scn: &Scenario, params: &MethodParams, agents: &[AgentObs], me: usize) -> Decision {
-    act_with(scn, params, agents, me, &mut Workspace::default())
+pub fn act(
+    mission: &dyn Mission,
+    params: &MethodParams,
+    agents: &[AgentObs],
+    me: usize,
+) -> Decision {
+    act_with(mission, params, agents, me, &mut Workspace::default())
 }
 
 /// [`act`] with a reusable [`Workspace`].
 pub fn act_with(
-    scn: &Scenario,
+    mission: &dyn Mission,
     params: &MethodParams,
     agents: &[AgentObs],
     me: usize,
     ws: &mut Workspace,
 ) -> Decision {
-    let nominal = crate::nominal::nominal(scn, agents, me);
+    let nominal = crate::nominal::nominal(mission, agents, me);
     decide_with(agents, me, nominal, params, Solver::Exact, ws)
 }
 
@@ -502,9 +506,13 @@ pub fn centralized_decide(
 }
 
 /// The centralized baseline with every agent's nominal from the scenario.
-pub fn centralized(scn: &Scenario, params: &MethodParams, agents: &[AgentObs]) -> Vec<Decision> {
+pub fn centralized(
+    mission: &dyn Mission,
+    params: &MethodParams,
+    agents: &[AgentObs],
+) -> Vec<Decision> {
     let nominals: Vec<Vec2> = (0..agents.len())
-        .map(|i| crate::nominal::nominal(scn, agents, i))
+        .map(|i| crate::nominal::nominal(mission, agents, i))
         .collect();
     centralized_decide(agents, &nominals, params)
 }

@@ -9,6 +9,7 @@
 pub mod bag;
 pub mod cli;
 pub mod controller;
+pub mod episode;
 pub mod experiment;
 pub mod metrics;
 pub mod model;

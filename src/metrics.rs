@@ -4,8 +4,8 @@
 //! smoothness and agreement (method.md, second edition, sections 1 and 6).
 
 use crate::model::{Decision, NeighbourShare, QpStatus};
-use crate::runner::StepRecord;
 use crate::scenario::Scenario;
+use crate::world::StepRecord;
 use serde::{Deserialize, Serialize};
 
 /// The summary of one trial.

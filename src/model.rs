@@ -530,3 +530,143 @@ impl Decision {
         }
     }
 }
+
+/// What an agent is trying to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Task {
+    /// Reach `goal` (within `tolerance`, m) with the move-to-goal controller.
+    Goal {
+        /// Goal position (m).
+        goal: Vec2,
+        /// Arrival tolerance (m).
+        tolerance: f64,
+    },
+    /// Follow lane `lane` (an index into the run's lanes) at `speed` (m/s); arrived
+    /// once past the lane's end.
+    Lane {
+        /// Index into the run's lanes ([`Mission::lanes`]).
+        lane: usize,
+        /// Desired speed (m/s).
+        speed: f64,
+    },
+}
+
+/// A lane: a polyline the vehicle follows, its centreline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lane {
+    /// Lane name.
+    pub name: String,
+    /// Vertices (m), at least two.
+    pub points: Vec<Vec2>,
+    /// Arc length (m) of the merge point along the lane (for placing vehicles).
+    pub merge_s: f64,
+}
+
+impl Lane {
+    /// Total length (m).
+    pub fn length(&self) -> f64 {
+        self.points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+    }
+
+    /// The point at arc length `s` (extrapolated past either end) and the unit tangent there.
+    pub fn at(&self, s: f64) -> (Vec2, Vec2) {
+        let mut acc = 0.0;
+        let last = self.points.len() - 2;
+        for (k, w) in self.points.windows(2).enumerate() {
+            let seg = w[1] - w[0];
+            let len = seg.norm();
+            if s <= acc + len || k == last {
+                let t = if len > 0.0 { seg / len } else { Vec2::x() };
+                return (w[0] + t * (s - acc), t);
+            }
+            acc += len;
+        }
+        (self.points[0], Vec2::x())
+    }
+
+    /// Projection of `p` on the lane: (arc length, closest point, unit tangent).
+    /// Beyond the last vertex the last segment is extended.
+    pub fn project(&self, p: Vec2) -> (f64, Vec2, Vec2) {
+        let mut best = (f64::INFINITY, 0.0, self.points[0], Vec2::x());
+        let mut acc = 0.0;
+        let last = self.points.len() - 2;
+        for (k, w) in self.points.windows(2).enumerate() {
+            let seg = w[1] - w[0];
+            let len = seg.norm();
+            let t = if len > 0.0 { seg / len } else { Vec2::x() };
+            let hi = if k == last { f64::INFINITY } else { len };
+            let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
+            let along = t.dot(&(p - w[0])).clamp(lo, hi);
+            let q = w[0] + t * along;
+            let dist = (p - q).norm();
+            if dist < best.0 {
+                best = (dist, acc + along, q, t);
+            }
+            acc += len;
+        }
+        (best.1, best.2, best.3)
+    }
+}
+
+/// When the right-hand deadlock rule biases the nominal velocity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RightHand {
+    /// Never.
+    Off,
+    /// Always (a constant rightward bias, scaled by the nominal speed).
+    Always,
+    /// Only when blocked: a neighbour within `blocked_distance` ahead.
+    Blocked,
+}
+
+/// Parameters of the nominal controllers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NominalParams {
+    /// Move-to-goal gain `k` (1/s): `ubar = -k (x - x_goal)`.
+    pub gain: f64,
+    /// Lateral gain towards the lane centreline (1/s).
+    pub lane_gain: f64,
+    /// When the right-hand rule applies.
+    pub right_hand: RightHand,
+    /// Rightward bias as a fraction of the nominal speed.
+    pub right_hand_bias: f64,
+    /// Distance (m, between surfaces) under which a neighbour ahead blocks.
+    pub blocked_distance: f64,
+}
+
+impl Task {
+    /// Whether an agent with this task at `position` has completed it (`lanes`: the
+    /// run's lanes, which a lane task indexes; an unknown lane counts as completed).
+    pub fn arrived(&self, position: Vec2, lanes: &[Lane]) -> bool {
+        match self {
+            Task::Goal { goal, tolerance } => (position - goal).norm() <= *tolerance,
+            Task::Lane { lane, .. } => lanes
+                .get(*lane)
+                .is_none_or(|l| l.project(position).0 >= l.length()),
+        }
+    }
+}
+
+/// What the nominal controllers and the world need to know of a run: every agent's
+/// specification, start and task, the lanes, the nominal controllers' parameters, the
+/// time step and the step limit. The core reads a run only through this, so it depends
+/// on no file format; a scenario file ([`crate::scenario::Scenario`]) is one source.
+pub trait Mission {
+    /// Time step (s).
+    fn dt(&self) -> f64;
+    /// Step limit.
+    fn max_steps(&self) -> u64;
+    /// Number of agents; they are indexed `0..agent_count()`.
+    fn agent_count(&self) -> usize;
+    /// Agent `i`'s specification.
+    fn spec(&self, i: usize) -> &AgentSpec;
+    /// Agent `i`'s initial position and velocity.
+    fn start(&self, i: usize) -> (Vec2, Vec2);
+    /// Agent `i`'s task (`None` for an index out of range).
+    fn task(&self, i: usize) -> Option<&Task>;
+    /// The lanes lane tasks refer to.
+    fn lanes(&self) -> &[Lane];
+    /// The nominal controllers' parameters.
+    fn nominal_params(&self) -> &NominalParams;
+}

@@ -8,8 +8,7 @@
 //! * Lane following (ramp merge): the desired speed along the lane's tangent at the
 //!   closest centreline point, plus a lateral pull towards the centreline.
 
-use crate::model::{AgentObs, Vec2};
-use crate::scenario::{RightHand, Scenario, Task};
+use crate::model::{AgentObs, Mission, RightHand, Task, Vec2};
 
 /// Clips the norm of `v` to `limit`.
 pub fn clip_norm(v: Vec2, limit: f64) -> Vec2 {
@@ -27,14 +26,14 @@ pub fn right_of(v: Vec2) -> Vec2 {
 }
 
 /// The nominal velocity of `agents[me]` (whose scenario index is `agents[me].id`).
-pub fn nominal(scn: &Scenario, agents: &[AgentObs], me: usize) -> Vec2 {
+pub fn nominal(mission: &dyn Mission, agents: &[AgentObs], me: usize) -> Vec2 {
     let this = &agents[me];
-    let Some(cfg) = scn.agents.get(this.id) else {
+    let Some(task) = mission.task(this.id) else {
         return Vec2::zeros();
     };
     let u_max = this.spec.u_max;
-    let p = &scn.nominal;
-    match &cfg.task {
+    let p = mission.nominal_params();
+    match task {
         Task::Goal { goal, tolerance } => {
             let to_goal = goal - this.position;
             let base = clip_norm(to_goal * p.gain, u_max);
@@ -66,7 +65,9 @@ pub fn nominal(scn: &Scenario, agents: &[AgentObs], me: usize) -> Vec2 {
             }
         }
         Task::Lane { lane, speed } => {
-            let lane = &scn.lanes[*lane];
+            let Some(lane) = mission.lanes().get(*lane) else {
+                return Vec2::zeros();
+            };
             let (_, closest, tangent) = lane.project(this.position);
             let v = tangent * *speed + (closest - this.position) * p.lane_gain;
             clip_norm(v, u_max)

@@ -3,11 +3,11 @@
 //! ([`crate::controller::act`]) as the agent node.
 
 use crate::controller::{self, Workspace};
-use crate::metrics::{MetricsAccumulator, TrialSummary};
+use crate::episode::Episode;
+use crate::metrics::TrialSummary;
 use crate::model::{AgentObs, Allocation, Decision, Vec2};
 use crate::orca::{OrcaParams, orca_decide};
 use crate::scenario::Scenario;
-use crate::world::{AgentState, World};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
@@ -49,47 +49,7 @@ impl ControllerKind {
     }
 }
 
-/// What happened at one step: the state observed at `step` and the decisions applied
-/// from it (empty on the final, terminal record, which has no decisions).
-#[derive(Clone, Copy, Debug)]
-pub struct StepRecord<'a> {
-    /// Step index.
-    pub step: u64,
-    /// Sim time (s).
-    pub time_s: f64,
-    /// Sim time (ns): the stamp of the observation.
-    pub stamp_nanos: u64,
-    /// Every agent's state, scenario order.
-    pub states: &'a [AgentState],
-    /// Every agent's decision, scenario order; empty on the terminal record.
-    pub decisions: &'a [Decision],
-}
-
-/// Receives every step of a run (a bag writer, a state dump, a plot).
-pub trait StepSink {
-    /// Takes one record.
-    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()>;
-}
-
-/// A sink that keeps nothing.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct NullSink;
-
-impl StepSink for NullSink {
-    fn on_step(&mut self, _rec: &StepRecord<'_>) -> anyhow::Result<()> {
-        Ok(())
-    }
-}
-
-/// Feeds every record to two sinks, in order.
-pub struct Tee<'a>(pub &'a mut dyn StepSink, pub &'a mut dyn StepSink);
-
-impl StepSink for Tee<'_> {
-    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
-        self.0.on_step(rec)?;
-        self.1.on_step(rec)
-    }
-}
+pub use crate::world::{NullSink, StepRecord, StepSink, Tee};
 
 /// Options of the in-process runner beyond the scenario.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -132,13 +92,12 @@ pub fn run_trial_with(
     // views[i][j]: what agent i last received of agent j, and its stamp.
     let mut views: Vec<Vec<AgentObs>> = Vec::new();
     let mut view_stamps: Vec<Vec<u64>> = Vec::new();
-    let mut world = World::new(&scn, seed);
-    let mut metrics = MetricsAccumulator::new(&scn);
+    let mut episode = Episode::new(&scn, seed);
     let params = kind.params(&scn);
     let mut ws = Workspace::default();
-    loop {
-        let obs = world.observation();
-        let now = world.stamp_nanos();
+    while !episode.is_over() {
+        let obs = episode.observe();
+        let now = episode.world().stamp_nanos();
         if views.is_empty() {
             views = vec![obs.clone(); obs.len()];
             view_stamps = vec![vec![now; obs.len()]; obs.len()];
@@ -157,25 +116,22 @@ pub fn run_trial_with(
                 stamps.fill(now);
             }
         }
-        let done = world.done();
-        let decisions: Vec<Decision> = if done {
-            Vec::new()
-        } else if kind == ControllerKind::Centralized {
-            controller::centralized(&scn, &params, &obs)
-        } else if kind == ControllerKind::Orca {
-            let orca = OrcaParams {
-                time_horizon_s: scn.orca_time_horizon_s,
-                dt: scn.dt,
-                sensing_range: params.sensing_range,
-            };
-            (0..obs.len())
-                .map(|i| {
-                    let v = &views[i];
-                    orca_decide(v, i, crate::nominal::nominal(&scn, v, i), &orca)
-                })
-                .collect()
-        } else {
-            (0..obs.len())
+        let decisions: Vec<Decision> = match kind {
+            ControllerKind::Centralized => controller::centralized(&scn, &params, &obs),
+            ControllerKind::Orca => {
+                let orca = OrcaParams {
+                    time_horizon_s: scn.orca_time_horizon_s,
+                    dt: scn.dt,
+                    sensing_range: params.sensing_range,
+                };
+                (0..obs.len())
+                    .map(|i| {
+                        let v = &views[i];
+                        orca_decide(v, i, crate::nominal::nominal(&scn, v, i), &orca)
+                    })
+                    .collect()
+            }
+            ControllerKind::Risk | ControllerKind::Equal => (0..obs.len())
                 .map(|i| {
                     let mut d = controller::act_with(&scn, &params, &views[i], i, &mut ws);
                     // What a recording must name to recompute it: the samples it decided
@@ -186,24 +142,12 @@ pub fn run_trial_with(
                         .collect();
                     d
                 })
-                .collect()
+                .collect(),
         };
-        let rec = StepRecord {
-            step: world.step_index(),
-            time_s: world.time_s(),
-            stamp_nanos: world.stamp_nanos(),
-            states: world.states(),
-            decisions: &decisions,
-        };
-        metrics.record(&rec);
-        sink.on_step(&rec)?;
-        if done {
-            break;
-        }
         let commands: Vec<Vec2> = decisions.iter().map(|d| d.command).collect();
-        world.integrate(&commands);
+        episode.apply(&decisions, &commands, sink)?;
     }
-    Ok(metrics.finish(seed))
+    episode.finish(sink)
 }
 
 /// A sink that writes one JSON object per record (step, time, every agent's position,

@@ -3,8 +3,7 @@
 //! the simulator node both step this same type, so a lockstep run over DDS and an
 //! in-process run of the same scenario and seed visit the same states.
 
-use crate::model::{AgentObs, Mat2, Vec2};
-use crate::scenario::{AgentConfig, Scenario};
+use crate::model::{AgentObs, AgentSpec, Decision, Lane, Mat2, Mission, Task, Vec2};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -21,7 +20,11 @@ pub struct AgentState {
 /// The simulated world of one trial.
 #[derive(Debug)]
 pub struct World {
-    scenario: Scenario,
+    dt: f64,
+    max_steps: u64,
+    specs: Vec<AgentSpec>,
+    tasks: Vec<Option<Task>>,
+    lanes: Vec<Lane>,
     step: u64,
     states: Vec<AgentState>,
     noise_factor: Vec<Mat2>,
@@ -38,31 +41,28 @@ pub fn noise_factor(s: &Mat2) -> Mat2 {
 }
 
 impl World {
-    /// The world at step 0 of `scn` (already resolved for its trial), noise seeded by `seed`.
-    pub fn new(scn: &Scenario, seed: u64) -> World {
+    /// The world at step 0 of `mission` (a scenario already resolved for its trial),
+    /// noise seeded by `seed`.
+    pub fn new(mission: &dyn Mission, seed: u64) -> World {
+        let n = mission.agent_count();
         World {
-            states: scn
-                .agents
-                .iter()
-                .map(|a| AgentState {
-                    position: a.start,
-                    velocity: a.start_velocity,
+            states: (0..n)
+                .map(|i| {
+                    let (position, velocity) = mission.start(i);
+                    AgentState { position, velocity }
                 })
                 .collect(),
-            noise_factor: scn
-                .agents
-                .iter()
-                .map(|a| noise_factor(&a.spec.noise_cov))
+            noise_factor: (0..n)
+                .map(|i| noise_factor(&mission.spec(i).noise_cov))
                 .collect(),
-            scenario: scn.clone(),
+            dt: mission.dt(),
+            max_steps: mission.max_steps(),
+            specs: (0..n).map(|i| mission.spec(i).clone()).collect(),
+            tasks: (0..n).map(|i| mission.task(i).cloned()).collect(),
+            lanes: mission.lanes().to_vec(),
             step: 0,
             rng: StdRng::seed_from_u64(seed),
         }
-    }
-
-    /// The scenario this world runs.
-    pub fn scenario(&self) -> &Scenario {
-        &self.scenario
     }
 
     /// Steps integrated so far.
@@ -72,12 +72,12 @@ impl World {
 
     /// Sim time (s): `step * dt`.
     pub fn time_s(&self) -> f64 {
-        self.step as f64 * self.scenario.dt
+        self.step as f64 * self.dt
     }
 
     /// Sim time (ns), the stamp of the current observation.
     pub fn stamp_nanos(&self) -> u64 {
-        stamp_nanos(self.step, self.scenario.dt)
+        stamp_nanos(self.step, self.dt)
     }
 
     /// Every agent's true state, in scenario order.
@@ -87,19 +87,19 @@ impl World {
 
     /// What every agent observes: everyone's state and specification, scenario order.
     pub fn observation(&self) -> Vec<AgentObs> {
-        observe(&self.states, &self.scenario.agents)
+        observe_with(&self.states, &self.specs)
     }
 
     /// Advances one step: `v = u + eps`, `x += dt v`, noise drawn in agent order (two
     /// standard normals per agent). A non-finite command is taken as zero.
     pub fn integrate(&mut self, commands: &[Vec2]) {
-        let dt = self.scenario.dt;
+        let dt = self.dt;
         for (i, state) in self.states.iter_mut().enumerate() {
             let z = Vec2::new(
                 StandardNormal.sample(&mut self.rng),
                 StandardNormal.sample(&mut self.rng),
             );
-            let eps = self.scenario.agents[i].spec.noise_mean + self.noise_factor[i] * z;
+            let eps = self.specs[i].noise_mean + self.noise_factor[i] * z;
             let u = commands
                 .get(i)
                 .copied()
@@ -113,30 +113,46 @@ impl World {
 
     /// Whether every agent has completed its task.
     pub fn all_arrived(&self) -> bool {
-        self.states
-            .iter()
-            .enumerate()
-            .all(|(i, s)| self.scenario.arrived(i, s.position))
+        self.states.iter().enumerate().all(|(i, s)| {
+            self.tasks[i]
+                .as_ref()
+                .is_none_or(|t| t.arrived(s.position, &self.lanes))
+        })
     }
 
     /// Whether the trial is over: every agent arrived, or the step limit is reached.
     pub fn done(&self) -> bool {
-        self.step >= self.scenario.max_steps || self.all_arrived()
+        self.step >= self.max_steps || self.all_arrived()
     }
 }
 
-/// The observation of `states` (scenario order) with the specifications of `agents`:
-/// what every agent sees of the world, ids = scenario indices.
-pub fn observe(states: &[AgentState], agents: &[AgentConfig]) -> Vec<AgentObs> {
+/// The observation of `states` (agent order) with the specifications of `mission`:
+/// what every agent sees of the world, ids = agent indices.
+pub fn observe(states: &[AgentState], mission: &dyn Mission) -> Vec<AgentObs> {
     states
         .iter()
-        .zip(agents)
+        .take(mission.agent_count())
         .enumerate()
-        .map(|(id, (s, a))| AgentObs {
+        .map(|(id, s)| AgentObs {
             id,
             position: s.position,
             velocity: s.velocity,
-            spec: a.spec.clone(),
+            spec: mission.spec(id).clone(),
+        })
+        .collect()
+}
+
+/// [`observe`] with the specifications given directly (`specs[i]` for `states[i]`).
+pub fn observe_with(states: &[AgentState], specs: &[AgentSpec]) -> Vec<AgentObs> {
+    states
+        .iter()
+        .zip(specs)
+        .enumerate()
+        .map(|(id, (s, spec))| AgentObs {
+            id,
+            position: s.position,
+            velocity: s.velocity,
+            spec: spec.clone(),
         })
         .collect()
 }
@@ -144,4 +160,46 @@ pub fn observe(states: &[AgentState], agents: &[AgentConfig]) -> Vec<AgentObs> {
 /// The sim-time stamp (ns) of step `step` with time step `dt_s`.
 pub fn stamp_nanos(step: u64, dt_s: f64) -> u64 {
     (step as f64 * dt_s * 1e9).round() as u64
+}
+
+/// What happened at one step: the state observed at `step` and the decisions applied
+/// from it (empty on the final, terminal record, which has no decisions).
+#[derive(Clone, Copy, Debug)]
+pub struct StepRecord<'a> {
+    /// Step index.
+    pub step: u64,
+    /// Sim time (s).
+    pub time_s: f64,
+    /// Sim time (ns): the stamp of the observation.
+    pub stamp_nanos: u64,
+    /// Every agent's state, scenario order.
+    pub states: &'a [AgentState],
+    /// Every agent's decision, scenario order; empty on the terminal record.
+    pub decisions: &'a [Decision],
+}
+
+/// Receives every step of a run (a bag writer, a state dump, a plot).
+pub trait StepSink {
+    /// Takes one record.
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()>;
+}
+
+/// A sink that keeps nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NullSink;
+
+impl StepSink for NullSink {
+    fn on_step(&mut self, _rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// Feeds every record to two sinks, in order.
+pub struct Tee<'a>(pub &'a mut dyn StepSink, pub &'a mut dyn StepSink);
+
+impl StepSink for Tee<'_> {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        self.0.on_step(rec)?;
+        self.1.on_step(rec)
+    }
 }

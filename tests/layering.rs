@@ -1,11 +1,9 @@
 //! The layering of architecture.md, held by reading the sources: the method's core
-//! (`model`, `risk`, `qp`, `orca`, `controller`, `nominal`, `world`) never reaches into the
-//! ROS nodes, bags, reports, experiments or the command line, and `model` depends on
-//! nothing else of the crate (so `model <-> risk` cannot come back).
-//!
-//! One seam is still open and listed here by name: `controller`, `nominal` and `world`
-//! still take a `Scenario` (their nominal controllers and goals read it). The test fails
-//! if any other dependency appears, or if that one spreads.
+//! (`model`, `risk`, `qp`, `orca`, `controller`, `nominal`, `world`) depends only on
+//! `model` and on itself: never on the ROS nodes, bags, reports, experiments, scenario
+//! files or the command line (clap), and `model` depends on nothing else of the crate
+//! (so `model <-> risk` cannot come back). A run reaches the core through
+//! `model::Mission`, which `scenario::Scenario` implements.
 
 use std::collections::BTreeSet;
 

@@ -154,7 +154,7 @@ pub fn check_decisions(trace: &Trace) -> DecisionCheck {
             if step.decisions.is_empty() || step.states.len() != scn.agents.len() {
                 continue;
             }
-            let obs = observe(&step.states, &scn.agents);
+            let obs = observe(&step.states, scn);
             let complete = step.decided.len() == scn.agents.len();
             let method = step.decisions.first().and_then(|d| d.method);
             match (complete, method) {

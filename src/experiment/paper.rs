@@ -153,7 +153,7 @@ fn traces(paths: &[PathBuf]) -> Result<Vec<Trace>> {
 
 /// The observation at step `k` of a trace (for risk maps).
 fn observation_at(t: &Trace, k: usize) -> Vec<AgentObs> {
-    crate::world::observe(&t.steps[k].states, &t.scenario.agents)
+    crate::world::observe(&t.steps[k].states, &t.scenario)
 }
 
 /// The step where the riskiest agent's risk peaks: the boxed-in moment.

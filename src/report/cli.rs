@@ -238,7 +238,7 @@ fn riskmap_input(args: &RiskmapArgs) -> Result<(Vec<AgentObs>, Vec<String>, Meth
         let step = trace
             .step_at(at)
             .with_context(|| format!("{}: the bag has no steps", args.input.display()))?;
-        let agents = crate::world::observe(&step.states, &trace.scenario.agents);
+        let agents = crate::world::observe(&step.states, &trace.scenario);
         let title = format!(
             "Risk map: {} / {} / seed {}, t = {:.2} s",
             trace.run.scenario, trace.run.controller, trace.run.seed, step.time_s

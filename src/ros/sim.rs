@@ -24,7 +24,8 @@
 
 use crate::bag::BagWriter;
 use crate::cli::bad;
-use crate::metrics::{MetricsAccumulator, RunSummary};
+use crate::episode::Episode;
+use crate::metrics::RunSummary;
 use crate::model::{Decision, Vec2};
 use crate::msgs::{
     AgentSpecMsg, Clock, DiagnosticArray, DiagnosticStatus, KeyValue, Odometry, ParameterEvent,
@@ -33,7 +34,7 @@ use crate::msgs::{
 use crate::ros::agent::{load_scenario, shutdown_signal};
 use crate::ros::convert;
 use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
-use crate::runner::{ControllerKind, StepRecord};
+use crate::runner::{ControllerKind, StepRecord, StepSink};
 use crate::scenario::Scenario;
 use crate::world::World;
 use anyhow::{Context as _, bail};
@@ -660,6 +661,30 @@ impl Sim {
     }
 }
 
+/// What the simulator does with each step's record besides the metrics: the live bag
+/// (with what arrived during the step and the simulator's own view) and the state dump.
+struct SimSink<'a> {
+    sim: &'a mut Sim,
+    bag: Option<&'a mut BagWriter>,
+    dump: Option<&'a mut std::io::BufWriter<std::fs::File>>,
+    commands: &'a [Vec2],
+    diagnostics: &'a DiagnosticArray,
+}
+
+impl StepSink for SimSink<'_> {
+    fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
+        if let Some(b) = self.bag.as_deref_mut() {
+            self.sim
+                .write_step(b, rec, self.commands, self.diagnostics)?;
+        }
+        if let Some(d) = self.dump.as_deref_mut() {
+            serde_json::to_writer(&mut *d, &StateLine::of(rec))?;
+            d.write_all(b"\n")?;
+        }
+        Ok(())
+    }
+}
+
 /// Buckets of [`SimStats::applied_command_age_steps`].
 const AGE_BUCKETS: usize = 4;
 
@@ -930,8 +955,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     }
     tracing::info!("all agents discovered; starting");
 
-    let mut world = World::new(&scn, seed);
-    let mut metrics = MetricsAccumulator::new(&scn);
+    let mut episode = Episode::new(&scn, seed);
     let mut latencies: Vec<f64> = Vec::new();
     let mut misses: u64 = 0;
     let mut interrupted = false;
@@ -947,17 +971,14 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let step_nanos = scn.dt * 1e9;
     let mut max_step_interval = Duration::ZERO;
     let n = names.len();
-    loop {
-        let done = world.done();
-        let k = world.stamp_nanos();
-        let mut decisions: Vec<Decision> = Vec::new();
+    while !episode.is_over() {
+        let k = episode.world().stamp_nanos();
         let mut commands: Vec<Vec2> = vec![Vec2::zeros(); n];
         // The stamp of the command applied to each agent (None: zero, for lack of one).
         let mut answered: Vec<Option<u64>> = vec![None; n];
-        let mut diagnostics = DiagnosticArray::default();
-        if !done {
+        {
             sim.current_stamp = k;
-            sim.publish_state(&world)?;
+            sim.publish_state(episode.world())?;
             let t_pub = Instant::now();
             if let Some(prev) = last_pub {
                 max_step_interval = max_step_interval.max(t_pub - prev);
@@ -994,7 +1015,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
                             _ => {
                                 misses += 1;
                                 note_miss(&mut sim.links[j]);
-                                tracing::warn!(agent = %names[j], step = world.step_index(), "no command in time: zero");
+                                tracing::warn!(agent = %names[j], step = episode.world().step_index(), "no command in time: zero");
                             }
                         }
                     }
@@ -1041,34 +1062,34 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
                     }
                 }
             }
-            decisions = (0..n)
-                .map(|j| sim.decision(j, k, commands[j], &scn))
-                .collect();
-            diagnostics = sim.diagnostics(k, &commands, &answered);
         }
-        let rec = StepRecord {
-            step: world.step_index(),
-            time_s: world.time_s(),
-            stamp_nanos: k,
-            states: world.states(),
-            decisions: &decisions,
+        let decisions: Vec<Decision> = (0..n)
+            .map(|j| sim.decision(j, k, commands[j], &scn))
+            .collect();
+        let diagnostics = sim.diagnostics(k, &commands, &answered);
+        sim.publish_view(k, &commands, &diagnostics);
+        let mut sink = SimSink {
+            sim: &mut sim,
+            bag: bag.as_mut(),
+            dump: dump.as_mut(),
+            commands: &commands,
+            diagnostics: &diagnostics,
         };
-        metrics.record(&rec);
-        if !done {
-            sim.publish_view(k, &commands, &diagnostics);
-        }
-        if let Some(b) = bag.as_mut() {
-            sim.write_step(b, &rec, &commands, &diagnostics)?;
-        }
-        if let Some(d) = dump.as_mut() {
-            serde_json::to_writer(&mut *d, &StateLine::of(&rec))?;
-            d.write_all(b"\n")?;
-        }
-        if done {
-            break;
-        }
-        world.integrate(&commands);
+        episode.apply(&decisions, &commands, &mut sink)?;
     }
+    let steps = episode.world().step_index();
+    let trial = if interrupted {
+        episode.abandon()
+    } else {
+        let mut sink = SimSink {
+            sim: &mut sim,
+            bag: bag.as_mut(),
+            dump: dump.as_mut(),
+            commands: &[],
+            diagnostics: &DiagnosticArray::default(),
+        };
+        episode.finish(&mut sink)?
+    };
     let wall_s = t_start.elapsed().as_secs_f64();
     if let Some(mut d) = dump.take() {
         d.flush()?;
@@ -1077,7 +1098,6 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         b.finish()
             .map_err(|e| anyhow::anyhow!("cannot finish the bag: {e}"))?;
     }
-    let steps = world.step_index();
     // Clamped commands were applied (inside the box); the rest of the counter was refused.
     let clamped_commands: u64 = sim
         .rejects
@@ -1143,7 +1163,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let summary = RunSummary {
         scenario: scn.name.clone(),
         controller: ControllerKind::from(args.controller).name().into(),
-        trials: vec![metrics.finish(seed)],
+        trials: vec![trial],
     };
     ros::stop_tasks(tasks).await;
     let Dds {
