@@ -38,35 +38,67 @@ pub struct AgentSpec {
 
 impl AgentSpec {
     /// Checks that every number is finite and in its range; names the field otherwise.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         if !(self.radius.is_finite() && self.radius > 0.0) {
-            return Err(format!(
-                "radius must be finite and > 0, got {}",
-                self.radius
+            return Err(SpecError::new(
+                "radius",
+                format!("must be finite and > 0, got {}", self.radius),
             ));
         }
         if !(self.gamma.is_finite() && self.gamma > 0.0) {
-            return Err(format!("gamma must be finite and > 0, got {}", self.gamma));
+            return Err(SpecError::new(
+                "gamma",
+                format!("must be finite and > 0, got {}", self.gamma),
+            ));
         }
         if !(self.u_max.is_finite() && self.u_max > 0.0) {
-            return Err(format!("u_max must be finite and > 0, got {}", self.u_max));
+            return Err(SpecError::new(
+                "u_max",
+                format!("must be finite and > 0, got {}", self.u_max),
+            ));
         }
         if !self.noise_mean.iter().all(|v| v.is_finite()) {
-            return Err("noise_mean must be finite".into());
+            return Err(SpecError::new("noise_mean", "must be finite"));
         }
         let s = &self.noise_cov;
         if !s.iter().all(|v| v.is_finite()) {
-            return Err("noise_cov must be finite".into());
+            return Err(SpecError::new("noise_cov", "must be finite"));
         }
         let asym = (s[(0, 1)] - s[(1, 0)]).abs();
         if asym > 1e-12 * (1.0 + s[(0, 1)].abs()) {
-            return Err("noise_cov must be symmetric".into());
+            return Err(SpecError::new("noise_cov", "must be symmetric"));
         }
         let det = s[(0, 0)] * s[(1, 1)] - s[(0, 1)] * s[(1, 0)];
         if s[(0, 0)] < 0.0 || s[(1, 1)] < 0.0 || det < -1e-15 {
-            return Err("noise_cov must be positive semi-definite".into());
+            return Err(SpecError::new(
+                "noise_cov",
+                "must be positive semi-definite",
+            ));
         }
         Ok(())
+    }
+}
+
+/// A value of an agent's specification or of the method's parameters out of its range:
+/// the field (`radius`, `alpha`, `share_gate`, ...) and what is wrong with it. Callers
+/// that know where the value came from prefix the field (`method.alpha`,
+/// `params.share_gate`) instead of guessing it from the message.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field} {reason}")]
+pub struct SpecError {
+    /// The field, as named in the specification or the parameters.
+    pub field: &'static str,
+    /// What is wrong (`must be finite and > 0, got -1`).
+    pub reason: String,
+}
+
+impl SpecError {
+    /// The error of `field`.
+    pub fn new(field: &'static str, reason: impl Into<String>) -> Self {
+        Self {
+            field,
+            reason: reason.into(),
+        }
     }
 }
 
@@ -295,12 +327,18 @@ impl MethodParams {
     /// Builds the parameters with the second edition's defaults for everything but
     /// `alpha`, `c` and the share rule; `alpha` must lie in (0, 1) and `c` be finite and
     /// >= 0.
-    pub fn new(alpha: f64, c: f64, allocation: Allocation) -> Result<Self, String> {
+    pub fn new(alpha: f64, c: f64, allocation: Allocation) -> Result<Self, SpecError> {
         if !(alpha.is_finite() && alpha > 0.0 && alpha < 1.0) {
-            return Err(format!("alpha must lie in (0, 1), got {alpha}"));
+            return Err(SpecError::new(
+                "alpha",
+                format!("must lie in (0, 1), got {alpha}"),
+            ));
         }
         if !(c.is_finite() && c >= 0.0) {
-            return Err(format!("c must be finite and >= 0, got {c}"));
+            return Err(SpecError::new(
+                "c",
+                format!("must be finite and >= 0, got {c}"),
+            ));
         }
         Ok(Self {
             alpha,
@@ -316,7 +354,7 @@ impl MethodParams {
 
     /// The first edition (method.md before its second edition): the paper's shares, the
     /// world-frame split and the uniform relaxation.
-    pub fn first_edition(alpha: f64, c: f64) -> Result<Self, String> {
+    pub fn first_edition(alpha: f64, c: f64) -> Result<Self, SpecError> {
         Ok(Self::new(alpha, c, Allocation::Paper)?
             .with_split(Split::World)
             .with_relaxation(Relaxation::Uniform))
@@ -347,9 +385,12 @@ impl MethodParams {
     }
 
     /// The same parameters with another share gate; it must be finite and > 0.
-    pub fn with_share_gate(mut self, gate: f64) -> Result<Self, String> {
+    pub fn with_share_gate(mut self, gate: f64) -> Result<Self, SpecError> {
         if !(gate.is_finite() && gate > 0.0) {
-            return Err(format!("share_gate must be finite and > 0, got {gate}"));
+            return Err(SpecError::new(
+                "share_gate",
+                format!("must be finite and > 0, got {gate}"),
+            ));
         }
         self.share_gate = gate;
         Ok(self)
@@ -357,7 +398,7 @@ impl MethodParams {
 
     /// The same parameters with another alpha (and its cached `k_alpha`) and `c`;
     /// everything else kept. Same checks as [`Self::new`].
-    pub fn with_alpha_c(self, alpha: f64, c: f64) -> Result<Self, String> {
+    pub fn with_alpha_c(self, alpha: f64, c: f64) -> Result<Self, SpecError> {
         let fresh = Self::new(alpha, c, self.allocation)?;
         Ok(Self {
             alpha,

@@ -557,15 +557,6 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
     }
     let threshold = positive(raw.intervention_threshold, "intervention_threshold")?;
     let orca_time_horizon_s = positive(raw.orca_time_horizon_s, "orca_time_horizon_s")?;
-    let mut method = MethodParams::new(raw.method.alpha, raw.method.c, raw.method.allocation)
-        .map_err(|e| {
-            let field = if e.starts_with("alpha") {
-                "method.alpha"
-            } else {
-                "method.c"
-            };
-            err(field, &e)
-        })?;
     // The limits on what may come from outside the process (see crate::validate):
     // beyond them the pairwise terms of the method overflow.
     let limits = crate::validate::Limits::default();
@@ -580,17 +571,20 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         }
     };
 
-    if let Some(r) = raw.method.sensing_range {
-        positive(r, "method.sensing_range")?;
-    }
-    method = method
-        .with_sensing_range(raw.method.sensing_range)
-        .with_split(raw.method.split)
-        .with_relaxation(raw.method.relaxation)
-        .with_share_gate(raw.method.share_gate)
-        .map_err(|e| err("method.share_gate", &e))?;
-    crate::validate::method_within_limits(&method, &limits)
-        .map_err(|(key, e)| err(&format!("method.{key}"), &e))?;
+    let m = &raw.method;
+    let method = crate::validate::method(
+        &crate::validate::MethodInput {
+            alpha: m.alpha,
+            c: m.c,
+            allocation: m.allocation,
+            share_gate: m.share_gate,
+            sensing_range: m.sensing_range,
+            split: m.split,
+            relaxation: m.relaxation,
+        },
+        &limits,
+    )
+    .map_err(|e| err(&format!("method.{}", e.field), &e.reason))?;
     let n = &raw.nominal;
     let nominal = NominalParams {
         gain: positive(n.gain, "nominal.gain")?,

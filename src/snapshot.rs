@@ -174,27 +174,19 @@ impl Snapshot {
         let p = &self.params;
         let limits = Limits::default();
 
-        let mut params = MethodParams::new(p.alpha, p.c, p.allocation).map_err(|e| {
-            let key = if e.starts_with("alpha") {
-                "params.alpha"
-            } else {
-                "params.c"
-            };
-            err(key, e)
-        })?;
-        if let Some(r) = p.sensing_range
-            && !(r.is_finite() && r > 0.0)
-        {
-            return Err(err("params.sensing_range", "must be finite and > 0"));
-        }
-        params = params
-            .with_sensing_range(p.sensing_range)
-            .with_split(p.split)
-            .with_relaxation(p.relaxation)
-            .with_share_gate(p.share_gate)
-            .map_err(|e| err("params.share_gate", e))?;
-        validate::method_within_limits(&params, &limits)
-            .map_err(|(key, e)| err(format!("params.{key}"), e))?;
+        let params = validate::method(
+            &validate::MethodInput {
+                alpha: p.alpha,
+                c: p.c,
+                allocation: p.allocation,
+                share_gate: p.share_gate,
+                sensing_range: p.sensing_range,
+                split: p.split,
+                relaxation: p.relaxation,
+            },
+            &limits,
+        )
+        .map_err(|e| err(format!("params.{}", e.field), e.reason))?;
         if self.agents.is_empty() {
             return Err(err("agents", "needs at least one agent"));
         }

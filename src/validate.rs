@@ -11,7 +11,7 @@
 //! finite (|d|^2 <= 4e12 m^2, g h <= 4e18, d^T S d <= 1.6e19), so an accepted observation
 //! cannot become a non-finite command.
 
-use crate::model::{AgentSpec, Mat2, Vec2};
+use crate::model::{AgentSpec, Mat2, SpecError, Vec2};
 use crate::msgs::{AgentSpecMsg, Odometry, TwistStamped};
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -199,13 +199,6 @@ pub fn odometry_state(msg: &Odometry, limits: &Limits) -> Result<(Vec2, Vec2), I
     Ok((position, velocity))
 }
 
-/// The field an [`AgentSpec::validate`] message is about (it starts with the field name).
-fn spec_field(reason: &str) -> &'static str {
-    const FIELDS: [&str; 5] = ["radius", "gamma", "u_max", "noise_mean", "noise_cov"];
-    let first = reason.split_whitespace().next().unwrap_or_default();
-    FIELDS.into_iter().find(|f| *f == first).unwrap_or("spec")
-}
-
 /// The specification an `AgentSpec` message carries, if it may be used, within the
 /// default [`Limits`] (see [`agent_spec_within`]).
 pub fn agent_spec(msg: &AgentSpecMsg) -> Result<AgentSpec, InputError> {
@@ -237,9 +230,9 @@ pub fn agent_spec_within(msg: &AgentSpecMsg, limits: &Limits) -> Result<AgentSpe
 /// `limits` (see [`agent_spec_within`]). For specifications from any source (messages,
 /// snapshots).
 pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), InputError> {
-    spec.validate().map_err(|reason| InputError::InvalidSpec {
-        field: spec_field(&reason),
-        reason,
+    spec.validate().map_err(|e| InputError::InvalidSpec {
+        field: e.field,
+        reason: e.to_string(),
     })?;
     // validate() guarantees finite, positive radius/gamma/u_max and a finite PSD
     // covariance; only the magnitudes are left to check.
@@ -271,25 +264,48 @@ pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), Input
     Ok(())
 }
 
-/// Whether method parameters may be used: the magnitudes [`MethodParams::new`] does not
-/// bound (`c` at most `limits.max_offset`; a sensing range, if any, finite, > 0 and at most
-/// twice `limits.max_position_m`). The one check of method parameters from any source:
-/// scenario files, `riskshare step` snapshots and an agent's options and parameters.
-/// Returns the offending parameter's name with the reason.
-pub fn method_within_limits(
-    method: &crate::model::MethodParams,
-    limits: &Limits,
-) -> Result<(), (&'static str, String)> {
-    if method.c > limits.max_offset {
-        return Err((
+/// The method's parameters as they come from outside the process, before any check: a
+/// scenario file's `[method]`, a `riskshare step` snapshot's `params`, an agent's
+/// settings (command line, ROS parameters) or a recorded `RiskState`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MethodInput {
+    /// CVaR level.
+    pub alpha: f64,
+    /// Loss offset.
+    pub c: f64,
+    /// Share rule.
+    pub allocation: crate::model::Allocation,
+    /// Share gate (m^2/s).
+    pub share_gate: f64,
+    /// Sensing range (m), `None` for full observation.
+    pub sensing_range: Option<f64>,
+    /// Split.
+    pub split: crate::model::Split,
+    /// Relaxation.
+    pub relaxation: crate::model::Relaxation,
+}
+
+/// The one validation path of the method's parameters, whatever their source (see
+/// [`MethodInput`]): the model's own ranges (alpha in (0, 1), c >= 0, share gate > 0)
+/// and `limits` (c at most `max_offset`, beyond which the pairwise terms overflow; a
+/// sensing range finite, > 0 and at most twice `max_position_m`). The error names the
+/// field as the parameters call it; callers prefix where it came from.
+pub fn method(raw: &MethodInput, limits: &Limits) -> Result<crate::model::MethodParams, SpecError> {
+    let params = crate::model::MethodParams::new(raw.alpha, raw.c, raw.allocation)?
+        .with_share_gate(raw.share_gate)?
+        .with_split(raw.split)
+        .with_relaxation(raw.relaxation)
+        .with_sensing_range(raw.sensing_range);
+    if params.c > limits.max_offset {
+        return Err(SpecError::new(
             "c",
-            format!("must be at most {:e}, got {}", limits.max_offset, method.c),
+            format!("must be at most {:e}, got {}", limits.max_offset, params.c),
         ));
     }
-    if let Some(r) = method.sensing_range
+    if let Some(r) = params.sensing_range
         && !(r.is_finite() && r > 0.0 && r <= 2.0 * limits.max_position_m)
     {
-        return Err((
+        return Err(SpecError::new(
             "sensing_range",
             format!(
                 "must be finite, > 0 and at most {:e} m, got {r}",
@@ -297,7 +313,7 @@ pub fn method_within_limits(
             ),
         ));
     }
-    Ok(())
+    Ok(params)
 }
 
 /// A velocity command as the simulator may apply it.
@@ -440,6 +456,50 @@ mod tests {
 
     fn good_spec_msg() -> AgentSpecMsg {
         convert::spec_msg("agent_0", 0, &good_spec())
+    }
+
+    fn input() -> MethodInput {
+        MethodInput {
+            alpha: 0.95,
+            c: 1.0,
+            allocation: Allocation::Gated,
+            share_gate: 0.1,
+            sensing_range: None,
+            split: crate::model::Split::RelClip,
+            relaxation: crate::model::Relaxation::Staged,
+        }
+    }
+
+    #[test]
+    fn every_rejected_method_value_is_named_by_its_field_not_guessed_from_the_message() {
+        let limits = Limits::default();
+        assert_eq!(method(&input(), &limits).map(|m| m.alpha), Ok(0.95));
+        let cases: [(&str, fn(&mut MethodInput)); 6] = [
+            ("alpha", |m| m.alpha = 1.0),
+            ("c", |m| m.c = -1.0),
+            ("c", |m| m.c = 1e300),
+            ("share_gate", |m| m.share_gate = 0.0),
+            ("sensing_range", |m| m.sensing_range = Some(f64::NAN)),
+            ("sensing_range", |m| m.sensing_range = Some(1e12)),
+        ];
+        for (field, spoil) in cases {
+            let mut raw = input();
+            spoil(&mut raw);
+            let e = method(&raw, &limits).expect_err(field);
+            assert_eq!(e.field, field, "{e}");
+            assert!(e.to_string().starts_with(field), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_refused_spec_names_its_field() {
+        let mut s = good_spec();
+        s.noise_cov = Mat2::new(1e-4, 2e-5, 0.0, 3e-4);
+        let e = spec_within_limits(&s, &Limits::default()).expect_err("asymmetric");
+        assert_eq!(e.field(), "noise_cov", "{e}");
+        let mut s = good_spec();
+        s.u_max = -1.0;
+        assert_eq!(s.validate().expect_err("negative").field, "u_max");
     }
 
     fn odom(p: (f64, f64), v: (f64, f64)) -> Odometry {

@@ -177,19 +177,18 @@ pub fn method_from_risk_state(msg: &RiskStateMsg) -> Result<Option<MethodParams>
             msg.sensing_range
         )));
     };
-    Ok(Some(
-        MethodParams::new(
-            msg.alpha,
-            msg.c,
-            Allocation::parse(&msg.allocation).map_err(bad)?,
-        )
-        .map_err(bad)?
-        .with_share_gate(msg.share_gate)
-        .map_err(bad)?
-        .with_split(Split::parse(&msg.split).map_err(bad)?)
-        .with_relaxation(Relaxation::parse(&msg.relaxation).map_err(bad)?)
-        .with_sensing_range(range),
-    ))
+    let input = crate::validate::MethodInput {
+        alpha: msg.alpha,
+        c: msg.c,
+        allocation: Allocation::parse(&msg.allocation).map_err(bad)?,
+        share_gate: msg.share_gate,
+        sensing_range: range,
+        split: Split::parse(&msg.split).map_err(bad)?,
+        relaxation: Relaxation::parse(&msg.relaxation).map_err(bad)?,
+    };
+    crate::validate::method(&input, &crate::validate::Limits::default())
+        .map(Some)
+        .map_err(|e| bad(e.to_string()))
 }
 
 /// The decision a `RiskState` describes; `index_of` maps an agent name to its scenario

@@ -233,15 +233,19 @@ pub const PARAMETERS: [&str; 10] = [
 
 impl Settings {
     /// The method parameters these settings give.
-    pub fn method(&self) -> anyhow::Result<MethodParams> {
-        MethodParams::new(self.alpha, self.c, self.allocation)
-            .and_then(|m| m.with_share_gate(self.share_gate))
-            .map(|m| {
-                m.with_sensing_range(self.sensing_range)
-                    .with_split(self.split)
-                    .with_relaxation(self.relaxation)
-            })
-            .map_err(|e| anyhow::anyhow!(e))
+    pub fn method(&self) -> Result<MethodParams, crate::model::SpecError> {
+        crate::validate::method(
+            &crate::validate::MethodInput {
+                alpha: self.alpha,
+                c: self.c,
+                allocation: self.allocation,
+                share_gate: self.share_gate,
+                sensing_range: self.sensing_range,
+                split: self.split,
+                relaxation: self.relaxation,
+            },
+            &crate::validate::Limits::default(),
+        )
     }
 
     /// The settings with parameter `name` set to `value`, or why not.
@@ -285,7 +289,6 @@ impl Settings {
 
     /// Checks every value's range; names the parameter otherwise.
     pub fn validate(&self) -> Result<(), String> {
-        self.method().map_err(|e| e.to_string())?;
         if let Some(r) = self.sensing_range
             && !(r.is_finite() && r > 0.0)
         {
@@ -293,10 +296,9 @@ impl Settings {
                 "sensing_range must be > 0 (or 0 for unlimited), got {r}"
             ));
         }
+        self.method().map_err(|e| e.to_string())?;
         let limits = crate::validate::Limits::default();
         crate::validate::spec_within_limits(&self.own_spec, &limits).map_err(|e| e.to_string())?;
-        crate::validate::method_within_limits(&self.method().map_err(|e| e.to_string())?, &limits)
-            .map_err(|(key, e)| format!("{key} {e}"))?;
         if !(self.stale_timeout_s.is_finite() && self.stale_timeout_s > 0.0) {
             return Err(format!(
                 "stale_timeout must be > 0 s, got {}",
