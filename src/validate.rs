@@ -474,7 +474,8 @@ mod tests {
     fn every_rejected_method_value_is_named_by_its_field_not_guessed_from_the_message() {
         let limits = Limits::default();
         assert_eq!(method(&input(), &limits).map(|m| m.alpha), Ok(0.95));
-        let cases: [(&str, fn(&mut MethodInput)); 6] = [
+        type Spoil = fn(&mut MethodInput);
+        let cases: [(&str, Spoil); 6] = [
             ("alpha", |m| m.alpha = 1.0),
             ("c", |m| m.c = -1.0),
             ("c", |m| m.c = 1e300),
