@@ -1,0 +1,523 @@
+//! The simulator node: DDS endpoints around [`super::core::SimCore`].
+
+use super::core::{Event, SimCore, SimSink};
+use super::settings::{SimArgs, SimMode, wait_set};
+use crate::bag::BagWriter;
+use crate::cli::bad;
+use crate::episode::Episode;
+use crate::metrics::RunSummary;
+use crate::model::{Decision, Vec2};
+use crate::msgs::{
+    AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg, Time,
+    TwistStamped,
+};
+use crate::ros::agent::{load_scenario, shutdown_signal};
+use crate::ros::convert;
+use crate::ros::{self, RosContextConfig, TopicKind};
+use crate::runner::ControllerKind;
+use crate::world::World;
+use anyhow::{Context as _, bail};
+use ros2_client::{Gid, Node, NodeOptions, Publisher};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+// Field order is drop order: endpoints, then the node, then the participant.
+struct Dds {
+    odom: Vec<Publisher<Odometry>>,
+    clock: Publisher<Clock>,
+    applied: Vec<Publisher<TwistStamped>>,
+    diagnostics: Publisher<DiagnosticArray>,
+    node: Node,
+    context: ros2_client::Context,
+}
+
+struct Sim {
+    core: SimCore,
+    rx: mpsc::UnboundedReceiver<Event>,
+    dds: Dds,
+}
+
+impl Sim {
+    /// Receives events until `deadline` or until `done(self)` holds; `false` if the
+    /// deadline came first. `done` is checked after every batch of events and, when
+    /// `poll` is given, at least that often without any (a condition on DDS matching,
+    /// which changes without an event reaching us), and once more at the deadline.
+    async fn pump_until(
+        &mut self,
+        deadline: Instant,
+        poll: Option<Duration>,
+        done: impl Fn(&Sim) -> bool,
+    ) -> anyhow::Result<bool> {
+        loop {
+            if done(self) {
+                return Ok(true);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            let wake = poll.map_or(deadline, |p| deadline.min(now + p));
+            match tokio::time::timeout(wake - now, self.rx.recv()).await {
+                Ok(Some(ev)) => self.core.handle(ev),
+                Ok(None) => bail!("all subscriptions closed"),
+                // Checked again at the top of the loop (the deadline included).
+                Err(_) => continue,
+            }
+            while let Ok(ev) = self.rx.try_recv() {
+                self.core.handle(ev);
+            }
+        }
+    }
+
+    fn publish_state(&self, world: &World) -> anyhow::Result<()> {
+        let stamp = world.stamp_nanos();
+        for (j, s) in world.states().iter().enumerate() {
+            self.dds.odom[j]
+                .publish(convert::odometry(
+                    &self.core.names[j],
+                    stamp,
+                    s.position,
+                    s.velocity,
+                ))
+                .map_err(|e| {
+                    anyhow::anyhow!("cannot publish odometry of {}: {e:?}", self.core.names[j])
+                })?;
+        }
+        // `/clock` after the odometry: no agent needs it to answer, so it must not
+        // delay the samples they wait for.
+        self.dds
+            .clock
+            .publish(Clock {
+                clock: Time::from_nanos(stamp),
+            })
+            .map_err(|e| anyhow::anyhow!("cannot publish /clock: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Publishes the simulator's own view of step `k` (applied commands, diagnostics);
+    /// a failure is logged, never fatal: nobody needs these to carry on.
+    fn publish_view(&self, k: u64, commands: &[Vec2], diagnostics: &DiagnosticArray) {
+        for (j, p) in self.dds.applied.iter().enumerate() {
+            if let Err(e) = p.publish(convert::command(k, commands[j])) {
+                tracing::warn!(
+                    "cannot publish the applied command of {}: {e:?}",
+                    self.core.names[j]
+                );
+            }
+        }
+        if let Err(e) = self.dds.diagnostics.publish(diagnostics.clone()) {
+            tracing::warn!("cannot publish /diagnostics: {e:?}");
+        }
+    }
+}
+
+/// How often discovery re-checks the DDS matching counts while no sample arrives. Not
+/// faster: every check reads RustDDS's discovery database (`publisher_count` clones its
+/// discovered writers under the database lock), which secure discovery also needs.
+const DISCOVERY_POLL: Duration = Duration::from_millis(250);
+
+/// Runs the simulator. `bag` (a live recording, [`crate::bag::BagOptions::live`])
+/// receives every step: the simulator's own odometry, `/clock`, applied commands and
+/// diagnostics, and every message the agents published as it arrived; it is finished
+/// at the end, also on SIGINT/SIGTERM. Returns the summary that was printed.
+pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Result<RunSummary> {
+    let (mut scn, seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
+    if let Some(m) = args.max_steps {
+        scn.max_steps = m;
+    }
+    let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
+    for n in &names {
+        ros::topic_ros_name(n, TopicKind::Odom)?;
+    }
+    let waited = wait_set(&scn, &args.wait_agents).map_err(|e| bad(format!("{e:#}")))?;
+    if args.mode == SimMode::Lockstep && waited.len() != names.len() {
+        return Err(bad(
+            "lockstep needs every agent: --wait-agents must be `all`",
+        ));
+    }
+    let rate = args.rate.unwrap_or(1.0 / scn.dt);
+    args.check_timing(rate)?;
+    let mut dump = match &args.dump_states {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
+        )),
+        None => None,
+    };
+
+    let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    // Realtime only: its odometry is best effort, and one multicast datagram per sample
+    // takes the N² unicast copies off the step's critical path. Lockstep keeps
+    // reliable unicast: with many agents, a shared multicast socket per participant
+    // overflows at lockstep rates and every loss then waits for a repair.
+    cfg.multicast_fan_out = args.mode == SimMode::Realtime;
+    if let Some(keystore) = &args.keystore {
+        cfg.enclave = Some(ros::context::enclave_dir(keystore, "riskshare_sim")?);
+    }
+    let context = ros::make_context(&cfg, names.len() + 1)?;
+    let mut node = context
+        .new_node(
+            ros::node_name("riskshare_sim")?,
+            NodeOptions::new()
+                .enable_rosout(true)
+                .start_parameter_services(true),
+        )
+        .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
+    let spinner = ros::start_spinner(&mut node).await?;
+
+    // The agents' answers: reliable in lockstep (every one is waited for). In realtime
+    // a command is held until the next one, so a lost one is superseded a period
+    // later; a best-effort reader (compatible with the agents' reliable writers) spares
+    // each agent's answer an ACKNACK round on the step's critical path. Risk records
+    // that did not arrive are counted (`SimStats::missing_risk`).
+    let answer_qos = |kind: TopicKind| match args.mode {
+        SimMode::Lockstep => kind.qos(),
+        SimMode::Realtime => kind.qos().reliability_best_effort(),
+    };
+    let (tx, rx) = mpsc::unbounded_channel::<Event>();
+    let mut tasks = Vec::new();
+    let mut odom = Vec::with_capacity(names.len());
+    for (j, n) in names.iter().enumerate() {
+        odom.push(ros::create_publisher::<Odometry>(
+            &mut node,
+            n,
+            TopicKind::Odom,
+        )?);
+        let sub = ros::subscribe_retrying::<TwistStamped>(
+            &mut node,
+            n,
+            TopicKind::CmdVel,
+            answer_qos(TopicKind::CmdVel),
+        )
+        .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Cmd(j, m, Instant::now()),
+            Event::Bad,
+        ));
+        let sub = ros::subscribe_retrying::<RiskStateMsg>(
+            &mut node,
+            n,
+            TopicKind::Risk,
+            answer_qos(TopicKind::Risk),
+        )
+        .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Risk(j, Box::new(m)),
+            Event::Bad,
+        ));
+        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+            &mut node,
+            n,
+            TopicKind::Spec,
+            TopicKind::Spec.qos(),
+        )
+        .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, info| Event::Spec(j, m, info.publisher_gid()),
+            Event::Bad,
+        ));
+    }
+    // Every node's parameter events, for the bag: the agents' start-up events (their
+    // effective settings) through a transient-local reader, which gets them however
+    // late this reader matched, and the changes through a volatile one.
+    for durable in [false, true] {
+        let qos = if durable {
+            TopicKind::ParameterEvents
+                .qos()
+                .durability(ros2_client::qos::Durability::TransientLocal)
+        } else {
+            TopicKind::ParameterEvents.qos()
+        };
+        let sub = ros::subscribe_retrying::<ParameterEvent>(
+            &mut node,
+            "",
+            TopicKind::ParameterEvents,
+            qos,
+        )
+        .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Param(Box::new(m), durable),
+            Event::Bad,
+        ));
+    }
+    drop(tx);
+    let clock = ros::create_publisher::<Clock>(&mut node, "", TopicKind::Clock)?;
+    let applied_pubs = names
+        .iter()
+        .map(|n| ros::create_publisher::<TwistStamped>(&mut node, n, TopicKind::AppliedCmd))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let diagnostics_pub =
+        ros::create_publisher::<DiagnosticArray>(&mut node, "", TopicKind::Diagnostics)?;
+
+    let mut sim = Sim {
+        core: SimCore::new(
+            names.clone(),
+            scn.agents.iter().map(|a| a.spec.u_max).collect(),
+            scn.dt,
+            bag.is_some(),
+        ),
+        rx,
+        dds: Dds {
+            node,
+            context,
+            odom,
+            clock,
+            applied: applied_pubs,
+            diagnostics: diagnostics_pub,
+        },
+    };
+
+    let shutdown = shutdown_signal();
+    tokio::pin!(shutdown);
+
+    // Discovery: every waited-for agent's spec, and its odometry readers matched with
+    // our writers (else step 0 could be published before anyone listens).
+    let n_wait = waited.len();
+    let deadline = Instant::now() + Duration::from_secs_f64(args.discovery_timeout);
+    tracing::info!(
+        agents = names.len(),
+        waiting_for = n_wait,
+        "waiting for agents"
+    );
+    let discovered = tokio::select! {
+        r = sim.pump_until(deadline, Some(DISCOVERY_POLL), |s| {
+            waited.iter().all(|&j| s.core.discovered(j))
+                && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait)
+                && waited.iter().all(|&j| {
+                    s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], TopicKind::CmdVel)) >= 1
+                        && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], TopicKind::Risk)) >= 1
+                })
+        }) => r?,
+        _ = &mut shutdown => {
+            tracing::warn!("interrupted while waiting for agents");
+            return Ok(RunSummary { scenario: scn.name.clone(), controller: ControllerKind::from(args.controller).name().into(), trials: vec![] });
+        }
+    };
+    if !discovered {
+        let missing: Vec<&str> = waited
+            .iter()
+            .filter(|&&j| !sim.core.discovered(j))
+            .map(|&j| names[j].as_str())
+            .collect();
+        if missing.is_empty() {
+            let counts: Vec<usize> = sim
+                .dds
+                .odom
+                .iter()
+                .map(|p| p.get_subscription_count(&sim.dds.node))
+                .collect();
+            let lagging: Vec<&str> = counts
+                .iter()
+                .zip(&names)
+                .filter(|(c, _)| **c < n_wait)
+                .map(|(_, n)| n.as_str())
+                .collect();
+            let writers_missing: Vec<String> = waited
+                .iter()
+                .flat_map(|&j| [(j, TopicKind::CmdVel), (j, TopicKind::Risk)])
+                .filter(|&(j, kind)| {
+                    sim.dds
+                        .node
+                        .publisher_count(&ros::topic_name(&names[j], kind))
+                        == 0
+                })
+                .map(|(j, kind)| ros::topic_name(&names[j], kind))
+                .collect();
+            bail!(
+                "every agent published its spec, but discovery did not complete within {} s: \
+                 odometry readers matched per topic min {}, max {}, needed {n_wait} (lagging: \
+                 {}); agent writers not discovered: {}",
+                args.discovery_timeout,
+                counts.iter().min().copied().unwrap_or(0),
+                counts.iter().max().copied().unwrap_or(0),
+                if lagging.is_empty() {
+                    "none".to_string()
+                } else {
+                    lagging.join(", ")
+                },
+                if writers_missing.is_empty() {
+                    "none".to_string()
+                } else {
+                    writers_missing.join(", ")
+                }
+            );
+        }
+        bail!(
+            "agents not discovered within {} s (no spec received): {}",
+            args.discovery_timeout,
+            missing.join(", ")
+        );
+    }
+    tracing::info!("all agents discovered; starting");
+
+    let mut episode = Episode::new(&scn, seed);
+    let mut interrupted = false;
+    let step_timeout = Duration::from_secs_f64(args.step_timeout);
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let cmd_timeout = Duration::from_secs_f64(args.cmd_timeout);
+    let t_start = Instant::now();
+    let mut next_tick = t_start;
+    let mut last_pub: Option<Instant> = None;
+    let mut max_step_interval = Duration::ZERO;
+    while !episode.is_over() {
+        let k = episode.world().stamp_nanos();
+        sim.core.begin_step(k);
+        sim.publish_state(episode.world())?;
+        let t_pub = Instant::now();
+        if let Some(prev) = last_pub {
+            max_step_interval = max_step_interval.max(t_pub - prev);
+        }
+        last_pub = Some(t_pub);
+        let applied = match args.mode {
+            SimMode::Lockstep => {
+                let live = sim.core.live();
+                let got = tokio::select! {
+                    r = sim.pump_until(t_pub + step_timeout, None, |s| s.core.answered_all(&live, k)) => Some(r?),
+                    _ = &mut shutdown => None,
+                };
+                if got.is_none() {
+                    interrupted = true;
+                    break;
+                }
+                sim.core.apply_lockstep(k, t_pub)
+            }
+            SimMode::Realtime => {
+                next_tick += period;
+                let tick = next_tick;
+                let got = tokio::select! {
+                    r = sim.pump_until(tick, None, |_| false) => Some(r?),
+                    _ = &mut shutdown => None,
+                };
+                if got.is_none() {
+                    interrupted = true;
+                    break;
+                }
+                sim.core
+                    .apply_realtime(k, t_pub, Instant::now(), cmd_timeout)
+            }
+        };
+        let commands = applied.commands;
+        let answered = applied.answered;
+        let decisions: Vec<Decision> = (0..names.len())
+            .map(|j| sim.core.decision(j, k, commands[j], &scn))
+            .collect();
+        let diagnostics = sim.core.diagnostics(k, &commands, &answered);
+        sim.publish_view(k, &commands, &diagnostics);
+        let mut sink = SimSink {
+            sim: &mut sim.core,
+            bag: bag.as_mut(),
+            dump: dump.as_mut(),
+            commands: &commands,
+            diagnostics: &diagnostics,
+        };
+        episode.apply(&decisions, &commands, &mut sink)?;
+    }
+    let steps = episode.world().step_index();
+    let trial = if interrupted {
+        episode.abandon()
+    } else {
+        let mut sink = SimSink {
+            sim: &mut sim.core,
+            bag: bag.as_mut(),
+            dump: dump.as_mut(),
+            commands: &[],
+            diagnostics: &DiagnosticArray::default(),
+        };
+        episode.finish(&mut sink)?
+    };
+    let wall_s = t_start.elapsed().as_secs_f64();
+    if let Some(mut d) = dump.take() {
+        d.flush()?;
+    }
+    if let Some(mut b) = bag.take() {
+        b.finish()
+            .map_err(|e| anyhow::anyhow!("cannot finish the bag: {e}"))?;
+    }
+    let mut stats = sim
+        .core
+        .stats(&format!("{:?}", args.mode).to_lowercase(), steps, wall_s);
+    stats.max_step_interval_ms = max_step_interval.as_secs_f64() * 1e3;
+    stats.interrupted = interrupted;
+    tracing::info!(
+        steps,
+        wall_s,
+        steps_per_s = stats.steps_per_s,
+        misses = stats.misses,
+        p50_us = stats.latency_us.p50,
+        p99_us = stats.latency_us.p99,
+        "run finished"
+    );
+    if let Some(p) = &args.stats {
+        std::fs::write(p, serde_json::to_string_pretty(&stats)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let Some(p) = &args.graph_dump {
+        let graph = subscriptions_by_agent(&sim);
+        std::fs::write(p, serde_json::to_string_pretty(&graph)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let summary = RunSummary {
+        scenario: scn.name.clone(),
+        controller: ControllerKind::from(args.controller).name().into(),
+        trials: vec![trial],
+    };
+    ros::stop_tasks(tasks).await;
+    let Dds {
+        odom,
+        clock,
+        applied,
+        diagnostics,
+        node,
+        context,
+    } = sim.dds;
+    drop((odom, clock, applied, diagnostics));
+    ros::close_node(node, spinner, context).await;
+    Ok(summary)
+}
+
+/// Per agent: the (topic, type) of every reader discovered in the DDS participant that
+/// published that agent's `spec`, i.e. what the agent's process subscribes to.
+fn subscriptions_by_agent(sim: &Sim) -> BTreeMap<String, Vec<(String, String)>> {
+    let readers = sim.dds.node_context_readers();
+    let mut out = BTreeMap::new();
+    for (j, link) in sim.core.links.iter().enumerate() {
+        let Some(gid) = link.spec_gid else { continue };
+        let prefix = &gid.as_bytes()[..12];
+        let mut topics: Vec<(String, String)> = readers
+            .iter()
+            .filter(|(g, _, _)| &g.as_bytes()[..12] == prefix)
+            .map(|(_, t, ty)| (t.clone(), ty.clone()))
+            .collect();
+        topics.sort();
+        topics.dedup();
+        out.insert(sim.core.names[j].clone(), topics);
+    }
+    out
+}
+
+impl Dds {
+    /// Every discovered remote reader: (its GID, DDS topic name, DDS type name).
+    fn node_context_readers(&self) -> Vec<(Gid, String, String)> {
+        self.context
+            .domain_participant()
+            .discovered_readers()
+            .iter()
+            .map(|r| {
+                (
+                    Gid::from(r.reader_proxy.remote_reader_guid),
+                    r.subscription_topic_data.topic_name().clone(),
+                    r.subscription_topic_data.type_name().clone(),
+                )
+            })
+            .collect()
+    }
+}
