@@ -1,0 +1,409 @@
+//! The agent node: DDS endpoints and parameters around [`super::core::AgentCore`].
+
+use super::core::AgentCore;
+use super::settings::{AgentArgs, AgentMode, Settings, initial_settings};
+use crate::model::{Decision, Vec2};
+use crate::msgs::{AgentSpecMsg, Odometry, ParameterEvent, RiskStateMsg, Time, TwistStamped};
+use crate::ros::convert;
+use crate::ros::{self, RosContextConfig, TopicKind};
+use crate::scenario::Scenario;
+use crate::validate::{InputError, RejectCounter};
+use ros2_client::{Gid, NodeOptions, Publisher};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// Loads the scenario as the simulator does: file, `--agents`, trial resolution.
+pub fn load_scenario(
+    path: &std::path::Path,
+    agents: Option<usize>,
+    seed: Option<u64>,
+) -> anyhow::Result<(Scenario, u64)> {
+    let base = Scenario::from_file(path).map_err(|e| crate::cli::bad(e.to_string()))?;
+    let base = match agents {
+        Some(n) => base
+            .with_agents(n)
+            .map_err(|e| crate::cli::bad(e.to_string()))?,
+        None => base,
+    };
+    let seed = seed.unwrap_or(base.seed);
+    Ok((base.for_trial(seed), seed))
+}
+
+enum Event {
+    Odom(usize, Box<Odometry>),
+    Spec(usize, AgentSpecMsg, Gid),
+    BadSample(String),
+}
+
+/// Resolves on SIGINT or SIGTERM.
+async fn signal_received() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+/// Watches for SIGINT/SIGTERM on a runtime task: the returned future resolves on the
+/// first signal. Should the process not have finished `grace` later (a stuck DDS
+/// call), it exits with status 1 rather than ignore the request.
+pub fn shutdown_signal_with_grace(grace: Duration) -> impl std::future::Future<Output = ()> {
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(async move {
+        signal_received().await;
+        let _ = tx.send(());
+        tokio::time::sleep(grace).await;
+        eprintln!("shutdown did not finish within {grace:?}; exiting");
+        std::process::exit(1);
+    });
+    async move {
+        let _ = rx.await;
+    }
+}
+
+/// [`shutdown_signal_with_grace`] with 5 s of grace.
+pub fn shutdown_signal() -> impl std::future::Future<Output = ()> {
+    shutdown_signal_with_grace(Duration::from_secs(5))
+}
+
+fn wall_time() -> Time {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    Time::from_nanos(now.as_nanos() as u64)
+}
+
+/// Runs the agent node until SIGINT/SIGTERM (Ok) or a fatal error.
+pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
+    let (scn, _seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
+    let me = scn.agent_index(&args.name).ok_or_else(|| {
+        let names: Vec<&str> = scn.agents.iter().map(|a| a.name.as_str()).collect();
+        crate::cli::bad(format!(
+            "no agent {:?} in scenario {:?} (agents: {})",
+            args.name,
+            scn.name,
+            names.join(", ")
+        ))
+    })?;
+    let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
+    for n in &names {
+        ros::topic_ros_name(n, TopicKind::Odom)?;
+    }
+    let settings = initial_settings(&scn, me, &args);
+    settings
+        .validate()
+        .map_err(|e| crate::cli::bad(format!("bad option: {e}")))?;
+    if !(args.exit_after_stale.is_finite() && args.exit_after_stale >= 0.0) {
+        anyhow::bail!(
+            "bad option: --exit-after-stale must be >= 0 s (0 = never), got {}",
+            args.exit_after_stale
+        );
+    }
+    let exit_after_stale =
+        (args.exit_after_stale > 0.0).then(|| Duration::from_secs_f64(args.exit_after_stale));
+    let mut core = AgentCore::new(scn.clone(), &args.name, args.mode, settings.clone())?;
+    let grace = match args.discovery_grace {
+        None => None,
+        Some(g) if g.is_finite() && g >= 0.0 => Some(Duration::from_secs_f64(g)),
+        Some(g) => {
+            return Err(crate::cli::bad(format!(
+                "--discovery-grace must be >= 0 s, got {g}"
+            )));
+        }
+    };
+    // Lockstep does not wait for the specs: the simulator's step timeout would turn the
+    // wait into a missed step (a zero command the in-process run never sees), e.g. under
+    // DDS Security, whose key exchange delays the spec topics past it; until a spec
+    // arrives the agent uses the scenario's, which every process of a lockstep run shares.
+    let wait_for_specs =
+        args.mode == AgentMode::Realtime && args.neighbour_specs.use_topics(names.len());
+    core.set_discovery(wait_for_specs, grace);
+
+    let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    if let Some(keystore) = &args.keystore {
+        cfg.enclave = Some(ros::context::enclave_dir(keystore, &args.name)?);
+    }
+    let context = ros::make_context(&cfg, names.len() + 1)?;
+
+    // Parameters: validated by `Settings::with`; accepted changes land in `pending`.
+    let shared = Arc::new(Mutex::new(settings.clone()));
+    let pending: Arc<Mutex<Option<Settings>>> = Arc::new(Mutex::new(None));
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true);
+    for (name, value) in settings.declarations() {
+        options = options.declare_parameter(name, value);
+    }
+    let validator_view = Arc::clone(&shared);
+    let action_view = Arc::clone(&shared);
+    let action_pending = Arc::clone(&pending);
+    options = options
+        .parameter_validator(Box::new(move |name, value| {
+            let cur = validator_view
+                .lock()
+                .map_err(|_| "settings lock poisoned".to_string())?;
+            cur.with(name, value).map(|_| ())
+        }))
+        .parameter_set_action(Box::new(move |name, value| {
+            let mut cur = action_view
+                .lock()
+                .map_err(|_| "settings lock poisoned".to_string())?;
+            let next = cur.with(name, value)?;
+            if next != *cur {
+                *cur = next.clone();
+                if let Ok(mut p) = action_pending.lock() {
+                    *p = Some(next);
+                }
+            }
+            Ok(())
+        }));
+    let mut node = context
+        .new_node(ros::node_name(&args.name)?, options)
+        .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
+    let spinner = ros::start_spinner(&mut node).await?;
+
+    let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
+    let mut tasks = Vec::new();
+    // Lockstep must not lose a sample; in realtime a lost one is superseded 1/rate s
+    // later, and best effort spares the simulator an acknowledgement per agent per
+    // agent per step (the ROS 2 sensor-data convention for odometry).
+    let odom_qos = match args.mode {
+        AgentMode::Lockstep => TopicKind::Odom.qos(),
+        AgentMode::Realtime => TopicKind::Odom.qos().reliability_best_effort(),
+    };
+    let spec_topics = args.neighbour_specs.use_topics(names.len());
+    if !spec_topics {
+        tracing::info!(
+            agents = names.len(),
+            "neighbours' specifications from the scenario (--neighbour-specs)"
+        );
+    }
+    for (j, n) in names.iter().enumerate() {
+        let sub =
+            ros::subscribe_retrying::<Odometry>(&mut node, n, TopicKind::Odom, odom_qos.clone())
+                .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Odom(j, Box::new(m)),
+            Event::BadSample,
+        ));
+        if !spec_topics && j != me {
+            continue;
+        }
+        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+            &mut node,
+            n,
+            TopicKind::Spec,
+            TopicKind::Spec.qos(),
+        )
+        .await?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, info| Event::Spec(j, m, info.publisher_gid()),
+            Event::BadSample,
+        ));
+    }
+    drop(tx);
+
+    let me_name = args.name.clone();
+    let spec_pub: Publisher<AgentSpecMsg> =
+        ros::create_publisher(&mut node, &me_name, TopicKind::Spec)?;
+    let cmd_pub: Publisher<TwistStamped> =
+        ros::create_publisher(&mut node, &me_name, TopicKind::CmdVel)?;
+    let risk_pub: Publisher<RiskStateMsg> =
+        ros::create_publisher(&mut node, &me_name, TopicKind::Risk)?;
+    // The effective settings at start, as rclcpp announces declared parameters: one
+    // `/parameter_events` message with every parameter in `new_parameters`, kept by a
+    // transient-local writer so that a recorder that joins later still gets it (the
+    // changes go out on the node's own volatile writer, as ros2-client publishes them).
+    let start_events: Publisher<ParameterEvent> = {
+        let topic = ros::create_topic(&node, "", TopicKind::ParameterEvents)?;
+        let qos = TopicKind::ParameterEvents
+            .qos()
+            .durability(ros2_client::qos::Durability::TransientLocal);
+        node.create_publisher(&topic, Some(qos))
+            .map_err(|e| anyhow::anyhow!("cannot create the /parameter_events writer: {e:?}"))?
+    };
+    let start_event = ParameterEvent {
+        stamp: wall_time(),
+        node: format!("/{me_name}"),
+        new_parameters: core
+            .settings()
+            .declarations()
+            .iter()
+            .map(|(name, value)| convert::parameter(name, value))
+            .collect(),
+        ..ParameterEvent::default()
+    };
+    if let Err(e) = start_events.publish(start_event) {
+        tracing::warn!("cannot publish the start-up parameter event: {e:?}");
+    }
+
+    let started = wall_time();
+    // Each publication of the own spec carries a stamp of its own (the first: the start
+    // time, which also tells a duplicate process which of the two came first), so that
+    // a decision can name the version it used.
+    let publish_spec = |core: &mut AgentCore, wall: Time| -> anyhow::Result<()> {
+        let stamp = core.own_spec_stamp(wall.to_nanos());
+        spec_pub
+            .publish(convert::spec_msg(&me_name, stamp, core.own_spec()))
+            .map_err(|e| anyhow::anyhow!("cannot publish spec: {e:?}"))
+    };
+    publish_spec(&mut core, started)?;
+    let own_spec_gid = spec_pub.gid();
+    ros2_client::rosout!(
+        node,
+        ros2_client::log::LogLevel::Info,
+        "agent {} (index {}) up in {:?} mode, {} agents, allocation {}",
+        me_name,
+        me,
+        args.mode,
+        names.len(),
+        core.settings().allocation
+    );
+    tracing::info!(agent = %me_name, index = me, mode = ?args.mode, "agent up");
+
+    let mut rejects = RejectCounter::new(REJECT_WARN_PERIOD);
+    let mut last_stale_report: Option<Instant> = None;
+    let shutdown = shutdown_signal();
+    tokio::pin!(shutdown);
+    let mut answers: u64 = 0;
+    let outcome: anyhow::Result<()> = loop {
+        let stale_every = Duration::from_secs_f64(core.settings().stale_timeout_s);
+        let now = Instant::now();
+        let tick = core
+            .deadline()
+            .unwrap_or(now + stale_every)
+            .min(now + stale_every);
+        tokio::select! {
+            _ = &mut shutdown => break Ok(()),
+            ev = rx.recv() => match ev {
+                None => break Err(anyhow::anyhow!("all subscriptions closed")),
+                Some(Event::Odom(j, msg)) => match convert::odom_state(&msg) {
+                    Ok(st) => core.on_odom(j, st, Instant::now()),
+                    // Refused and counted; the agent keeps its last good sample of j
+                    // (and stops when its own goes stale).
+                    Err(e) => warn_rejected(&node, &mut rejects, &format!("/{}/odom", names[j]), &e),
+                },
+                Some(Event::Spec(j, msg, gid)) => {
+                    if j == me {
+                        if gid != own_spec_gid {
+                            let theirs = msg.header.stamp.to_nanos();
+                            let mine = started.to_nanos();
+                            if theirs < mine || (theirs == mine && gid < own_spec_gid) {
+                                break Err(anyhow::anyhow!(
+                                    "another process already runs agent {me_name:?} (its spec was \
+                                     published first); refusing to run a duplicate"
+                                ));
+                            }
+                            tracing::warn!("a second process claims to be {me_name}; it started later and should exit");
+                        }
+                    } else if msg.name != names[j] {
+                        tracing::warn!("spec on {}'s topic names {:?}; ignored", names[j], msg.name);
+                    } else {
+                        match convert::spec_from_msg(&msg) {
+                            Ok(spec) => core.on_spec(j, spec, msg.header.stamp.to_nanos()),
+                            Err(e) => warn_rejected(&node, &mut rejects, &format!("/{}/spec", names[j]), &e),
+                        }
+                    }
+                }
+                Some(Event::BadSample(e)) => tracing::warn!("undecodable sample: {e}"),
+            },
+            _ = tokio::time::sleep_until(tokio::time::Instant::from_std(tick)) => {}
+        }
+        let next = pending.lock().ok().and_then(|mut p| p.take());
+        if let Some(next) = next {
+            let gamma_changed = next.own_spec != core.settings().own_spec;
+            match core.set_settings(next) {
+                Ok(()) => {
+                    tracing::info!(settings = ?core.settings(), "parameters changed");
+                    if gamma_changed && let Err(e) = publish_spec(&mut core, wall_time()) {
+                        break Err(e);
+                    }
+                }
+                Err(e) => tracing::warn!("parameter change refused: {e:#}"),
+            }
+        }
+        let now = Instant::now();
+        if let Some(ans) = core.try_answer(now) {
+            // The command first: it is what the simulator waits for.
+            if let Err(e) = cmd_pub.publish(convert::command(ans.stamp_nanos, ans.decision.command))
+            {
+                tracing::warn!("cannot publish cmd_vel: {e:?}");
+            }
+            let risk = convert::risk_state(
+                &me_name,
+                ans.stamp_nanos,
+                &ans.decision,
+                &names,
+                ans.solve_time_us,
+            );
+            if let Err(e) = risk_pub.publish(risk) {
+                tracing::warn!("cannot publish risk: {e:?}");
+            }
+            answers += 1;
+            last_stale_report = None;
+        } else if let Some(stamp) = core.stale_report_stamp(now)
+            && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
+        {
+            // Own odometry stale: stop, and say so.
+            let stop = Decision::stop(Vec2::zeros(), core.settings().method().ok());
+            let _ = risk_pub.publish(convert::risk_state(&me_name, stamp, &stop, &names, 0.0));
+            let _ = cmd_pub.publish(convert::command(stamp, Vec2::zeros()));
+            if last_stale_report.is_none() && answers > 0 {
+                tracing::warn!("own odometry stale: commanding zero");
+            }
+            last_stale_report = Some(now);
+            if let Some(limit) = exit_after_stale
+                && core.own_silence(now).is_some_and(|q| q >= limit)
+            {
+                tracing::warn!(
+                    agent = %me_name,
+                    "no odometry for {:.1} s: the simulator is gone; exiting",
+                    limit.as_secs_f64()
+                );
+                break Ok(());
+            }
+        }
+    };
+    tracing::info!(agent = %me_name, answers, "agent shutting down");
+    ros::stop_tasks(tasks).await;
+    // Endpoints before the node, the node before the participant.
+    drop((cmd_pub, risk_pub, spec_pub, start_events));
+    ros::close_node(node, spinner, context).await;
+    outcome
+}
+
+/// At most one warning per topic per this period about refused messages.
+pub const REJECT_WARN_PERIOD: Duration = Duration::from_secs(5);
+
+/// Counts a refused message and, at most once per [`REJECT_WARN_PERIOD`] per topic,
+/// says so on `/rosout` and stderr.
+fn warn_rejected(
+    node: &ros2_client::Node,
+    rejects: &mut RejectCounter,
+    topic: &str,
+    e: &InputError,
+) {
+    if let Some(line) = rejects.reject(topic, e, Instant::now()) {
+        ros2_client::rosout!(*node, ros2_client::log::LogLevel::Warn, "{}", line);
+        tracing::warn!("{line}");
+    }
+}
