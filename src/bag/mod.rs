@@ -30,6 +30,7 @@ pub mod check;
 pub mod convert;
 pub mod reader;
 pub mod replay;
+pub mod rosbag2;
 pub mod schemas;
 pub mod writer;
 

@@ -161,19 +161,20 @@ impl BagOptions {
     }
 }
 
-/// rosbag2's `offered_qos_profiles` YAML for one publisher (rmw enum values as integers,
-/// as rosbag2 up to metadata version 8 writes them; durations infinite, as DDS offers).
-/// The policies are those the nodes offer (see `crate::ros`): keep last 1, reliable
-/// (best effort for `/clock`, as rclcpp), transient local for the specs.
-fn qos_yaml(transient_local: bool, best_effort: bool) -> String {
-    const INF: &str = "\n    sec: 9223372036\n    nsec: 854775807";
-    format!(
-        "- history: 1\n  depth: 1\n  reliability: {}\n  durability: {}\n  \
-         deadline:{INF}\n  lifespan:{INF}\n  liveliness: 1\n  \
-         liveliness_lease_duration:{INF}\n  avoid_ros_namespace_conventions: false",
-        if best_effort { 2 } else { 1 },
-        if transient_local { 1 } else { 2 }
-    )
+/// The QoS a riskshare topic's publisher offers, as recorded in `offered_qos_profiles`
+/// (see `crate::ros`): keep last 1, reliable (best effort for `/clock`, as rclcpp),
+/// transient local for the specs; `/parameter_events` keeps 1000 and `/diagnostics` 10.
+fn offered_qos(topic: &str, ty: MsgType, latched: bool) -> String {
+    let depth = match topic {
+        "/parameter_events" => 1000,
+        "/diagnostics" => 10,
+        _ => 1,
+    };
+    super::rosbag2::offered_qos_yaml(&super::rosbag2::OfferedQos::new(
+        depth,
+        ty == MsgType::Clock,
+        latched,
+    ))
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -292,7 +293,7 @@ impl BagWriter {
                    ty: MsgType,
                    latched: bool|
          -> Result<u16, BagError> {
-            let qos = qos_yaml(latched, ty == MsgType::Clock);
+            let qos = offered_qos(&topic, ty, latched);
             let mut meta = BTreeMap::new();
             meta.insert("offered_qos_profiles".to_string(), qos.clone());
             let id = mcap
@@ -660,33 +661,17 @@ impl BagWriter {
     /// rosbag2's bag metadata (version 8) as YAML, for the `rosbag2` metadata record.
     fn rosbag2_metadata_yaml(&self) -> String {
         let (start, end) = self.time_bounds.unwrap_or((0, 0));
-        let total: u64 = self.channels.values().map(|c| c.count).sum();
-        let mut y = String::new();
-        y.push_str("version: 8\nstorage_identifier: mcap\n");
-        y.push_str(&format!("duration:\n  nanoseconds: {}\n", end - start));
-        y.push_str(&format!(
-            "starting_time:\n  nanoseconds_since_epoch: {start}\n"
-        ));
-        y.push_str(&format!(
-            "message_count: {total}\ntopics_with_message_count:\n"
-        ));
-        for c in self.channels.values() {
-            // serde_json's string quoting is valid YAML double-quoted scalar syntax.
-            let qos = serde_json::to_string(&c.qos).unwrap_or_default();
-            y.push_str(&format!(
-                "  - topic_metadata:\n      name: {}\n      type: {}\n      \
-                 serialization_format: cdr\n      offered_qos_profiles: {qos}\n      \
-                 type_description_hash: \"\"\n    message_count: {}\n",
-                c.topic,
-                c.ty.name(),
-                c.count
-            ));
-        }
-        y.push_str(
-            "compression_format: \"\"\ncompression_mode: \"\"\nrelative_file_paths: []\n\
-             files: []\ncustom_data: {}\nros_distro: jazzy\n",
-        );
-        y
+        let channels: Vec<super::rosbag2::ChannelSummary<'_>> = self
+            .channels
+            .values()
+            .map(|c| super::rosbag2::ChannelSummary {
+                topic: &c.topic,
+                ty: c.ty.name(),
+                qos: &c.qos,
+                count: c.count,
+            })
+            .collect();
+        super::rosbag2::metadata_yaml(start, end, &channels, "jazzy")
     }
 
     /// Finishes the bag: the `rosbag2` metadata record, the summary (schemas, channels,
@@ -780,23 +765,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn qos_yaml_has_all_nine_rosbag2_keys() {
-        let y = qos_yaml(true, false);
-        for key in [
-            "history:",
-            "depth:",
-            "reliability:",
-            "durability: 1",
-            "deadline:",
-            "lifespan:",
-            "liveliness:",
-            "liveliness_lease_duration:",
-            "avoid_ros_namespace_conventions:",
-        ] {
-            assert!(y.contains(key), "missing {key} in\n{y}");
-        }
-        assert!(qos_yaml(false, false).contains("durability: 2"));
-        assert!(qos_yaml(false, true).contains("reliability: 2"));
+    fn each_topic_offers_the_nodes_qos() {
+        let q = |topic: &str, ty, latched| {
+            super::super::rosbag2::parse_offered_qos(&offered_qos(topic, ty, latched))
+                .expect("yaml")
+                .remove(0)
+        };
+        let spec = q("/a/spec", MsgType::AgentSpec, true);
+        assert_eq!(spec["durability"].as_u64(), Some(1));
+        assert_eq!(spec["reliability"].as_u64(), Some(1));
+        assert_eq!(
+            q("/clock", MsgType::Clock, false)["reliability"].as_u64(),
+            Some(2)
+        );
+        let events = q("/parameter_events", MsgType::ParameterEvent, false);
+        assert_eq!(
+            (events["depth"].as_u64(), events["durability"].as_u64()),
+            (Some(1000), Some(2))
+        );
     }
 
     #[test]

@@ -142,11 +142,14 @@ pub fn playback_offset(log_ns: u64, t0_ns: u64, rate: f64) -> Duration {
 }
 
 /// One policy of a recorded profile, as rmw's enum value or its name.
-fn policy(value: &str) -> String {
-    value
-        .trim()
-        .trim_matches(|c| c == '"' || c == '\'')
-        .to_ascii_lowercase()
+/// A policy value as text: a number (`1`) or a name (`reliable`), lowercased.
+fn policy(value: &serde_yaml_ng::Value) -> String {
+    match value {
+        serde_yaml_ng::Value::Number(n) => n.to_string(),
+        serde_yaml_ng::Value::String(t) => t.trim().to_ascii_lowercase(),
+        serde_yaml_ng::Value::Bool(b) => b.to_string(),
+        other => format!("{other:?}"),
+    }
 }
 
 /// A recorded duration: `None` for infinite or unspecified (rmw's 0/0 default and its
@@ -160,59 +163,10 @@ fn recorded_duration(sec: Option<u64>, nsec: Option<u64>) -> Option<Duration> {
     }
 }
 
-#[derive(Default)]
-struct RawProfile {
-    keys: BTreeMap<String, String>,
-    // (key, sec|nsec) -> value
-    durations: BTreeMap<(String, String), u64>,
-}
-
-/// Splits rosbag2's `offered_qos_profiles` YAML (a list of flat mappings with
-/// `sec`/`nsec` sub-mappings) into profiles.
-fn split_profiles(yaml: &str) -> Result<Vec<RawProfile>, String> {
-    let mut out: Vec<RawProfile> = Vec::new();
-    let mut parent: Option<String> = None;
-    for (no, line) in yaml.lines().enumerate() {
-        let trimmed = line.trim();
-        if trimmed.is_empty() || trimmed.starts_with('#') || trimmed == "[]" {
-            continue;
-        }
-        let (item_start, body) = match trimmed.strip_prefix("- ") {
-            Some(rest) => (true, rest.trim()),
-            None => (false, trimmed),
-        };
-        if item_start {
-            out.push(RawProfile::default());
-            parent = None;
-        }
-        let indent = line.len() - line.trim_start().len();
-        let profile = out
-            .last_mut()
-            .ok_or_else(|| format!("line {}: {trimmed:?} outside a list item", no + 1))?;
-        let (key, value) = body
-            .split_once(':')
-            .ok_or_else(|| format!("line {}: {trimmed:?} is not `key: value`", no + 1))?;
-        let (key, value) = (key.trim().to_string(), value.trim());
-        // A nested line is indented deeper than the item's keys (which sit at 2).
-        match (&parent, key.as_str()) {
-            (Some(p), "sec" | "nsec") if indent > 2 && !item_start => {
-                let n: u64 = value.parse().map_err(|_| {
-                    format!("line {}: {p}.{key} = {value:?} is not an integer", no + 1)
-                })?;
-                profile.durations.insert((p.clone(), key), n);
-            }
-            _ if value.is_empty() => parent = Some(key),
-            _ => {
-                parent = None;
-                profile.keys.insert(key, value.to_string());
-            }
-        }
-    }
-    Ok(out)
-}
+type RawProfile = BTreeMap<String, serde_yaml_ng::Value>;
 
 fn profile_qos(p: &RawProfile) -> Result<QosProfile, String> {
-    let get = |k: &str| p.keys.get(k).map(|v| policy(v));
+    let get = |k: &str| p.get(k).map(policy);
     let reliability = match get("reliability").as_deref() {
         Some("1" | "reliable") => Reliability::Reliable {
             when_full: WhenFull::Wait(Duration::from_millis(100)),
@@ -247,24 +201,24 @@ fn profile_qos(p: &RawProfile) -> Result<QosProfile, String> {
         Some("1" | "automatic" | "0" | "system_default") | None => Liveliness::Automatic,
         Some(other) => return Err(format!("unsupported liveliness {other:?}")),
     };
-    let dur = |k: &str| {
-        recorded_duration(
-            p.durations
-                .get(&(k.to_string(), "sec".to_string()))
-                .copied(),
-            p.durations
-                .get(&(k.to_string(), "nsec".to_string()))
-                .copied(),
-        )
+    let dur = |k: &str| -> Result<Option<Duration>, String> {
+        let part = |unit: &str| match p.get(k).and_then(|d| d.get(unit)) {
+            None => Ok(None),
+            Some(v) => v
+                .as_u64()
+                .map(Some)
+                .ok_or_else(|| format!("{k}.{unit} = {v:?} is not an integer")),
+        };
+        Ok(recorded_duration(part("sec")?, part("nsec")?))
     };
     Ok(QosProfile {
         reliability,
         durability,
         history,
-        deadline: dur("deadline"),
-        lifespan: dur("lifespan"),
+        deadline: dur("deadline")?,
+        lifespan: dur("lifespan")?,
         liveliness,
-        liveliness_lease: dur("liveliness_lease_duration"),
+        liveliness_lease: dur("liveliness_lease_duration")?,
     })
 }
 
@@ -273,7 +227,7 @@ fn profile_qos(p: &RawProfile) -> Result<QosProfile, String> {
 /// reliable only if every recorded publisher was, transient local only if every one
 /// was, the largest history. `Ok(None)` for an empty list.
 pub fn recorded_qos(yaml: &str) -> Result<Option<QosProfile>, String> {
-    let profiles = split_profiles(yaml)?
+    let profiles = crate::bag::rosbag2::parse_offered_qos(yaml)?
         .iter()
         .map(profile_qos)
         .collect::<Result<Vec<_>, _>>()?;
