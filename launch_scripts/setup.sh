@@ -8,9 +8,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 need_pkgs=()
 command -v pkg-config >/dev/null 2>&1 || need_pkgs+=(pkg-config)
-pkg-config --exists fontconfig 2>/dev/null || need_pkgs+=(libfontconfig1-dev)
-pkg-config --exists freetype2 2>/dev/null || need_pkgs+=(libfreetype-dev)
-fc-list 2>/dev/null | grep -qi dejavu || need_pkgs+=(fonts-dejavu-core)
+# No font packages: the figures' font (DejaVu Sans) is compiled in (the `dejavu` crate).
 command -v ip >/dev/null 2>&1 || need_pkgs+=(iproute2)
 command -v unshare >/dev/null 2>&1 || need_pkgs+=(util-linux)
 command -v openssl >/dev/null 2>&1 || need_pkgs+=(openssl)

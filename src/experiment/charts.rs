@@ -52,7 +52,7 @@ fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
 
 /// Draws `series` as lines with markers (one colour each) into `out`.
 pub fn line_chart(out: &Path, axes: &Axes, series: &[Series]) -> Result<()> {
-    let root = BitMapBackend::new(out, (1000, 650)).into_drawing_area();
+    let root = crate::report::png_canvas(out, (1000, 650));
     root.fill(&WHITE).map_err(err)?;
     let xs = series.iter().flat_map(|s| s.1.iter().map(|p| p.0));
     let ys = series.iter().flat_map(|s| s.1.iter().map(|p| p.1));

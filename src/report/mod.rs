@@ -10,7 +10,28 @@ pub use cli::{ReportArgs, RiskmapArgs, cli_report, cli_riskmap};
 
 use crate::bag::{BagError, Trace, read_trace};
 use crate::metrics::RunSummary;
+use plotters::coord::Shift;
+use plotters::prelude::{BitMapBackend, DrawingArea, IntoDrawingArea};
+use plotters::style::FontStyle;
 use std::path::{Path, PathBuf};
+
+/// A PNG canvas of `size` pixels drawn into `out`. Text is drawn with DejaVu Sans,
+/// compiled into the binary (the `dejavu` crate) and registered with plotters on first
+/// use, so figures need no system fonts or fontconfig.
+pub fn png_canvas(out: &Path, size: (u32, u32)) -> DrawingArea<BitMapBackend<'_>, Shift> {
+    static FONTS: std::sync::Once = std::sync::Once::new();
+    FONTS.call_once(|| {
+        for (style, bytes) in [
+            (FontStyle::Normal, dejavu::sans::regular()),
+            (FontStyle::Bold, dejavu::sans::bold()),
+        ] {
+            if plotters::style::register_font("sans-serif", style, bytes).is_err() {
+                tracing::warn!("the embedded font could not be registered; text is left out");
+            }
+        }
+    });
+    BitMapBackend::new(out, size).into_drawing_area()
+}
 
 /// The bags of a report, read and grouped.
 #[derive(Debug)]

@@ -43,7 +43,7 @@ fn t_end(traces: &[Trace]) -> f64 {
 /// Pairwise distance over time of every pair of every bag, with each pair's margin
 /// `r_ij` dashed; many bags (trials) go on one figure.
 pub fn distance_figure(traces: &[Trace], out: &Path) -> Result<()> {
-    let root = BitMapBackend::new(out, SIZE).into_drawing_area();
+    let root = crate::report::png_canvas(out, SIZE);
     root.fill(&WHITE).map_err(err)?;
     let mut ymax: f64 = 0.0;
     let mut margins: Vec<f64> = Vec::new();
@@ -155,7 +155,7 @@ pub fn share_figure(traces: &[Trace], out: &Path) -> Result<bool> {
     if with_shares.is_empty() {
         return Ok(false);
     }
-    let root = BitMapBackend::new(out, SIZE).into_drawing_area();
+    let root = crate::report::png_canvas(out, SIZE);
     root.fill(&WHITE).map_err(err)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -267,7 +267,7 @@ pub fn deviation_figure(traces: &[Trace], out: &Path) -> Result<()> {
         .iter()
         .flat_map(|(_, b)| b.iter().map(|x| x.3))
         .fold(0.0, f64::max);
-    let root = BitMapBackend::new(out, SIZE).into_drawing_area();
+    let root = crate::report::png_canvas(out, SIZE);
     root.fill(&WHITE).map_err(err)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -382,7 +382,7 @@ pub fn trajectory_figure(t: &Trace, out: &Path) -> Result<()> {
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let half = ((x1 - x0).max(y1 - y0) / 2.0 + pad).max(1.0);
     let bounds = (cx - half, cx + half, cy - half, cy + half);
-    let root = BitMapBackend::new(out, (1600, 450)).into_drawing_area();
+    let root = crate::report::png_canvas(out, (1600, 450));
     root.fill(&WHITE).map_err(err)?;
     let root = root
         .titled(

@@ -204,7 +204,7 @@ pub fn render(grid: &RiskGrid, agents: &[AgentObs], style: &MapStyle, out: &Path
     let (left, right, top, bottom) = (70u32, 150u32, 50u32, 50u32);
     let size = (plot_w + left + right, plot_h + top + bottom);
     let err = |e| anyhow::anyhow!("drawing {}: {e:?}", out.display());
-    let root = BitMapBackend::new(out, size).into_drawing_area();
+    let root = crate::report::png_canvas(out, size);
     root.fill(&WHITE).map_err(err)?;
     let (main, bar) = root.split_horizontally(plot_w + left + 20);
     let mut chart = ChartBuilder::on(&main)
