@@ -23,5 +23,6 @@ pub mod ros;
 pub mod runner;
 pub mod scenario;
 pub mod snapshot;
+pub mod topics;
 pub mod validate;
 pub mod world;

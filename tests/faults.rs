@@ -9,8 +9,9 @@ use riskshare::bag::{Trace, read_trace};
 use riskshare::metrics::RunSummary;
 use riskshare::model::{QpStatus, Vec2};
 use riskshare::msgs::{Odometry, RiskStateMsg, TwistStamped};
+use riskshare::ros::DdsKind;
 use riskshare::ros::sim::SimStats;
-use riskshare::ros::{self, RosContextConfig, TopicKind, convert};
+use riskshare::ros::{self, MessageKind, RosContextConfig, convert};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -224,12 +225,12 @@ async fn killed_simulator_inside() {
         )
         .expect("node");
     let topic = |kind| ros::create_topic(&node, "agent_0", kind).expect("topic");
-    let (risk_t, cmd_t) = (topic(TopicKind::Risk), topic(TopicKind::CmdVel));
+    let (risk_t, cmd_t) = (topic(MessageKind::Risk), topic(MessageKind::CmdVel));
     let risk_sub = node
-        .create_subscription::<RiskStateMsg>(&risk_t, Some(TopicKind::Risk.qos()))
+        .create_subscription::<RiskStateMsg>(&risk_t, Some(MessageKind::Risk.dds_qos()))
         .expect("risk subscription");
     let cmd_sub = node
-        .create_subscription::<TwistStamped>(&cmd_t, Some(TopicKind::CmdVel.qos()))
+        .create_subscription::<TwistStamped>(&cmd_t, Some(MessageKind::CmdVel.dds_qos()))
         .expect("cmd_vel subscription");
 
     // Let the run go for about 100 steps (2 s of wall time at 50 Hz), then SIGKILL the
@@ -543,12 +544,12 @@ async fn clock_anomalies_inside() {
     let spinner = node.spinner().expect("spinner");
     tokio::spawn(spinner.spin());
     let topic = |kind| ros::create_topic(&node, "agent_0", kind).expect("topic");
-    let (odom_t, cmd_t) = (topic(TopicKind::Odom), topic(TopicKind::CmdVel));
+    let (odom_t, cmd_t) = (topic(MessageKind::Odom), topic(MessageKind::CmdVel));
     let odom_sub = node
-        .create_subscription::<Odometry>(&odom_t, Some(TopicKind::Odom.qos()))
+        .create_subscription::<Odometry>(&odom_t, Some(MessageKind::Odom.dds_qos()))
         .expect("odom subscription");
     let cmd_pub = node
-        .create_publisher::<TwistStamped>(&cmd_t, Some(TopicKind::CmdVel.qos()))
+        .create_publisher::<TwistStamped>(&cmd_t, Some(MessageKind::CmdVel.dds_qos()))
         .expect("cmd_vel publisher");
 
     let mut latest: Option<(u64, Vec2)> = None;

@@ -7,7 +7,8 @@ mod support;
 use futures::StreamExt;
 use riskshare::bag::{BagMessage, BagReader, cdr};
 use riskshare::msgs::{Clock, Odometry};
-use riskshare::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
+use riskshare::ros::DdsKind;
+use riskshare::ros::{self, DiscoveryRange, MessageKind, RosContextConfig};
 use ros2_client::qos::{History, QosProfile};
 use ros2_client::{Name, NodeOptions, Subscription};
 use std::path::{Path, PathBuf};
@@ -116,22 +117,26 @@ async fn replay_and_receive(
     for t in topics {
         let name = Name::parse(t).expect("topic name");
         let topic = node
-            .create_topic(&name, TopicKind::Odom.type_name(), &TopicKind::Odom.qos())
+            .create_topic(
+                &name,
+                MessageKind::Odom.type_name(),
+                &MessageKind::Odom.dds_qos(),
+            )
             .expect("topic");
         let sub = node
-            .create_subscription::<Odometry>(&topic, Some(deep(TopicKind::Odom.qos())))
+            .create_subscription::<Odometry>(&topic, Some(deep(MessageKind::Odom.dds_qos())))
             .expect("subscription");
         collectors.push(collect(sub));
     }
     let clock_topic = node
         .create_topic(
             &Name::new("/", "clock").expect("name"),
-            TopicKind::Clock.type_name(),
-            &TopicKind::Clock.qos(),
+            MessageKind::Clock.type_name(),
+            &MessageKind::Clock.dds_qos(),
         )
         .expect("clock topic");
     let clock = collect(
-        node.create_subscription::<Clock>(&clock_topic, Some(deep(TopicKind::Clock.qos())))
+        node.create_subscription::<Clock>(&clock_topic, Some(deep(MessageKind::Clock.dds_qos())))
             .expect("clock subscription"),
     );
 

@@ -10,7 +10,8 @@ use riskshare::bag::{read_trace, trial_from_bag};
 use riskshare::metrics::RunSummary;
 use riskshare::model::Split;
 use riskshare::msgs::AgentSpecMsg;
-use riskshare::ros::{self, RosContextConfig, TopicKind};
+use riskshare::ros::DdsKind;
+use riskshare::ros::{self, MessageKind, RosContextConfig};
 use ros2_client::rcl_interfaces::{
     GetParametersRequest, GetParametersResponse, SetParametersRequest, SetParametersResponse,
 };
@@ -146,9 +147,9 @@ async fn inside() {
             qos,
         )
         .expect("set client");
-    let spec_topic = ros::create_topic(&node, "agent_0", TopicKind::Spec).expect("spec topic");
+    let spec_topic = ros::create_topic(&node, "agent_0", MessageKind::Spec).expect("spec topic");
     let spec_sub = node
-        .create_subscription::<AgentSpecMsg>(&spec_topic, Some(TopicKind::Spec.qos()))
+        .create_subscription::<AgentSpecMsg>(&spec_topic, Some(MessageKind::Spec.dds_qos()))
         .expect("spec subscription");
 
     // Readable: the command-line value and the scenario defaults.
@@ -363,7 +364,7 @@ async fn bag_alone_inside() {
     let (_, set1) = clients(&mut node, "agent_1");
     // Mid-run: once the simulator is 2 s into the run (sim time), well before the swap
     // completes (about 15 s of sim time, under 8 s of wall time at 20 steps/s).
-    let clock_topic = ros::create_topic(&node, "", TopicKind::Clock).expect("clock topic");
+    let clock_topic = ros::create_topic(&node, "", MessageKind::Clock).expect("clock topic");
     let clock = node
         .create_subscription::<riskshare::msgs::Clock>(&clock_topic, None)
         .expect("clock subscription");

@@ -8,7 +8,8 @@ use riskshare::bag::read_trace;
 use riskshare::metrics::RunSummary;
 use riskshare::model::Vec2;
 use riskshare::msgs::{Odometry, TwistStamped};
-use riskshare::ros::{self, RosContextConfig, TopicKind, convert};
+use riskshare::ros::DdsKind;
+use riskshare::ros::{self, MessageKind, RosContextConfig, convert};
 use riskshare::runner::{self, ControllerKind, StepSink};
 use riskshare::scenario::Scenario;
 use std::path::{Path, PathBuf};
@@ -128,15 +129,15 @@ fn participant(name: &str, enclave: Option<PathBuf>) -> Participant {
             ros2_client::NodeOptions::new().enable_rosout(false),
         )
         .expect("node");
-    let odom_t = ros::create_topic(&node, "agent_0", TopicKind::Odom).expect("topic");
+    let odom_t = ros::create_topic(&node, "agent_0", MessageKind::Odom).expect("topic");
     let odom = node
-        .create_subscription::<Odometry>(&odom_t, Some(TopicKind::Odom.qos()))
+        .create_subscription::<Odometry>(&odom_t, Some(MessageKind::Odom.dds_qos()))
         .expect("odom subscription");
     // RustDDS's access control may refuse the topic or the writer locally already.
     let cmd_t =
-        ros::create_topic(&node, "agent_0", TopicKind::CmdVel).map_err(|e| format!("{e:#}"));
+        ros::create_topic(&node, "agent_0", MessageKind::CmdVel).map_err(|e| format!("{e:#}"));
     let (cmd, cmd_error) = match cmd_t.and_then(|t| {
-        node.create_publisher::<TwistStamped>(&t, Some(TopicKind::CmdVel.qos()))
+        node.create_publisher::<TwistStamped>(&t, Some(MessageKind::CmdVel.dds_qos()))
             .map_err(|e| format!("writer: {e:?}"))
     }) {
         Ok(p) => (Some(p), None),

@@ -47,11 +47,6 @@ pub const RISKSHARE_METADATA: &str = "riskshare";
 /// Name of rosbag2's own metadata record.
 pub const ROSBAG2_METADATA: &str = "rosbag2";
 
-/// The topic of one agent's stream (`/<agent>/<leaf>`).
-pub fn agent_topic(agent: &str, leaf: &str) -> String {
-    format!("/{agent}/{leaf}")
-}
-
 /// Everything that can go wrong writing or reading a bag.
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {

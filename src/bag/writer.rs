@@ -2,13 +2,14 @@
 
 use super::convert;
 use super::schemas::MsgType;
-use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, agent_topic, cdr};
+use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, cdr};
 use crate::model::{AgentSpec, Decision, Vec2};
 use crate::msgs::{
     AgentSpecMsg, Clock, DiagnosticArray, ParameterEvent, RiskStateMsg, Time, TwistStamped,
 };
 use crate::runner::{ControllerKind, StepRecord, StepSink};
 use crate::scenario::Scenario;
+use crate::topics::MessageKind;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -161,19 +162,14 @@ impl BagOptions {
     }
 }
 
-/// The QoS a riskshare topic's publisher offers, as recorded in `offered_qos_profiles`
-/// (see `crate::ros`): keep last 1, reliable (best effort for `/clock`, as rclcpp),
-/// transient local for the specs; `/parameter_events` keeps 1000 and `/diagnostics` 10.
-fn offered_qos(topic: &str, ty: MsgType, latched: bool) -> String {
-    let depth = match topic {
-        "/parameter_events" => 1000,
-        "/diagnostics" => 10,
-        _ => 1,
-    };
+/// The `offered_qos_profiles` of a channel of `kind`: the QoS its publishers offer
+/// ([`MessageKind::qos`]).
+fn offered_qos(kind: MessageKind) -> String {
+    let q = kind.qos();
     super::rosbag2::offered_qos_yaml(&super::rosbag2::OfferedQos::new(
-        depth,
-        ty == MsgType::Clock,
-        latched,
+        q.depth,
+        !q.reliable,
+        q.transient_local,
     ))
 }
 
@@ -289,11 +285,10 @@ impl BagWriter {
         }
         let add = |w: &mut BagWriter,
                    mcap: &mut mcap::Writer<BufWriter<File>>,
-                   topic: String,
-                   ty: MsgType,
-                   latched: bool|
+                   kind: MessageKind,
+                   agent: &str|
          -> Result<u16, BagError> {
-            let qos = offered_qos(&topic, ty, latched);
+            let (topic, ty, qos) = (kind.topic(agent), kind.msg_type(), offered_qos(kind));
             let mut meta = BTreeMap::new();
             meta.insert("offered_qos_profiles".to_string(), qos.clone());
             let id = mcap
@@ -311,50 +306,14 @@ impl BagWriter {
             );
             Ok(id)
         };
-        writer.clock = add(
-            &mut writer,
-            &mut mcap,
-            "/clock".into(),
-            MsgType::Clock,
-            false,
-        )?;
+        writer.clock = add(&mut writer, &mut mcap, MessageKind::Clock, "")?;
         for name in writer.names.clone() {
-            let spec = add(
-                &mut writer,
-                &mut mcap,
-                agent_topic(&name, "spec"),
-                MsgType::AgentSpec,
-                true,
-            )?;
-            let odom = add(
-                &mut writer,
-                &mut mcap,
-                agent_topic(&name, "odom"),
-                MsgType::Odometry,
-                false,
-            )?;
-            let cmd_vel = add(
-                &mut writer,
-                &mut mcap,
-                agent_topic(&name, "cmd_vel"),
-                MsgType::TwistStamped,
-                false,
-            )?;
-            let risk = add(
-                &mut writer,
-                &mut mcap,
-                agent_topic(&name, "risk"),
-                MsgType::RiskState,
-                false,
-            )?;
+            let spec = add(&mut writer, &mut mcap, MessageKind::Spec, &name)?;
+            let odom = add(&mut writer, &mut mcap, MessageKind::Odom, &name)?;
+            let cmd_vel = add(&mut writer, &mut mcap, MessageKind::CmdVel, &name)?;
+            let risk = add(&mut writer, &mut mcap, MessageKind::Risk, &name)?;
             let applied = if options.live {
-                Some(add(
-                    &mut writer,
-                    &mut mcap,
-                    agent_topic(&name, "cmd_vel_applied"),
-                    MsgType::TwistStamped,
-                    false,
-                )?)
+                Some(add(&mut writer, &mut mcap, MessageKind::AppliedCmd, &name)?)
             } else {
                 None
             };
@@ -367,19 +326,12 @@ impl BagWriter {
             });
         }
         if options.live {
-            writer.diagnostics = Some(add(
-                &mut writer,
-                &mut mcap,
-                "/diagnostics".into(),
-                MsgType::DiagnosticArray,
-                false,
-            )?);
+            writer.diagnostics = Some(add(&mut writer, &mut mcap, MessageKind::Diagnostics, "")?);
             writer.parameter_events = Some(add(
                 &mut writer,
                 &mut mcap,
-                "/parameter_events".into(),
-                MsgType::ParameterEvent,
-                false,
+                MessageKind::ParameterEvents,
+                "",
             )?);
         }
         mcap.write_metadata(&mcap::records::Metadata {
@@ -766,19 +718,16 @@ mod tests {
 
     #[test]
     fn each_topic_offers_the_nodes_qos() {
-        let q = |topic: &str, ty, latched| {
-            super::super::rosbag2::parse_offered_qos(&offered_qos(topic, ty, latched))
+        let q = |kind| {
+            super::super::rosbag2::parse_offered_qos(&offered_qos(kind))
                 .expect("yaml")
                 .remove(0)
         };
-        let spec = q("/a/spec", MsgType::AgentSpec, true);
+        let spec = q(MessageKind::Spec);
         assert_eq!(spec["durability"].as_u64(), Some(1));
         assert_eq!(spec["reliability"].as_u64(), Some(1));
-        assert_eq!(
-            q("/clock", MsgType::Clock, false)["reliability"].as_u64(),
-            Some(2)
-        );
-        let events = q("/parameter_events", MsgType::ParameterEvent, false);
+        assert_eq!(q(MessageKind::Clock)["reliability"].as_u64(), Some(2));
+        let events = q(MessageKind::ParameterEvents);
         assert_eq!(
             (events["depth"].as_u64(), events["durability"].as_u64()),
             (Some(1000), Some(2))

@@ -34,85 +34,42 @@ pub use context::{DiscoveryRange, RosContextConfig, make_context};
 /// The `world` frame every pose and twist is expressed in.
 pub use crate::bag::convert::WORLD_FRAME;
 
-/// The kinds of riskshare topics, with their ROS 2 type and QoS.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum TopicKind {
-    /// `/<agent>/odom`, `nav_msgs/msg/Odometry`.
-    Odom,
-    /// `/<agent>/cmd_vel`, `geometry_msgs/msg/TwistStamped`.
-    CmdVel,
-    /// `/<agent>/spec`, `riskshare_msgs/msg/AgentSpec`.
-    Spec,
-    /// `/<agent>/risk`, `riskshare_msgs/msg/RiskState`.
-    Risk,
-    /// `/clock`, `rosgraph_msgs/msg/Clock`.
-    Clock,
-    /// `/<agent>/cmd_vel_applied`, `geometry_msgs/msg/TwistStamped`: what the simulator
-    /// integrated for the agent at each step (its own view, published by the simulator).
-    AppliedCmd,
-    /// `/parameter_events`, `rcl_interfaces/msg/ParameterEvent`.
-    ParameterEvents,
-    /// `/diagnostics`, `diagnostic_msgs/msg/DiagnosticArray`: the simulator's account of
-    /// each agent at each step (answered, missed, clamped).
-    Diagnostics,
+pub use crate::topics::MessageKind;
+
+/// What DDS needs of a [`MessageKind`]: its QoS (from [`crate::topics::QosSpec`]) and
+/// its type name.
+pub trait DdsKind {
+    /// The QoS profile both ends of this topic use.
+    fn dds_qos(self) -> QosProfile;
+    /// The ros2-client type name (its DDS form is `pkg::msg::dds_::Type_`).
+    fn type_name(self) -> MessageTypeName;
 }
 
-impl TopicKind {
-    /// The base name of the topic (`odom`, `cmd_vel`, ...).
-    pub fn base_name(self) -> &'static str {
-        match self {
-            TopicKind::Odom => "odom",
-            TopicKind::CmdVel => "cmd_vel",
-            TopicKind::Spec => "spec",
-            TopicKind::Risk => "risk",
-            TopicKind::Clock => "clock",
-            TopicKind::AppliedCmd => "cmd_vel_applied",
-            TopicKind::ParameterEvents => "parameter_events",
-            TopicKind::Diagnostics => "diagnostics",
+impl DdsKind for MessageKind {
+    fn dds_qos(self) -> QosProfile {
+        if self == MessageKind::Clock {
+            // What ros2-client's own `/clock` reader uses.
+            return QosProfile::subscription_default();
         }
+        let q = MessageKind::qos(self);
+        let base = if q.reliable {
+            reliable_qos()
+        } else {
+            reliable_qos().reliability(Reliability::BestEffort)
+        };
+        base.durability(if q.transient_local {
+            Durability::TransientLocal
+        } else {
+            Durability::Volatile
+        })
+        .history(History::KeepLast {
+            depth: q.depth as usize,
+        })
     }
 
-    /// The ROS 2 package and type name, e.g. `("nav_msgs", "Odometry")`.
-    pub fn ros_type(self) -> (&'static str, &'static str) {
-        match self {
-            TopicKind::Odom => ("nav_msgs", "Odometry"),
-            TopicKind::CmdVel => ("geometry_msgs", "TwistStamped"),
-            TopicKind::Spec => ("riskshare_msgs", "AgentSpec"),
-            TopicKind::Risk => ("riskshare_msgs", "RiskState"),
-            TopicKind::Clock => ("rosgraph_msgs", "Clock"),
-            TopicKind::AppliedCmd => ("geometry_msgs", "TwistStamped"),
-            TopicKind::ParameterEvents => ("rcl_interfaces", "ParameterEvent"),
-            TopicKind::Diagnostics => ("diagnostic_msgs", "DiagnosticArray"),
-        }
-    }
-
-    /// Whether the topic is one for the whole run (`/clock`, `/parameter_events`,
-    /// `/diagnostics`) rather than one per agent.
-    pub fn is_global(self) -> bool {
-        matches!(
-            self,
-            TopicKind::Clock | TopicKind::ParameterEvents | TopicKind::Diagnostics
-        )
-    }
-
-    /// The ros2-client type name (its DDS form is `pkg::msg::dds_::Type_`).
-    pub fn type_name(self) -> MessageTypeName {
+    fn type_name(self) -> MessageTypeName {
         let (pkg, ty) = self.ros_type();
         MessageTypeName::new(pkg, ty)
-    }
-
-    /// The QoS profile both ends of this topic use.
-    pub fn qos(self) -> QosProfile {
-        match self {
-            TopicKind::Odom | TopicKind::CmdVel | TopicKind::Risk | TopicKind::AppliedCmd => {
-                reliable_qos()
-            }
-            TopicKind::Spec => spec_qos(),
-            TopicKind::Clock => QosProfile::subscription_default(),
-            // rclcpp's parameter-events profile: reliable, volatile, keep last 1000.
-            TopicKind::ParameterEvents => reliable_qos().history(History::KeepLast { depth: 1000 }),
-            TopicKind::Diagnostics => reliable_qos().history(History::KeepLast { depth: 10 }),
-        }
     }
 }
 
@@ -134,17 +91,13 @@ pub fn spec_qos() -> QosProfile {
 }
 
 /// The ROS topic name of `kind` for `agent` (`/agent_0/odom`; `/clock` ignores `agent`).
-pub fn topic_name(agent: &str, kind: TopicKind) -> String {
-    if kind.is_global() {
-        format!("/{}", kind.base_name())
-    } else {
-        format!("/{agent}/{}", kind.base_name())
-    }
+pub fn topic_name(agent: &str, kind: MessageKind) -> String {
+    kind.topic(agent)
 }
 
 /// The ros2-client [`Name`] of `kind` for `agent`; fails on an agent name that is not a
 /// valid ROS name token (letters, digits, single underscores, not starting with a digit).
-pub fn topic_ros_name(agent: &str, kind: TopicKind) -> anyhow::Result<Name> {
+pub fn topic_ros_name(agent: &str, kind: MessageKind) -> anyhow::Result<Name> {
     if agent.is_empty() && !kind.is_global() {
         anyhow::bail!("an agent name must not be empty");
     }
@@ -162,7 +115,7 @@ pub fn topic_ros_name(agent: &str, kind: TopicKind) -> anyhow::Result<Name> {
 }
 
 /// The DDS topic name on the wire (`rt/agent_0/odom`).
-pub fn dds_topic_name(agent: &str, kind: TopicKind) -> String {
+pub fn dds_topic_name(agent: &str, kind: MessageKind) -> String {
     format!("rt{}", topic_name(agent, kind))
 }
 
@@ -246,20 +199,24 @@ pub(crate) async fn close_node(
 pub fn create_topic(
     node: &ros2_client::Node,
     agent: &str,
-    kind: TopicKind,
+    kind: MessageKind,
 ) -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
-    node.create_topic(&topic_ros_name(agent, kind)?, kind.type_name(), &kind.qos())
-        .map_err(|e| anyhow::anyhow!("{} topic of {agent}: {e:?}", kind.base_name()))
+    node.create_topic(
+        &topic_ros_name(agent, kind)?,
+        kind.type_name(),
+        &kind.dds_qos(),
+    )
+    .map_err(|e| anyhow::anyhow!("{} topic of {agent}: {e:?}", kind.base_name()))
 }
 
 /// A publisher on the `kind` topic of `agent`, with the topic's QoS.
 pub fn create_publisher<M: serde::Serialize>(
     node: &mut ros2_client::Node,
     agent: &str,
-    kind: TopicKind,
+    kind: MessageKind,
 ) -> anyhow::Result<ros2_client::Publisher<M>> {
     let topic = create_topic(node, agent, kind)?;
-    node.create_publisher(&topic, Some(kind.qos()))
+    node.create_publisher(&topic, Some(kind.dds_qos()))
         .map_err(|e| anyhow::anyhow!("{} publisher of {agent}: {e:?}", kind.base_name()))
 }
 
@@ -272,7 +229,7 @@ pub fn create_publisher<M: serde::Serialize>(
 pub(crate) async fn subscribe_retrying<M: 'static>(
     node: &mut ros2_client::Node,
     agent: &str,
-    kind: TopicKind,
+    kind: MessageKind,
     qos: QosProfile,
 ) -> anyhow::Result<ros2_client::Subscription<M>> {
     use ros2_client::CreateError;
@@ -412,23 +369,23 @@ mod tests {
     #[test]
     fn dds_type_names_are_the_ros2_ones() {
         assert_eq!(
-            TopicKind::Odom.type_name().dds_msg_type(),
+            MessageKind::Odom.type_name().dds_msg_type(),
             "nav_msgs::msg::dds_::Odometry_"
         );
         assert_eq!(
-            TopicKind::CmdVel.type_name().dds_msg_type(),
+            MessageKind::CmdVel.type_name().dds_msg_type(),
             "geometry_msgs::msg::dds_::TwistStamped_"
         );
         assert_eq!(
-            TopicKind::Spec.type_name().dds_msg_type(),
+            MessageKind::Spec.type_name().dds_msg_type(),
             "riskshare_msgs::msg::dds_::AgentSpec_"
         );
         assert_eq!(
-            TopicKind::Risk.type_name().dds_msg_type(),
+            MessageKind::Risk.type_name().dds_msg_type(),
             "riskshare_msgs::msg::dds_::RiskState_"
         );
         assert_eq!(
-            TopicKind::Clock.type_name().dds_msg_type(),
+            MessageKind::Clock.type_name().dds_msg_type(),
             "rosgraph_msgs::msg::dds_::Clock_"
         );
     }
@@ -437,10 +394,10 @@ mod tests {
     fn topic_names_are_absolute_and_rt_prefixed_on_the_wire() {
         let node = ros2_client::NodeName::new("/", "someone").unwrap();
         for kind in [
-            TopicKind::Odom,
-            TopicKind::CmdVel,
-            TopicKind::Spec,
-            TopicKind::Risk,
+            MessageKind::Odom,
+            MessageKind::CmdVel,
+            MessageKind::Spec,
+            MessageKind::Risk,
         ] {
             let name = topic_ros_name("agent_3", kind).unwrap();
             assert_eq!(
@@ -452,17 +409,17 @@ mod tests {
                 name.to_dds_name("rt", &node, "")
             );
         }
-        let clock = topic_ros_name("ignored", TopicKind::Clock).unwrap();
+        let clock = topic_ros_name("ignored", MessageKind::Clock).unwrap();
         assert_eq!(clock.to_dds_name("rt", &node, ""), "rt/clock");
     }
 
     #[test]
     fn invalid_agent_names_are_refused_with_the_name_in_the_error() {
         for bad in ["3agent", "a b", "a__b", ""] {
-            let err = topic_ros_name(bad, TopicKind::Odom);
+            let err = topic_ros_name(bad, MessageKind::Odom);
             assert!(err.is_err(), "{bad:?} accepted");
         }
-        let msg = topic_ros_name("a b", TopicKind::Odom)
+        let msg = topic_ros_name("a b", MessageKind::Odom)
             .unwrap_err()
             .to_string();
         assert!(msg.contains("\"a b\""), "{msg}");
@@ -470,15 +427,18 @@ mod tests {
 
     #[test]
     fn spec_is_latched_and_reliable_and_state_topics_are_reliable() {
-        assert_eq!(TopicKind::Spec.qos().durability, Durability::TransientLocal);
+        assert_eq!(
+            MessageKind::Spec.dds_qos().durability,
+            Durability::TransientLocal
+        );
         assert!(matches!(
-            TopicKind::Spec.qos().reliability,
+            MessageKind::Spec.dds_qos().reliability,
             Reliability::Reliable { .. }
         ));
-        for kind in [TopicKind::Odom, TopicKind::CmdVel, TopicKind::Risk] {
-            assert_eq!(kind.qos().durability, Durability::Volatile);
+        for kind in [MessageKind::Odom, MessageKind::CmdVel, MessageKind::Risk] {
+            assert_eq!(kind.dds_qos().durability, Durability::Volatile);
             assert!(matches!(
-                kind.qos().reliability,
+                kind.dds_qos().reliability,
                 Reliability::Reliable { .. }
             ));
         }

@@ -13,7 +13,7 @@
 //!   metadata records (rosbag2's YAML, numeric or named policies; several recorded
 //!   publishers are combined as rosbag2 does: reliable / transient local only if all of
 //!   them were). Without usable metadata, the nodes' QoS for that kind of topic
-//!   ([`TopicKind::qos`]) is used.
+//!   ([`MessageKind::qos`]) is used.
 //! - **Discovery** stays on this host by default, as for the nodes
 //!   ([`crate::ros::context`]). Volatile topics reach only subscribers that are matched
 //!   when a message is published: `--wait-for TOPIC` holds the start until that topic
@@ -29,7 +29,7 @@ use crate::msgs::{
     TwistStamped,
 };
 use crate::ros::agent::shutdown_signal;
-use crate::ros::{self, DiscoveryRange, RosContextConfig, TopicKind};
+use crate::ros::{self, DdsKind, DiscoveryRange, MessageKind, RosContextConfig};
 use anyhow::{Context as _, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use ros2_client::qos::{Durability, History, Liveliness, QosProfile, Reliability, WhenFull};
@@ -254,18 +254,7 @@ pub fn recorded_qos(yaml: &str) -> Result<Option<QosProfile>, String> {
 
 /// The nodes' QoS for a riskshare topic name (`/clock`, `/<agent>/odom`, ...).
 pub fn node_qos_for(topic: &str) -> Option<QosProfile> {
-    let kind = match topic.rsplit('/').next()? {
-        _ if topic == "/clock" => TopicKind::Clock,
-        "odom" => TopicKind::Odom,
-        "cmd_vel" => TopicKind::CmdVel,
-        "spec" => TopicKind::Spec,
-        "risk" => TopicKind::Risk,
-        "cmd_vel_applied" => TopicKind::AppliedCmd,
-        _ if topic == "/parameter_events" => TopicKind::ParameterEvents,
-        _ if topic == "/diagnostics" => TopicKind::Diagnostics,
-        _ => return None,
-    };
-    Some(kind.qos())
+    MessageKind::of_topic(topic).map(DdsKind::dds_qos)
 }
 
 /// The QoS to offer on `topic`: the recorded one, else the nodes' one, else reliable
@@ -485,7 +474,7 @@ pub async fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayStats> {
             &mut node,
             "/clock",
             MsgType::Clock,
-            TopicKind::Clock.qos(),
+            MessageKind::Clock.dds_qos(),
         )?)
     };
 

@@ -5,7 +5,7 @@ use super::settings::{AgentArgs, AgentMode, Settings, initial_settings};
 use crate::model::{Decision, Vec2};
 use crate::msgs::{AgentSpecMsg, Odometry, ParameterEvent, RiskStateMsg, Time, TwistStamped};
 use crate::ros::convert;
-use crate::ros::{self, RosContextConfig, TopicKind};
+use crate::ros::{self, DdsKind, MessageKind, RosContextConfig};
 use crate::scenario::Scenario;
 use crate::validate::{InputError, RejectCounter};
 use ros2_client::{Gid, NodeOptions, Publisher};
@@ -102,7 +102,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     })?;
     let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
     for n in &names {
-        ros::topic_ros_name(n, TopicKind::Odom)?;
+        ros::topic_ros_name(n, MessageKind::Odom)?;
     }
     let settings = initial_settings(&scn, me, &args);
     settings
@@ -183,8 +183,8 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     // later, and best effort spares the simulator an acknowledgement per agent per
     // agent per step (the ROS 2 sensor-data convention for odometry).
     let odom_qos = match args.mode {
-        AgentMode::Lockstep => TopicKind::Odom.qos(),
-        AgentMode::Realtime => TopicKind::Odom.qos().reliability_best_effort(),
+        AgentMode::Lockstep => MessageKind::Odom.dds_qos(),
+        AgentMode::Realtime => MessageKind::Odom.dds_qos().reliability_best_effort(),
     };
     let spec_topics = args.neighbour_specs.use_topics(names.len());
     if !spec_topics {
@@ -195,7 +195,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     }
     for (j, n) in names.iter().enumerate() {
         let sub =
-            ros::subscribe_retrying::<Odometry>(&mut node, n, TopicKind::Odom, odom_qos.clone())
+            ros::subscribe_retrying::<Odometry>(&mut node, n, MessageKind::Odom, odom_qos.clone())
                 .await?;
         tasks.push(ros::forward(
             sub,
@@ -209,8 +209,8 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         let sub = ros::subscribe_retrying::<AgentSpecMsg>(
             &mut node,
             n,
-            TopicKind::Spec,
-            TopicKind::Spec.qos(),
+            MessageKind::Spec,
+            MessageKind::Spec.dds_qos(),
         )
         .await?;
         tasks.push(ros::forward(
@@ -224,19 +224,19 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
 
     let me_name = args.name.clone();
     let spec_pub: Publisher<AgentSpecMsg> =
-        ros::create_publisher(&mut node, &me_name, TopicKind::Spec)?;
+        ros::create_publisher(&mut node, &me_name, MessageKind::Spec)?;
     let cmd_pub: Publisher<TwistStamped> =
-        ros::create_publisher(&mut node, &me_name, TopicKind::CmdVel)?;
+        ros::create_publisher(&mut node, &me_name, MessageKind::CmdVel)?;
     let risk_pub: Publisher<RiskStateMsg> =
-        ros::create_publisher(&mut node, &me_name, TopicKind::Risk)?;
+        ros::create_publisher(&mut node, &me_name, MessageKind::Risk)?;
     // The effective settings at start, as rclcpp announces declared parameters: one
     // `/parameter_events` message with every parameter in `new_parameters`, kept by a
     // transient-local writer so that a recorder that joins later still gets it (the
     // changes go out on the node's own volatile writer, as ros2-client publishes them).
     let start_events: Publisher<ParameterEvent> = {
-        let topic = ros::create_topic(&node, "", TopicKind::ParameterEvents)?;
-        let qos = TopicKind::ParameterEvents
-            .qos()
+        let topic = ros::create_topic(&node, "", MessageKind::ParameterEvents)?;
+        let qos = MessageKind::ParameterEvents
+            .dds_qos()
             .durability(ros2_client::qos::Durability::TransientLocal);
         node.create_publisher(&topic, Some(qos))
             .map_err(|e| anyhow::anyhow!("cannot create the /parameter_events writer: {e:?}"))?

@@ -13,7 +13,7 @@ use crate::msgs::{
 };
 use crate::ros::agent::{load_scenario, shutdown_signal};
 use crate::ros::convert;
-use crate::ros::{self, RosContextConfig, TopicKind};
+use crate::ros::{self, DdsKind, MessageKind, RosContextConfig};
 use crate::runner::ControllerKind;
 use crate::world::World;
 use anyhow::{Context as _, bail};
@@ -129,7 +129,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     }
     let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
     for n in &names {
-        ros::topic_ros_name(n, TopicKind::Odom)?;
+        ros::topic_ros_name(n, MessageKind::Odom)?;
     }
     let waited = wait_set(&scn, &args.wait_agents).map_err(|e| bad(format!("{e:#}")))?;
     if args.mode == SimMode::Lockstep && waited.len() != names.len() {
@@ -171,9 +171,9 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     // later; a best-effort reader (compatible with the agents' reliable writers) spares
     // each agent's answer an ACKNACK round on the step's critical path. Risk records
     // that did not arrive are counted (`SimStats::missing_risk`).
-    let answer_qos = |kind: TopicKind| match args.mode {
-        SimMode::Lockstep => kind.qos(),
-        SimMode::Realtime => kind.qos().reliability_best_effort(),
+    let answer_qos = |kind: MessageKind| match args.mode {
+        SimMode::Lockstep => kind.dds_qos(),
+        SimMode::Realtime => kind.dds_qos().reliability_best_effort(),
     };
     let (tx, rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
@@ -182,13 +182,13 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         odom.push(ros::create_publisher::<Odometry>(
             &mut node,
             n,
-            TopicKind::Odom,
+            MessageKind::Odom,
         )?);
         let sub = ros::subscribe_retrying::<TwistStamped>(
             &mut node,
             n,
-            TopicKind::CmdVel,
-            answer_qos(TopicKind::CmdVel),
+            MessageKind::CmdVel,
+            answer_qos(MessageKind::CmdVel),
         )
         .await?;
         tasks.push(ros::forward(
@@ -200,8 +200,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         let sub = ros::subscribe_retrying::<RiskStateMsg>(
             &mut node,
             n,
-            TopicKind::Risk,
-            answer_qos(TopicKind::Risk),
+            MessageKind::Risk,
+            answer_qos(MessageKind::Risk),
         )
         .await?;
         tasks.push(ros::forward(
@@ -213,8 +213,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         let sub = ros::subscribe_retrying::<AgentSpecMsg>(
             &mut node,
             n,
-            TopicKind::Spec,
-            TopicKind::Spec.qos(),
+            MessageKind::Spec,
+            MessageKind::Spec.dds_qos(),
         )
         .await?;
         tasks.push(ros::forward(
@@ -229,16 +229,16 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     // late this reader matched, and the changes through a volatile one.
     for durable in [false, true] {
         let qos = if durable {
-            TopicKind::ParameterEvents
-                .qos()
+            MessageKind::ParameterEvents
+                .dds_qos()
                 .durability(ros2_client::qos::Durability::TransientLocal)
         } else {
-            TopicKind::ParameterEvents.qos()
+            MessageKind::ParameterEvents.dds_qos()
         };
         let sub = ros::subscribe_retrying::<ParameterEvent>(
             &mut node,
             "",
-            TopicKind::ParameterEvents,
+            MessageKind::ParameterEvents,
             qos,
         )
         .await?;
@@ -250,13 +250,13 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         ));
     }
     drop(tx);
-    let clock = ros::create_publisher::<Clock>(&mut node, "", TopicKind::Clock)?;
+    let clock = ros::create_publisher::<Clock>(&mut node, "", MessageKind::Clock)?;
     let applied_pubs = names
         .iter()
-        .map(|n| ros::create_publisher::<TwistStamped>(&mut node, n, TopicKind::AppliedCmd))
+        .map(|n| ros::create_publisher::<TwistStamped>(&mut node, n, MessageKind::AppliedCmd))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let diagnostics_pub =
-        ros::create_publisher::<DiagnosticArray>(&mut node, "", TopicKind::Diagnostics)?;
+        ros::create_publisher::<DiagnosticArray>(&mut node, "", MessageKind::Diagnostics)?;
 
     let mut sim = Sim {
         core: SimCore::new(
@@ -293,8 +293,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
             waited.iter().all(|&j| s.core.discovered(j))
                 && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait)
                 && waited.iter().all(|&j| {
-                    s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], TopicKind::CmdVel)) >= 1
-                        && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], TopicKind::Risk)) >= 1
+                    s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::CmdVel)) >= 1
+                        && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::Risk)) >= 1
                 })
         }) => r?,
         _ = &mut shutdown => {
@@ -323,7 +323,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
                 .collect();
             let writers_missing: Vec<String> = waited
                 .iter()
-                .flat_map(|&j| [(j, TopicKind::CmdVel), (j, TopicKind::Risk)])
+                .flat_map(|&j| [(j, MessageKind::CmdVel), (j, MessageKind::Risk)])
                 .filter(|&(j, kind)| {
                     sim.dds
                         .node
