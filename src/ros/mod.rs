@@ -157,23 +157,19 @@ where
     })
 }
 
-/// Starts `node`'s spinner (graph, `/clock`, parameter services) on the runtime, and
-/// gives it a moment to create its own readers before the caller creates one per agent:
-/// spin() does not retry, so its readers must not meet RustDDS's reader queue full (see
-/// [`subscribe_retrying`]). Hand the returned task to [`close_node`].
+/// Starts `node`'s spinner (graph, `/clock`, parameter services) on the runtime. Hand
+/// the returned task to [`close_node`].
 pub(crate) async fn start_spinner(
     node: &mut ros2_client::Node,
 ) -> anyhow::Result<tokio::task::JoinHandle<()>> {
     let spinner = node
         .spinner()
         .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
-    let task = tokio::spawn(async move {
+    Ok(tokio::spawn(async move {
         if let Err(e) = spinner.spin().await {
             tracing::error!("spinner stopped: {e:?}");
         }
-    });
-    tokio::time::sleep(Duration::from_millis(50)).await;
-    Ok(task)
+    }))
 }
 
 /// Shuts a node down in order (drop its endpoints first): the node, whose drop tells the
@@ -220,40 +216,19 @@ pub fn create_publisher<M: serde::Serialize>(
         .map_err(|e| anyhow::anyhow!("{} publisher of {agent}: {e:?}", kind.base_name()))
 }
 
-/// Creates a subscription with `qos` on the `kind` topic of `agent`, retrying for up to
-/// 10 s while RustDDS's queue of readers waiting for its event loop is full. That queue
-/// holds 100 readers, and a node creates one or more per agent: with 50 agent processes
-/// starting at once on two cores, the event loop falls behind and creation fails with
-/// "sending on a full channel" (seen in the 50-agent load test), a transient condition,
-/// not an error.
-pub(crate) async fn subscribe_retrying<M: 'static>(
+/// A subscription with `qos` on the `kind` topic of `agent`. (RustDDS 0.15.1 refused to
+/// create readers while its queue of new readers, bounded at 100, was full, which 50
+/// agent processes starting at once on two cores met; the vendored copy's queue is
+/// unbounded, vendor/README.md, so no retry is needed.)
+pub(crate) fn subscribe<M: 'static>(
     node: &mut ros2_client::Node,
     agent: &str,
     kind: MessageKind,
     qos: QosProfile,
 ) -> anyhow::Result<ros2_client::Subscription<M>> {
-    use ros2_client::CreateError;
     let topic = &create_topic(node, agent, kind)?;
-    let what = format!("{} subscription of {agent}", kind.base_name());
-    let deadline = std::time::Instant::now() + Duration::from_secs(10);
-    let mut retries = 0u32;
-    loop {
-        match node.create_subscription::<M>(topic, Some(qos.clone())) {
-            Ok(sub) => {
-                if retries > 0 {
-                    tracing::debug!(retries, "{what} created after retries");
-                }
-                return Ok(sub);
-            }
-            Err(CreateError::Poisoned { reason })
-                if reason.contains("full") && std::time::Instant::now() < deadline =>
-            {
-                retries += 1;
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
-            Err(e) => anyhow::bail!("{what}: {e:?}"),
-        }
-    }
+    node.create_subscription::<M>(topic, Some(qos))
+        .map_err(|e| anyhow::anyhow!("{} subscription of {agent}: {e:?}", kind.base_name()))
 }
 
 /// Aborts the forwarding tasks and waits until they are gone (their readers dropped).

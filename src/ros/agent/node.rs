@@ -194,9 +194,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         );
     }
     for (j, n) in names.iter().enumerate() {
-        let sub =
-            ros::subscribe_retrying::<Odometry>(&mut node, n, MessageKind::Odom, odom_qos.clone())
-                .await?;
+        let sub = ros::subscribe::<Odometry>(&mut node, n, MessageKind::Odom, odom_qos.clone())?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -206,13 +204,12 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         if !spec_topics && j != me {
             continue;
         }
-        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+        let sub = ros::subscribe::<AgentSpecMsg>(
             &mut node,
             n,
             MessageKind::Spec,
             MessageKind::Spec.dds_qos(),
-        )
-        .await?;
+        )?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),

@@ -184,39 +184,36 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
             n,
             MessageKind::Odom,
         )?);
-        let sub = ros::subscribe_retrying::<TwistStamped>(
+        let sub = ros::subscribe::<TwistStamped>(
             &mut node,
             n,
             MessageKind::CmdVel,
             answer_qos(MessageKind::CmdVel),
-        )
-        .await?;
+        )?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
             move |m, _| Event::Cmd(j, m, Instant::now()),
             Event::Bad,
         ));
-        let sub = ros::subscribe_retrying::<RiskStateMsg>(
+        let sub = ros::subscribe::<RiskStateMsg>(
             &mut node,
             n,
             MessageKind::Risk,
             answer_qos(MessageKind::Risk),
-        )
-        .await?;
+        )?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
             move |m, _| Event::Risk(j, Box::new(m)),
             Event::Bad,
         ));
-        let sub = ros::subscribe_retrying::<AgentSpecMsg>(
+        let sub = ros::subscribe::<AgentSpecMsg>(
             &mut node,
             n,
             MessageKind::Spec,
             MessageKind::Spec.dds_qos(),
-        )
-        .await?;
+        )?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
@@ -235,13 +232,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         } else {
             MessageKind::ParameterEvents.dds_qos()
         };
-        let sub = ros::subscribe_retrying::<ParameterEvent>(
-            &mut node,
-            "",
-            MessageKind::ParameterEvents,
-            qos,
-        )
-        .await?;
+        let sub =
+            ros::subscribe::<ParameterEvent>(&mut node, "", MessageKind::ParameterEvents, qos)?;
         tasks.push(ros::forward(
             sub,
             tx.clone(),
