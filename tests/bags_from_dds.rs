@@ -1,4 +1,4 @@
-//! Issue 4's "done when" for bags recorded by the simulator node over DDS:
+//! Bags recorded by the simulator node over DDS:
 //! - `launch_scripts/swap6.sh --out` and `riskshare run scenarios/swap6.toml --out` of
 //!   the same seed hold the same odometry, and both bags pass the two Python readers;
 //! - a simulator stopped by SIGINT or SIGTERM mid-run leaves a finished bag that both

@@ -1,7 +1,7 @@
 //! Faults over real DDS: a killed and restarted agent, a killed simulator, message loss
 //! on loopback, and clock anomalies. Every run happens inside a private network
 //! namespace with only loopback (`unshare -n`), and every run also checks its bag: every
-//! step the simulator integrated is in it (issue 6, items 2 and 5).
+//! step the simulator integrated is in it, and every decision it holds recomputes.
 //!
 //! Skipped, loudly, only where unshare is not permitted (CI runs as root).
 
@@ -396,7 +396,7 @@ exit $rc"#,
     }
     let log = std::fs::read_to_string(dir.join(format!("loss{tag}.log"))).unwrap_or_default();
     if !out.status.success() && p > 0.05 {
-        // Reported, not required (the issue asks for safety at 5%): at 20% loss RustDDS's
+        // Reported, not required (safety is asked up to 5% loss): at 20% loss RustDDS's
         // discovery sometimes does not complete within the timeout.
         let why = log
             .lines()

@@ -1,4 +1,5 @@
-//! DDS Security over real DDS (issue 6, item 3), with the `security` feature only
+//! DDS Security over real DDS (authentication, access control, encryption), with the
+//! `security` feature only
 //! (`cargo test --release --features security --test security`). Keystores come from
 //! `launch_scripts/make_keystore.sh`; every run happens inside a private network
 //! namespace with only loopback.

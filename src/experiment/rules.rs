@@ -332,7 +332,8 @@ fn ramp_speed_chart(ctx: &Ctx, ramp: &Scenario) -> Result<()> {
     )
 }
 
-/// The second edition's targets, judged from the rows (issue: "done when").
+/// The second edition's targets (zero violations, completion, smooth shares), judged
+/// from the rows.
 fn verdicts(rows: &[RulesRow]) -> String {
     let find = |case: &str, v: &Variant| {
         rows.iter()
