@@ -21,6 +21,7 @@ pub mod agent;
 pub mod context;
 pub mod convert;
 pub mod replay;
+pub mod rustdds;
 pub mod sim;
 
 use ros2_client::{
@@ -242,66 +243,18 @@ pub(crate) async fn stop_tasks(tasks: Vec<tokio::task::JoinHandle<()>>) {
 }
 
 /// Human-readable logs on stderr (`RUST_LOG` overrides the default filter), with one
-/// known-harmless library error dropped (see [`is_known_noise`]).
+/// known-harmless library error dropped (see [`rustdds::is_known_noise`]).
 pub fn init_tracing() {
     use tracing_subscriber::{Layer as _, layer::SubscriberExt as _, util::SubscriberInitExt as _};
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        // RustDDS logs a harmless "leave_multicast_group: No such device" at every exit
-        // where lo has no multicast (network namespaces): silence that module only.
-        tracing_subscriber::EnvFilter::new(
-            "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn,\
-             ros2_client::distributions=error",
-        )
-    });
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(rustdds::LOG_FILTER));
     let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_filter(filter);
     let _ = tracing_subscriber::registry()
-        .with(KnownNoise)
+        .with(rustdds::KnownNoise)
         .with(fmt)
         .try_init();
-}
-
-/// Whether a log message is the one known-harmless library error: every node's
-/// ros2-client spinner subscribes to `/clock` as `builtin_interfaces/Time`, while the
-/// simulator publishes the standard `rosgraph_msgs/Clock`, and RustDDS's discovery
-/// reports the two type names of `/clock` as an inconsistent topic at every run.
-pub fn is_known_noise(message: &str) -> bool {
-    message.starts_with("Inconsistent topic update")
-        && message.contains("builtin_interfaces::msg::dds_::Time_")
-        && message.contains("rosgraph_msgs::msg::dds_::Clock_")
-}
-
-/// Drops the events [`is_known_noise`] recognises (error level only: nothing else is
-/// formatted for the check).
-struct KnownNoise;
-
-impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for KnownNoise {
-    fn event_enabled(
-        &self,
-        event: &tracing::Event<'_>,
-        _: tracing_subscriber::layer::Context<'_, S>,
-    ) -> bool {
-        if *event.metadata().level() != tracing::Level::ERROR {
-            return true;
-        }
-        struct Message(String);
-        impl tracing::field::Visit for Message {
-            fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
-                if field.name() == "message" {
-                    self.0 = format!("{value:?}");
-                }
-            }
-            fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
-                if field.name() == "message" {
-                    self.0 = value.to_string();
-                }
-            }
-        }
-        let mut m = Message(String::new());
-        event.record(&mut m);
-        !is_known_noise(&m.0)
-    }
 }
 
 #[cfg(test)]
@@ -326,7 +279,7 @@ mod tests {
         }
         let seen = Arc::new(Mutex::new(Vec::new()));
         let subscriber = tracing_subscriber::registry()
-            .with(KnownNoise)
+            .with(rustdds::KnownNoise)
             .with(Count(Arc::clone(&seen)));
         tracing::subscriber::with_default(subscriber, || {
             let clock = "\"builtin_interfaces::msg::dds_::Time_\" new type: \"rosgraph_msgs::msg::dds_::Clock_\"";

@@ -88,6 +88,131 @@ fn wall_time() -> Time {
     Time::from_nanos(now.as_nanos() as u64)
 }
 
+/// The node's options with every parameter of [`crate::ros::agent::PARAMETERS`] declared
+/// and served: a value is validated by [`Settings::with`] before it is accepted, and an
+/// accepted change lands in the returned slot for the event loop to apply.
+fn parameter_options(settings: &Settings) -> (NodeOptions, Arc<Mutex<Option<Settings>>>) {
+    let shared = Arc::new(Mutex::new(settings.clone()));
+    let pending: Arc<Mutex<Option<Settings>>> = Arc::new(Mutex::new(None));
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true);
+    for (name, value) in settings.declarations() {
+        options = options.declare_parameter(name, value);
+    }
+    let validator_view = Arc::clone(&shared);
+    let action_view = Arc::clone(&shared);
+    let action_pending = Arc::clone(&pending);
+    options = options
+        .parameter_validator(Box::new(move |name, value| {
+            let cur = validator_view
+                .lock()
+                .map_err(|_| "settings lock poisoned".to_string())?;
+            cur.with(name, value).map(|_| ())
+        }))
+        .parameter_set_action(Box::new(move |name, value| {
+            let mut cur = action_view
+                .lock()
+                .map_err(|_| "settings lock poisoned".to_string())?;
+            let next = cur.with(name, value)?;
+            if next != *cur {
+                *cur = next.clone();
+                if let Ok(mut p) = action_pending.lock() {
+                    *p = Some(next);
+                }
+            }
+            Ok(())
+        }));
+    (options, pending)
+}
+
+/// Every agent's odometry and (with spec topics, else only the own one, for the
+/// duplicate-name check) spec, forwarded as [`Event`]s.
+fn subscribe_inputs(
+    node: &mut ros2_client::Node,
+    args: &AgentArgs,
+    names: &[String],
+    me: usize,
+) -> anyhow::Result<(
+    Vec<tokio::task::JoinHandle<()>>,
+    mpsc::UnboundedReceiver<Event>,
+)> {
+    let (tx, rx) = mpsc::unbounded_channel::<Event>();
+    let mut tasks = Vec::new();
+    // Lockstep must not lose a sample; in realtime a lost one is superseded 1/rate s
+    // later, and best effort spares the simulator an acknowledgement per agent per
+    // agent per step (the ROS 2 sensor-data convention for odometry).
+    let odom_qos = match args.mode {
+        AgentMode::Lockstep => MessageKind::Odom.dds_qos(),
+        AgentMode::Realtime => MessageKind::Odom.dds_qos().reliability_best_effort(),
+    };
+    let spec_topics = args.neighbour_specs.use_topics(names.len());
+    if !spec_topics {
+        tracing::info!(
+            agents = names.len(),
+            "neighbours' specifications from the scenario (--neighbour-specs)"
+        );
+    }
+    for (j, n) in names.iter().enumerate() {
+        let sub = ros::subscribe::<Odometry>(node, n, MessageKind::Odom, odom_qos.clone())?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, _| Event::Odom(j, Box::new(m)),
+            Event::BadSample,
+        ));
+        if !spec_topics && j != me {
+            continue;
+        }
+        let sub = ros::subscribe::<AgentSpecMsg>(
+            node,
+            n,
+            MessageKind::Spec,
+            MessageKind::Spec.dds_qos(),
+        )?;
+        tasks.push(ros::forward(
+            sub,
+            tx.clone(),
+            move |m, info| Event::Spec(j, m, info.publisher_gid()),
+            Event::BadSample,
+        ));
+    }
+    Ok((tasks, rx))
+}
+
+/// Announces the effective settings at start as rclcpp announces declared parameters:
+/// one `/parameter_events` message with every parameter in `new_parameters`, from a
+/// transient-local writer (returned: it must live as long as the node) so that a
+/// recorder that joins later still gets it. Changes go out on the node's own volatile
+/// writer, as ros2-client publishes them.
+fn announce_settings(
+    node: &mut ros2_client::Node,
+    name: &str,
+    settings: &Settings,
+) -> anyhow::Result<Publisher<ParameterEvent>> {
+    let topic = ros::create_topic(&*node, "", MessageKind::ParameterEvents)?;
+    let qos = MessageKind::ParameterEvents
+        .dds_qos()
+        .durability(ros2_client::qos::Durability::TransientLocal);
+    let writer = node
+        .create_publisher(&topic, Some(qos))
+        .map_err(|e| anyhow::anyhow!("cannot create the /parameter_events writer: {e:?}"))?;
+    let event = ParameterEvent {
+        stamp: wall_time(),
+        node: format!("/{name}"),
+        new_parameters: settings
+            .declarations()
+            .iter()
+            .map(|(name, value)| convert::parameter(name, value))
+            .collect(),
+        ..ParameterEvent::default()
+    };
+    if let Err(e) = writer.publish(event) {
+        tracing::warn!("cannot publish the start-up parameter event: {e:?}");
+    }
+    Ok(writer)
+}
+
 /// Runs the agent node until SIGINT/SIGTERM (Ok) or a fatal error.
 pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let (scn, _seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
@@ -140,84 +265,13 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     }
     let context = ros::make_context(&cfg, names.len() + 1)?;
 
-    // Parameters: validated by `Settings::with`; accepted changes land in `pending`.
-    let shared = Arc::new(Mutex::new(settings.clone()));
-    let pending: Arc<Mutex<Option<Settings>>> = Arc::new(Mutex::new(None));
-    let mut options = NodeOptions::new()
-        .enable_rosout(true)
-        .start_parameter_services(true);
-    for (name, value) in settings.declarations() {
-        options = options.declare_parameter(name, value);
-    }
-    let validator_view = Arc::clone(&shared);
-    let action_view = Arc::clone(&shared);
-    let action_pending = Arc::clone(&pending);
-    options = options
-        .parameter_validator(Box::new(move |name, value| {
-            let cur = validator_view
-                .lock()
-                .map_err(|_| "settings lock poisoned".to_string())?;
-            cur.with(name, value).map(|_| ())
-        }))
-        .parameter_set_action(Box::new(move |name, value| {
-            let mut cur = action_view
-                .lock()
-                .map_err(|_| "settings lock poisoned".to_string())?;
-            let next = cur.with(name, value)?;
-            if next != *cur {
-                *cur = next.clone();
-                if let Ok(mut p) = action_pending.lock() {
-                    *p = Some(next);
-                }
-            }
-            Ok(())
-        }));
+    let (options, pending) = parameter_options(&settings);
     let mut node = context
         .new_node(ros::node_name(&args.name)?, options)
         .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
     let spinner = ros::start_spinner(&mut node).await?;
 
-    let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
-    let mut tasks = Vec::new();
-    // Lockstep must not lose a sample; in realtime a lost one is superseded 1/rate s
-    // later, and best effort spares the simulator an acknowledgement per agent per
-    // agent per step (the ROS 2 sensor-data convention for odometry).
-    let odom_qos = match args.mode {
-        AgentMode::Lockstep => MessageKind::Odom.dds_qos(),
-        AgentMode::Realtime => MessageKind::Odom.dds_qos().reliability_best_effort(),
-    };
-    let spec_topics = args.neighbour_specs.use_topics(names.len());
-    if !spec_topics {
-        tracing::info!(
-            agents = names.len(),
-            "neighbours' specifications from the scenario (--neighbour-specs)"
-        );
-    }
-    for (j, n) in names.iter().enumerate() {
-        let sub = ros::subscribe::<Odometry>(&mut node, n, MessageKind::Odom, odom_qos.clone())?;
-        tasks.push(ros::forward(
-            sub,
-            tx.clone(),
-            move |m, _| Event::Odom(j, Box::new(m)),
-            Event::BadSample,
-        ));
-        if !spec_topics && j != me {
-            continue;
-        }
-        let sub = ros::subscribe::<AgentSpecMsg>(
-            &mut node,
-            n,
-            MessageKind::Spec,
-            MessageKind::Spec.dds_qos(),
-        )?;
-        tasks.push(ros::forward(
-            sub,
-            tx.clone(),
-            move |m, info| Event::Spec(j, m, info.publisher_gid()),
-            Event::BadSample,
-        ));
-    }
-    drop(tx);
+    let (tasks, mut rx) = subscribe_inputs(&mut node, &args, &names, me)?;
 
     let me_name = args.name.clone();
     let spec_pub: Publisher<AgentSpecMsg> =
@@ -226,32 +280,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         ros::create_publisher(&mut node, &me_name, MessageKind::CmdVel)?;
     let risk_pub: Publisher<RiskStateMsg> =
         ros::create_publisher(&mut node, &me_name, MessageKind::Risk)?;
-    // The effective settings at start, as rclcpp announces declared parameters: one
-    // `/parameter_events` message with every parameter in `new_parameters`, kept by a
-    // transient-local writer so that a recorder that joins later still gets it (the
-    // changes go out on the node's own volatile writer, as ros2-client publishes them).
-    let start_events: Publisher<ParameterEvent> = {
-        let topic = ros::create_topic(&node, "", MessageKind::ParameterEvents)?;
-        let qos = MessageKind::ParameterEvents
-            .dds_qos()
-            .durability(ros2_client::qos::Durability::TransientLocal);
-        node.create_publisher(&topic, Some(qos))
-            .map_err(|e| anyhow::anyhow!("cannot create the /parameter_events writer: {e:?}"))?
-    };
-    let start_event = ParameterEvent {
-        stamp: wall_time(),
-        node: format!("/{me_name}"),
-        new_parameters: core
-            .settings()
-            .declarations()
-            .iter()
-            .map(|(name, value)| convert::parameter(name, value))
-            .collect(),
-        ..ParameterEvent::default()
-    };
-    if let Err(e) = start_events.publish(start_event) {
-        tracing::warn!("cannot publish the start-up parameter event: {e:?}");
-    }
+    let start_events = announce_settings(&mut node, &me_name, core.settings())?;
 
     let started = wall_time();
     // Each publication of the own spec carries a stamp of its own (the first: the start

@@ -101,12 +101,11 @@ pub const DEFAULT_EXIT_AFTER_STALE_S: f64 = 10.0;
 /// Where an agent takes its neighbours' specifications from (`--neighbour-specs`).
 ///
 /// Subscribing to every neighbour's `spec` topic doubles the DDS readers of an agent
-/// (one `odom` and one `spec` per agent). RustDDS 0.15 keeps at most 4096 discovered
-/// readers per participant (the resource limits of its SEDP subscription reader); past
-/// that, announcements are dropped and some odometry readers are never matched. With 50
-/// agent processes that is about 50 x 108 = 5400 readers: the simulator then never sees
-/// every agent subscribed. With the scenario's specifications an agent has about 59
-/// readers, and 50 agents fit.
+/// (one `odom` and one `spec` per agent), which RustDDS's limit on discovered readers
+/// does not allow for large runs (see [`crate::ros::rustdds`]): with 50 agent processes
+/// that is about 50 x 108 = 5400 readers, and the simulator then never sees every agent
+/// subscribed. With the scenario's specifications an agent has about 59 readers, and 50
+/// agents fit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum NeighbourSpecs {
     /// `topics` up to [`AUTO_SPEC_TOPICS_MAX_AGENTS`] agents, `scenario` above.
@@ -119,8 +118,7 @@ pub enum NeighbourSpecs {
     Scenario,
 }
 
-/// Largest scenario for which `--neighbour-specs auto` subscribes to the spec topics.
-pub const AUTO_SPEC_TOPICS_MAX_AGENTS: usize = 32;
+pub use crate::ros::rustdds::AUTO_SPEC_TOPICS_MAX_AGENTS;
 
 impl NeighbourSpecs {
     /// Whether to subscribe to the neighbours' `spec` topics in a scenario of `n` agents.

@@ -113,39 +113,20 @@ impl Sim {
     }
 }
 
-/// How often discovery re-checks the DDS matching counts while no sample arrives. Not
-/// faster: every check reads RustDDS's discovery database (`publisher_count` clones its
-/// discovered writers under the database lock), which secure discovery also needs.
-const DISCOVERY_POLL: Duration = Duration::from_millis(250);
+use crate::ros::rustdds::DISCOVERY_POLL;
 
-/// Runs the simulator. `bag` (a live recording, [`crate::bag::BagOptions::live`])
-/// receives every step: the simulator's own odometry, `/clock`, applied commands and
-/// diagnostics, and every message the agents published as it arrived; it is finished
-/// at the end, also on SIGINT/SIGTERM. Returns the summary that was printed.
-pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Result<RunSummary> {
-    let (mut scn, seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
-    if let Some(m) = args.max_steps {
-        scn.max_steps = m;
-    }
-    let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
-    for n in &names {
-        ros::topic_ros_name(n, MessageKind::Odom)?;
-    }
-    let waited = wait_set(&scn, &args.wait_agents).map_err(|e| bad(format!("{e:#}")))?;
-    if args.mode == SimMode::Lockstep && waited.len() != names.len() {
-        return Err(bad(
-            "lockstep needs every agent: --wait-agents must be `all`",
-        ));
-    }
-    let rate = args.rate.unwrap_or(1.0 / scn.dt);
-    args.check_timing(rate)?;
-    let mut dump = match &args.dump_states {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-        )),
-        None => None,
-    };
-
+/// The simulator's participant, node and endpoints: odometry, `/clock` and its own view
+/// out; every agent's `cmd_vel`, `risk` and `spec`, and every node's
+/// `/parameter_events`, in (forwarded as [`Event`]s).
+async fn open_dds(
+    args: &SimArgs,
+    names: &[String],
+) -> anyhow::Result<(
+    Dds,
+    tokio::task::JoinHandle<()>,
+    mpsc::UnboundedReceiver<Event>,
+    Vec<tokio::task::JoinHandle<()>>,
+)> {
     let mut cfg = RosContextConfig::from_env(args.discovery)?;
     // Realtime only: its odometry is best effort, and one multicast datagram per sample
     // takes the N² unicast copies off the step's critical path. Lockstep keeps
@@ -250,6 +231,107 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let diagnostics_pub =
         ros::create_publisher::<DiagnosticArray>(&mut node, "", MessageKind::Diagnostics)?;
 
+    let dds = Dds {
+        node,
+        context,
+        odom,
+        clock,
+        applied: applied_pubs,
+        diagnostics: diagnostics_pub,
+    };
+    Ok((dds, spinner, rx, tasks))
+}
+
+impl Sim {
+    /// Why discovery did not complete for the agents `waited` within `timeout_s`: who
+    /// published no spec, or whose readers and writers were not matched.
+    fn discovery_failure(&self, waited: &[usize], timeout_s: f64) -> anyhow::Error {
+        let n_wait = waited.len();
+        let missing: Vec<&str> = waited
+            .iter()
+            .filter(|&&j| !self.core.discovered(j))
+            .map(|&j| self.core.names[j].as_str())
+            .collect();
+        if missing.is_empty() {
+            let counts: Vec<usize> = self
+                .dds
+                .odom
+                .iter()
+                .map(|p| p.get_subscription_count(&self.dds.node))
+                .collect();
+            let lagging: Vec<&str> = counts
+                .iter()
+                .zip(&self.core.names)
+                .filter(|(c, _)| **c < n_wait)
+                .map(|(_, n)| n.as_str())
+                .collect();
+            let writers_missing: Vec<String> = waited
+                .iter()
+                .flat_map(|&j| [(j, MessageKind::CmdVel), (j, MessageKind::Risk)])
+                .filter(|&(j, kind)| {
+                    self.dds
+                        .node
+                        .publisher_count(&ros::topic_name(&self.core.names[j], kind))
+                        == 0
+                })
+                .map(|(j, kind)| ros::topic_name(&self.core.names[j], kind))
+                .collect();
+            return anyhow::anyhow!(
+                "every agent published its spec, but discovery did not complete within {} s: \
+                     odometry readers matched per topic min {}, max {}, needed {n_wait} (lagging: \
+                     {}); agent writers not discovered: {}",
+                timeout_s,
+                counts.iter().min().copied().unwrap_or(0),
+                counts.iter().max().copied().unwrap_or(0),
+                if lagging.is_empty() {
+                    "none".to_string()
+                } else {
+                    lagging.join(", ")
+                },
+                if writers_missing.is_empty() {
+                    "none".to_string()
+                } else {
+                    writers_missing.join(", ")
+                }
+            );
+        }
+        anyhow::anyhow!(
+            "agents not discovered within {} s (no spec received): {}",
+            timeout_s,
+            missing.join(", ")
+        )
+    }
+}
+
+/// Runs the simulator. `bag` (a live recording, [`crate::bag::BagOptions::live`])
+/// receives every step: the simulator's own odometry, `/clock`, applied commands and
+/// diagnostics, and every message the agents published as it arrived; it is finished
+/// at the end, also on SIGINT/SIGTERM. Returns the summary that was printed.
+pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Result<RunSummary> {
+    let (mut scn, seed) = load_scenario(&args.scenario, args.agents, args.seed)?;
+    if let Some(m) = args.max_steps {
+        scn.max_steps = m;
+    }
+    let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
+    for n in &names {
+        ros::topic_ros_name(n, MessageKind::Odom)?;
+    }
+    let waited = wait_set(&scn, &args.wait_agents).map_err(|e| bad(format!("{e:#}")))?;
+    if args.mode == SimMode::Lockstep && waited.len() != names.len() {
+        return Err(bad(
+            "lockstep needs every agent: --wait-agents must be `all`",
+        ));
+    }
+    let rate = args.rate.unwrap_or(1.0 / scn.dt);
+    args.check_timing(rate)?;
+    let mut dump = match &args.dump_states {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
+        )),
+        None => None,
+    };
+
+    let (dds, spinner, rx, tasks) = open_dds(&args, &names).await?;
     let mut sim = Sim {
         core: SimCore::new(
             names.clone(),
@@ -258,14 +340,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
             bag.is_some(),
         ),
         rx,
-        dds: Dds {
-            node,
-            context,
-            odom,
-            clock,
-            applied: applied_pubs,
-            diagnostics: diagnostics_pub,
-        },
+        dds,
     };
 
     let shutdown = shutdown_signal();
@@ -295,59 +370,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         }
     };
     if !discovered {
-        let missing: Vec<&str> = waited
-            .iter()
-            .filter(|&&j| !sim.core.discovered(j))
-            .map(|&j| names[j].as_str())
-            .collect();
-        if missing.is_empty() {
-            let counts: Vec<usize> = sim
-                .dds
-                .odom
-                .iter()
-                .map(|p| p.get_subscription_count(&sim.dds.node))
-                .collect();
-            let lagging: Vec<&str> = counts
-                .iter()
-                .zip(&names)
-                .filter(|(c, _)| **c < n_wait)
-                .map(|(_, n)| n.as_str())
-                .collect();
-            let writers_missing: Vec<String> = waited
-                .iter()
-                .flat_map(|&j| [(j, MessageKind::CmdVel), (j, MessageKind::Risk)])
-                .filter(|&(j, kind)| {
-                    sim.dds
-                        .node
-                        .publisher_count(&ros::topic_name(&names[j], kind))
-                        == 0
-                })
-                .map(|(j, kind)| ros::topic_name(&names[j], kind))
-                .collect();
-            bail!(
-                "every agent published its spec, but discovery did not complete within {} s: \
-                 odometry readers matched per topic min {}, max {}, needed {n_wait} (lagging: \
-                 {}); agent writers not discovered: {}",
-                args.discovery_timeout,
-                counts.iter().min().copied().unwrap_or(0),
-                counts.iter().max().copied().unwrap_or(0),
-                if lagging.is_empty() {
-                    "none".to_string()
-                } else {
-                    lagging.join(", ")
-                },
-                if writers_missing.is_empty() {
-                    "none".to_string()
-                } else {
-                    writers_missing.join(", ")
-                }
-            );
-        }
-        bail!(
-            "agents not discovered within {} s (no spec received): {}",
-            args.discovery_timeout,
-            missing.join(", ")
-        );
+        return Err(sim.discovery_failure(&waited, args.discovery_timeout));
     }
     tracing::info!("all agents discovered; starting");
 
