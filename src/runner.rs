@@ -111,9 +111,10 @@ pub fn run_trial_with(
                 }
             }
         } else {
-            for (view, stamps) in views.iter_mut().zip(view_stamps.iter_mut()) {
+            // Without loss every view is the world's state at this step: no stamps to
+            // keep (and none to record).
+            for view in views.iter_mut() {
                 view.clone_from(&obs);
-                stamps.fill(now);
             }
         }
         let decisions: Vec<Decision> = match kind {
@@ -134,12 +135,14 @@ pub fn run_trial_with(
             ControllerKind::Risk | ControllerKind::Equal => (0..obs.len())
                 .map(|i| {
                     let mut d = controller::act_with(&scn, &params, &views[i], i, &mut ws);
-                    // What a recording must name to recompute it: the samples it decided
-                    // from that are older than this step.
-                    d.observed.other_stamps = (0..obs.len())
-                        .filter(|&j| view_stamps[i][j] != now)
-                        .map(|j| (j, view_stamps[i][j], false))
-                        .collect();
+                    if options.observation_loss > 0.0 {
+                        // What a recording must name to recompute it: the samples it
+                        // decided from that are older than this step.
+                        d.observed.other_stamps = (0..obs.len())
+                            .filter(|&j| view_stamps[i][j] != now)
+                            .map(|j| (j, view_stamps[i][j], false))
+                            .collect();
+                    }
                     d
                 })
                 .collect(),
