@@ -129,30 +129,25 @@ impl World {
 /// The observation of `states` (agent order) with the specifications of `mission`:
 /// what every agent sees of the world, ids = agent indices.
 pub fn observe(states: &[AgentState], mission: &dyn Mission) -> Vec<AgentObs> {
+    let n = states.len().min(mission.agent_count());
+    observe_by(&states[..n], |id| mission.spec(id))
+}
+
+/// [`observe`] with the specifications given directly (`specs[i]` for `states[i]`).
+pub fn observe_with(states: &[AgentState], specs: &[AgentSpec]) -> Vec<AgentObs> {
+    let n = states.len().min(specs.len());
+    observe_by(&states[..n], |id| &specs[id])
+}
+
+fn observe_by<'a>(states: &[AgentState], spec: impl Fn(usize) -> &'a AgentSpec) -> Vec<AgentObs> {
     states
         .iter()
-        .take(mission.agent_count())
         .enumerate()
         .map(|(id, s)| AgentObs {
             id,
             position: s.position,
             velocity: s.velocity,
-            spec: mission.spec(id).clone(),
-        })
-        .collect()
-}
-
-/// [`observe`] with the specifications given directly (`specs[i]` for `states[i]`).
-pub fn observe_with(states: &[AgentState], specs: &[AgentSpec]) -> Vec<AgentObs> {
-    states
-        .iter()
-        .zip(specs)
-        .enumerate()
-        .map(|(id, (s, spec))| AgentObs {
-            id,
-            position: s.position,
-            velocity: s.velocity,
-            spec: spec.clone(),
+            spec: spec(id).clone(),
         })
         .collect()
 }

@@ -10,7 +10,6 @@ use crate::msgs::{
 };
 use crate::ros::convert;
 use crate::runner::{StepRecord, StepSink};
-use crate::scenario::Scenario;
 use ros2_client::Gid;
 use serde::Serialize;
 use std::io::Write;
@@ -176,18 +175,18 @@ pub(crate) struct AgentLink {
     cmd: Option<(u64, Vec2, Instant)>,
     /// Whether the held command was clamped into the box.
     cmd_clamped: bool,
-    risk: Option<RiskStateMsg>,
+    /// The newest accepted `RiskState`, decoded: its stamp and the decision it carries.
+    risk: Option<(u64, Decision)>,
     consecutive_misses: u32,
     max_consecutive_misses: u32,
     max_command_gap: Duration,
 }
 
 impl AgentLink {
-    /// The agent's `RiskState` answering the step stamped `k`, if it has arrived.
-    fn risk_of(&self, k: u64) -> Option<&RiskStateMsg> {
-        self.risk
-            .as_ref()
-            .filter(|r| r.header.stamp.to_nanos() == k)
+    /// The decision of the agent's `RiskState` answering the step stamped `k`, if it
+    /// has arrived.
+    fn risk_of(&self, k: u64) -> Option<&Decision> {
+        self.risk.as_ref().filter(|r| r.0 == k).map(|r| &r.1)
     }
 }
 
@@ -501,27 +500,27 @@ impl SimCore {
                 // Only a well-formed RiskState is recorded and scored (a malformed one is
                 // refused and counted, like a malformed command).
                 let names = &self.names;
-                if let Err(e) =
-                    convert::decision_from_risk(&msg, |n| names.iter().position(|m| m == n))
-                {
-                    let topic = format!("/{}/risk", self.names[j]);
-                    let err = crate::validate::InputError::Malformed(format!("{e:#}"));
-                    if let Some(line) = self.rejects.reject(&topic, &err, Instant::now()) {
-                        tracing::warn!("{line}");
+                let decision = match convert::decision_from_risk(&msg, |n| {
+                    names.iter().position(|m| m == n)
+                }) {
+                    Ok(d) => d,
+                    Err(e) => {
+                        let topic = format!("/{}/risk", self.names[j]);
+                        let err = crate::validate::InputError::Malformed(format!("{e:#}"));
+                        if let Some(line) = self.rejects.reject(&topic, &err, Instant::now()) {
+                            tracing::warn!("{line}");
+                        }
+                        return;
                     }
-                    return;
-                }
+                };
                 if self.recording {
                     self.received
                         .push((self.current_stamp, Received::Risk(j, msg.clone())));
                 }
                 let stamp = msg.header.stamp.to_nanos();
-                let held = self.links[j]
-                    .risk
-                    .as_ref()
-                    .map(|r| r.header.stamp.to_nanos());
+                let held = self.links[j].risk.as_ref().map(|r| r.0);
                 if stamp_acceptable(stamp, held, self.current_stamp) {
-                    self.links[j].risk = Some(*msg);
+                    self.links[j].risk = Some((stamp, decision));
                 } else {
                     self.rejected_stamps += 1;
                 }
@@ -664,18 +663,11 @@ impl SimCore {
     }
 
     /// The decision of agent `j` at stamp `k` with the command actually applied.
-    pub fn decision(&self, j: usize, k: u64, applied: Vec2, scn: &Scenario) -> Decision {
-        let index_of = |n: &str| scn.agent_index(n);
+    pub fn decision(&self, j: usize, k: u64, applied: Vec2) -> Decision {
         match self.links[j].risk_of(k) {
-            Some(r) => match convert::decision_from_risk(r, index_of) {
-                Ok(mut d) => {
-                    d.command = applied;
-                    d
-                }
-                Err(e) => {
-                    tracing::warn!("{e:#}");
-                    Decision::missing(applied)
-                }
+            Some(d) => Decision {
+                command: applied,
+                ..d.clone()
             },
             None => Decision::missing(applied),
         }

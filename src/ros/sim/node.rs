@@ -423,7 +423,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         let commands = applied.commands;
         let answered = applied.answered;
         let decisions: Vec<Decision> = (0..names.len())
-            .map(|j| sim.core.decision(j, k, commands[j], &scn))
+            .map(|j| sim.core.decision(j, k, commands[j]))
             .collect();
         let diagnostics = sim.core.diagnostics(k, &commands, &answered);
         sim.publish_view(k, &commands, &diagnostics);
