@@ -1,10 +1,12 @@
 //! One agent's whole decision (every pairwise risk, the shares, the QP) among N agents,
 //! with the exact solver and with Clarabel on the same inputs; ORCA's per-agent step
-//! (dodgy_2d) on the same inputs beside it; and both with a sensing range.
+//! (dodgy_2d) on the same inputs beside it; and both with a sensing range. `exact_di`:
+//! the same scene with every agent a double integrator (second-order rows, the
+//! acceleration box).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use riskshare::controller::{Solver, Workspace, decide_with};
-use riskshare::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, Vec2};
+use riskshare::model::{AgentObs, AgentSpec, Allocation, Dynamics, Mat2, MethodParams, Vec2};
 use riskshare::orca::{OrcaParams, orca_decide};
 use std::hint::black_box;
 
@@ -28,6 +30,7 @@ fn scene(n: usize) -> Vec<AgentObs> {
                     u_max: 1.0,
                     noise_mean: Vec2::zeros(),
                     noise_cov: Mat2::identity() * 1e-3,
+                    dynamics: Default::default(),
                 },
             }
         })
@@ -53,7 +56,7 @@ fn bench_decide(c: &mut Criterion) {
                 decide_with(
                     black_box(&agents),
                     me,
-                    nominal,
+                    (nominal, &[]),
                     &params,
                     Solver::Exact,
                     &mut ws,
@@ -70,7 +73,7 @@ fn bench_decide(c: &mut Criterion) {
                 decide_with(
                     black_box(&agents),
                     me,
-                    nominal,
+                    (nominal, &[]),
                     &first,
                     Solver::Exact,
                     &mut ws,
@@ -82,9 +85,33 @@ fn bench_decide(c: &mut Criterion) {
                 decide_with(
                     black_box(&agents),
                     me,
-                    nominal,
+                    (nominal, &[]),
                     &params,
                     Solver::Clarabel,
+                    &mut ws,
+                )
+            })
+        });
+        let double: Vec<AgentObs> = agents
+            .iter()
+            .map(|a| {
+                let mut a = a.clone();
+                a.spec.dynamics = Dynamics::Double {
+                    a_max: 2.0,
+                    gamma2: 1.0,
+                    dt: 0.1,
+                };
+                a
+            })
+            .collect();
+        group.bench_with_input(BenchmarkId::new("exact_di", n), &n, |b, _| {
+            b.iter(|| {
+                decide_with(
+                    black_box(&double),
+                    me,
+                    (nominal, &[]),
+                    &params,
+                    Solver::Exact,
                     &mut ws,
                 )
             })
@@ -103,7 +130,7 @@ fn bench_decide(c: &mut Criterion) {
                 decide_with(
                     black_box(&agents),
                     me,
-                    nominal,
+                    (nominal, &[]),
                     &ranged,
                     Solver::Exact,
                     &mut ws,

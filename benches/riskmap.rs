@@ -21,6 +21,7 @@ fn agents(n: usize) -> Vec<AgentObs> {
                     u_max: 1.0,
                     noise_mean: Vec2::zeros(),
                     noise_cov: Mat2::identity() * 1e-3,
+                    dynamics: Default::default(),
                 },
             }
         })

@@ -9,9 +9,10 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, Decision, MethodParams, Mission, NeighbourShare, QpStatus, Relaxation, Split, Vec2,
+    AgentObs, Decision, Dynamics, MethodParams, Mission, NeighbourShare, QpStatus, Relaxation,
+    Split, Task, Vec2,
 };
-use crate::qp::{self, ClarabelOutcome, HalfPlane, QpProblem};
+use crate::qp::{self, Bounds, ClarabelOutcome, HalfPlane, QpProblem};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
 
 /// Which solver decides the per-agent QP.
@@ -37,7 +38,8 @@ pub struct Workspace {
 }
 
 impl Workspace {
-    /// The rows left by the last [`constraints`] (or decision): one per neighbour.
+    /// The rows left by the last [`constraints`] (or decision): one per neighbour, then
+    /// the agent's own rows (road edges) of a decision.
     pub fn rows(&self) -> &[HalfPlane] {
         &self.rows
     }
@@ -219,16 +221,100 @@ pub fn decide(agents: &[AgentObs], me: usize, nominal: Vec2, params: &MethodPara
     decide_with(
         agents,
         me,
-        nominal,
+        (nominal, &[]),
         params,
         Solver::Exact,
         &mut Workspace::default(),
     )
 }
 
-/// One agent's decision: agent `agents[me]` filters `nominal` given what it observes.
+/// The box of `agent`'s command: `|u_k| <= u_max` for a single integrator; for a double
+/// integrator `|u_k| <= a_max` intersected with the next step's velocity bound
+/// `|v_k + u_k dt| <= u_max` (method.md, second edition, section 5). When the velocity
+/// is already so far out of its bound that one step cannot bring it back, the box is
+/// the single acceleration that comes closest (full braking on that axis).
+pub fn command_box(agent: &AgentObs) -> Bounds {
+    match agent.spec.dynamics {
+        Dynamics::Single => Bounds::symmetric(agent.spec.u_max),
+        Dynamics::Double { a_max, dt, .. } => {
+            let (v, v_max) = (agent.velocity, agent.spec.u_max);
+            let mut bx = Bounds::symmetric(a_max);
+            for k in 0..2 {
+                let lo = bx.lo[k].max((-v_max - v[k]) / dt);
+                let hi = bx.hi[k].min((v_max - v[k]) / dt);
+                if lo <= hi {
+                    (bx.lo[k], bx.hi[k]) = (lo, hi);
+                } else {
+                    let closest = if hi < bx.lo[k] { bx.lo[k] } else { bx.hi[k] };
+                    (bx.lo[k], bx.hi[k]) = (closest, closest);
+                }
+            }
+            if bx.is_valid() {
+                bx
+            } else {
+                // Non-finite input (never from validated specs): the acceleration box.
+                Bounds::symmetric(a_max)
+            }
+        }
+    }
+}
+
+/// The road-edge rows of a lane agent whose lane has a `lateral_limit` `e_max`: with `n`
+/// the lane's left normal at the closest centreline point and `e = n^T (x - c)` the
+/// lateral offset, the barriers `e_max' - e >= 0` and `e_max' + e >= 0` as two rows of
+/// its own command, where `e_max' = e_max - k_alpha s dt` keeps one step of lateral
+/// position noise (`s^2 = n^T S n`, the noise moves the position by `eps dt` per step)
+/// inside the edge at the method's confidence:
 ///
-/// `agents` holds everyone the agent observes, itself included. With a sensing range
+/// * single integrator (gain `gamma`): `n^T u <= gamma (e_max' - e)`,
+///   `-n^T u <= gamma (e_max' + e)`;
+/// * double integrator (second order on `psi1 = -n^T v + gamma1 (e_max' - e)`):
+///   `n^T a <= gamma1 gamma2 (e_max' - e) - (gamma1 + gamma2) n^T v` and
+///   `-n^T a <= gamma1 gamma2 (e_max' + e) + (gamma1 + gamma2) n^T v`.
+///
+/// (A continuous-time CVaR term like the pairwise rows' is not used: with white noise of
+/// 0.5 m/s and alpha = 0.999 it alone exceeds a lane's width, and the two rows would
+/// exclude each other.) `None` for an agent without a lane task or a lane without
+/// edges. The decision keeps them hard in the first relaxation stage (see
+/// [`decide_with`]).
+pub fn lane_rows(
+    mission: &dyn Mission,
+    agent: &AgentObs,
+    params: &MethodParams,
+) -> Option<[HalfPlane; 2]> {
+    let Some(Task::Lane { lane, .. }) = mission.task(agent.id) else {
+        return None;
+    };
+    let lane = mission.lanes().get(*lane)?;
+    let e_max = lane.lateral_limit?;
+    let (_, closest, tangent) = lane.project(agent.position);
+    let n = Vec2::new(-tangent.y, tangent.x);
+    let e = n.dot(&(agent.position - closest));
+    let spread = n.dot(&(agent.spec.noise_cov * n)).max(0.0).sqrt();
+    let (g1, dt) = match agent.spec.dynamics {
+        Dynamics::Single => (agent.spec.gamma, mission.dt()),
+        Dynamics::Double { dt, .. } => (agent.spec.gamma, dt),
+    };
+    let e_max = (e_max - params.k_alpha() * spread * dt).max(0.0);
+    let (upper, lower) = match agent.spec.dynamics {
+        Dynamics::Single => (g1 * (e_max - e), g1 * (e_max + e)),
+        Dynamics::Double { gamma2, .. } => {
+            let lateral_v = n.dot(&agent.velocity);
+            (
+                g1 * gamma2 * (e_max - e) - (g1 + gamma2) * lateral_v,
+                g1 * gamma2 * (e_max + e) + (g1 + gamma2) * lateral_v,
+            )
+        }
+    };
+    Some([HalfPlane { a: n, b: upper }, HalfPlane { a: -n, b: lower }])
+}
+
+/// One agent's decision: agent `agents[me]` filters its nominal command given what it
+/// observes; `(nominal, own_rows)` are the nominal and the agent's own hard rows (road
+/// edges, [`lane_rows`]), which no neighbour shares.
+///
+/// `agents` holds everyone the agent observes, itself included. The command is a
+/// velocity for a single integrator and an acceleration for a double integrator. With a sensing range
 /// `r_s`, the agent observes the agents within `r_s` and interacts with those within
 /// `r_s / 2` (method.md, second edition, section 3): only pairs closer than `r_s / 2`
 /// count in any risk, and it keeps a row only for its neighbours closer than `r_s / 2`.
@@ -236,29 +322,34 @@ pub fn decide(agents: &[AgentObs], me: usize, nominal: Vec2, params: &MethodPara
 pub fn decide_with(
     agents: &[AgentObs],
     me: usize,
-    nominal: Vec2,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
     params: &MethodParams,
     solver: Solver,
     ws: &mut Workspace,
 ) -> Decision {
     let (risk_me, neighbours) = constraints(agents, me, params, ws);
-    let u_max = agents[me].spec.u_max;
+    // The agent's own rows count as inside the buffer (bound -inf): the staged
+    // relaxation keeps them hard in stage 1 and, in stage 2, they cost the most.
+    for row in own_rows {
+        ws.rows.push(*row);
+        ws.row_bounds.push(f64::NEG_INFINITY);
+    }
+    let bx = command_box(&agents[me]);
     let exact = match solver {
-        Solver::Exact => qp::solve_exact(nominal, &ws.rows, u_max),
+        Solver::Exact => qp::solve_exact(nominal, &ws.rows, bx),
         Solver::Clarabel => {
-            let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, u_max));
-            (outcome == ClarabelOutcome::Solved)
-                .then(|| qp::clamp_box(Vec2::new(x[0], x[1]), u_max))
+            let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, bx));
+            (outcome == ClarabelOutcome::Solved).then(|| bx.clamp(Vec2::new(x[0], x[1])))
         }
     };
     let (command, status) = match (exact, params.relaxation) {
         (Some(u), _) => (u, QpStatus::Optimal),
         (None, Relaxation::Uniform) => (
-            qp::solve_relaxed(nominal, &ws.rows, u_max),
+            qp::solve_relaxed(nominal, &ws.rows, bx),
             QpStatus::RelaxedAll,
         ),
         (None, Relaxation::Staged) => {
-            let (u, stage) = qp::solve_relaxed_staged(nominal, &ws.rows, &ws.row_bounds, u_max);
+            let (u, stage) = qp::solve_relaxed_staged(nominal, &ws.rows, &ws.row_bounds, bx);
             (
                 u,
                 match stage {
@@ -269,7 +360,7 @@ pub fn decide_with(
         }
     };
     Decision {
-        command: finite_or_zero(command, u_max),
+        command: finite_or_zero(command, bx),
         nominal,
         risk: risk_me,
         neighbours,
@@ -281,9 +372,15 @@ pub fn decide_with(
 
 /// Agent `agents[me]`'s risk evaluation and split constraints: returns its aggregated
 /// risk and its neighbours (risk, share, bound, allowance), and leaves one row per
-/// neighbour, same order, in [`Workspace::rows`]: `-2 d_ij^T u_i <= w_ij b_ij + theta_ij`
-/// with `theta_ij` of the [`Split`]. For every split the two agents' rows of a pair sum
-/// to the centralized row `-2 d_ij^T (u_i - u_j) <= b_ij`.
+/// neighbour, same order, in [`Workspace::rows`].
+///
+/// The pair's condition is `-2 d_ij^T (q_i - q_j) <= B_ij` ([`risk::control_map`]: `q`
+/// is the command, or a double integrator's next velocity in a pair with a single
+/// integrator; `B` is `b_ij`, or `b2_ij` for two double integrators). Agent `i`'s row is
+/// `-2 d_ij^T q_i <= w_ij B_ij + theta_ij` (the allowance) with `theta_ij` of the
+/// [`Split`] for two single integrators and `theta_ij = 0` (the world split) for any pair
+/// with a double integrator. For every split the two agents' rows of a pair sum to the
+/// pair's row.
 pub fn constraints(
     agents: &[AgentObs],
     me: usize,
@@ -342,8 +439,20 @@ pub fn constraints(
             params.allocation,
             params.share_gate,
         );
-        let b = ws.bounds[k];
-        let allowance = match params.split {
+        let gain2 = risk::second_order_gain(&this.spec, &other.spec);
+        let b = match gain2 {
+            None => ws.bounds[k],
+            Some(g2) => {
+                risk::second_order_bound(risk::pair_inputs(this, other), g2, params.k_alpha())
+            }
+        };
+        let both_single = !this.spec.dynamics.is_double() && !other.spec.dynamics.is_double();
+        let split = if both_single {
+            params.split
+        } else {
+            Split::World
+        };
+        let allowance = match split {
             Split::World => w * b,
             Split::Relative => {
                 w * (b + 2.0 * d.dot(&(this.velocity - other.velocity)))
@@ -359,11 +468,17 @@ pub fn constraints(
                 }
             }
         };
+        // -2 d^T (scale u_i + offset) <= allowance, in the agent's own command.
+        let (scale, offset) = risk::control_map(this, &other.spec);
         ws.rows.push(HalfPlane {
-            a: -2.0 * d,
-            b: allowance,
+            a: -2.0 * scale * d,
+            b: allowance + 2.0 * d.dot(&offset),
         });
-        ws.row_bounds.push(b);
+        // The staged relaxation keeps a row hard when its pair is inside the noise
+        // buffer: `b_ij < 0` for the first-order bound. For a second-order row that is
+        // still the first-order `b_ij` (`b2_ij` turns negative far apart, from the
+        // closing speed alone).
+        ws.row_bounds.push(ws.bounds[k]);
         neighbours.push(NeighbourShare {
             id: other.id,
             risk: ws.risks[k],
@@ -375,13 +490,13 @@ pub fn constraints(
     (risk_me, neighbours)
 }
 
-/// The last line of defence: a non-finite command becomes zero, and every command is
-/// clamped to the box.
-fn finite_or_zero(u: Vec2, u_max: f64) -> Vec2 {
-    if u.x.is_finite() && u.y.is_finite() && u_max.is_finite() {
-        qp::clamp_box(u, u_max)
+/// The last line of defence: a non-finite command becomes zero (clamped into the box),
+/// and every command is clamped to the box.
+fn finite_or_zero(u: Vec2, bx: Bounds) -> Vec2 {
+    if u.x.is_finite() && u.y.is_finite() {
+        bx.clamp(u)
     } else {
-        Vec2::zeros()
+        bx.clamp(Vec2::zeros())
     }
 }
 
@@ -405,19 +520,28 @@ pub fn act_with(
     ws: &mut Workspace,
 ) -> Decision {
     let nominal = crate::nominal::nominal(mission, agents, me);
-    decide_with(agents, me, nominal, params, Solver::Exact, ws)
+    let road = lane_rows(mission, &agents[me], params);
+    let own: &[HalfPlane] = road.as_ref().map_or(&[], |r| &r[..]);
+    decide_with(agents, me, (nominal, own), params, Solver::Exact, ws)
 }
 
-/// The centralized baseline: one QP over all `2N` velocities,
-/// `min sum_i |u_i - ubar_i|^2` s.t. `-2 d_ij^T (u_i - u_j) <= b_ij` for every pair and
-/// every box (method.md). When infeasible, the pairwise rows are relaxed as in the
-/// per-agent case (by `params.relaxation`) and every decision carries the stage.
+/// The own rows of one agent (road edges, [`lane_rows`]), if it has any.
+pub type OwnRows = Option<[HalfPlane; 2]>;
+
+/// The centralized baseline: one QP over all `2N` commands (velocities of single
+/// integrators, accelerations of double integrators),
+/// `min sum_i |u_i - ubar_i|^2` s.t. every pair's condition
+/// `-2 d_ij^T (q_i - q_j) <= B_ij` (see [`constraints`]), every box and every agent's own
+/// rows (`own[i]`; an empty slice: none) (method.md). When infeasible, the pairwise rows
+/// are relaxed as in the per-agent case (by `params.relaxation`) and every decision
+/// carries the stage.
 ///
 /// Risks are reported for diagnostics; there are no shares. The centralized QP sees
 /// everything: every pair has its row, whatever the sensing range.
 pub fn centralized_decide(
     agents: &[AgentObs],
     nominals: &[Vec2],
+    own: &[OwnRows],
     params: &MethodParams,
 ) -> Vec<Decision> {
     let n = agents.len();
@@ -434,29 +558,42 @@ pub fn centralized_decide(
             let t = pair_terms(&agents[a], &agents[b], params);
             risks[a] += t.loss;
             risks[b] += t.loss;
-            let norm = 2.0 * t.d.norm();
+            let bound = risk::pair_bound(&agents[a], &agents[b], params);
+            let (sa, oa) = risk::control_map(&agents[a], &agents[b].spec);
+            let (sb, ob) = risk::control_map(&agents[b], &agents[a].spec);
+            // -2 d^T (sa u_a + oa - sb u_b - ob) <= B, normalized by 2 |d| max(sa, sb).
+            let rhs = bound + 2.0 * t.d.dot(&(oa - ob));
+            let norm = 2.0 * t.d.norm() * sa.max(sb);
             if norm < 1e-14 {
-                problem.push_row(&[], t.bound);
+                problem.push_row(&[], rhs);
                 row_bounds.push(t.bound);
                 continue;
             }
-            // -2 d^T (u_a - u_b) <= b, normalized by |2 d|.
             let g = -2.0 * t.d / norm;
             problem.push_row(
                 &[
-                    (2 * a, g.x),
-                    (2 * a + 1, g.y),
-                    (2 * b, -g.x),
-                    (2 * b + 1, -g.y),
+                    (2 * a, sa * g.x),
+                    (2 * a + 1, sa * g.y),
+                    (2 * b, -sb * g.x),
+                    (2 * b + 1, -sb * g.y),
                 ],
-                t.bound / norm,
+                rhs / norm,
             );
+            // Staged as in `constraints`: by the first-order bound.
             row_bounds.push(t.bound / norm);
         }
     }
+    for (i, rows) in own.iter().enumerate().take(n) {
+        for r in rows.iter().flatten() {
+            problem.push_row(&[(2 * i, r.a.x), (2 * i + 1, r.a.y)], r.b);
+            // Kept hard in stage 1 and costliest in stage 2, as in `decide_with`.
+            row_bounds.push(f64::NEG_INFINITY);
+        }
+    }
     let pair_rows = problem.rhs.len();
-    for (i, a) in agents.iter().enumerate() {
-        qp::push_box(&mut problem, 2 * i, a.spec.u_max);
+    let boxes: Vec<Bounds> = agents.iter().map(command_box).collect();
+    for (i, bx) in boxes.iter().enumerate() {
+        qp::push_box(&mut problem, 2 * i, *bx);
     }
     let (mut outcome, mut x) = qp::solve_clarabel(&problem);
     let mut status = QpStatus::Optimal;
@@ -486,11 +623,10 @@ pub fn centralized_decide(
     }
     (0..n)
         .map(|i| {
-            let u_max = agents[i].spec.u_max;
             let command = if outcome == ClarabelOutcome::Solved {
-                finite_or_zero(Vec2::new(x[2 * i], x[2 * i + 1]), u_max)
+                finite_or_zero(Vec2::new(x[2 * i], x[2 * i + 1]), boxes[i])
             } else {
-                qp::clamp_box(nominals[i], u_max)
+                boxes[i].clamp(nominals[i])
             };
             Decision {
                 command,
@@ -514,5 +650,9 @@ pub fn centralized(
     let nominals: Vec<Vec2> = (0..agents.len())
         .map(|i| crate::nominal::nominal(mission, agents, i))
         .collect();
-    centralized_decide(agents, &nominals, params)
+    let own: Vec<OwnRows> = agents
+        .iter()
+        .map(|a| lane_rows(mission, a, params))
+        .collect();
+    centralized_decide(agents, &nominals, &own, params)
 }

@@ -3,7 +3,7 @@
 //! control deviation, intervention duration, relaxed steps by stage, and the shares'
 //! smoothness and agreement (method.md, second edition, sections 1 and 6).
 
-use crate::model::{Decision, NeighbourShare, QpStatus};
+use crate::model::{Decision, NeighbourShare, QpStatus, Task};
 use crate::scenario::Scenario;
 use crate::world::StepRecord;
 use serde::{Deserialize, Serialize};
@@ -54,6 +54,19 @@ pub struct TrialSummary {
     /// constraint, voiding Theorem 1 at that step.
     #[serde(default)]
     pub share_loosening: u64,
+    /// The largest swing of one share over the run: `max_t w_ij - min_t w_ij` over
+    /// every ordered pair (0 when shares never move).
+    #[serde(default)]
+    pub share_swing: f64,
+    /// Lane agents: the largest distance (m) of a vehicle's centre from its lane's
+    /// centreline at any recorded state (`None` without lane agents).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_lateral_deviation_m: Option<f64>,
+    /// Recorded states with a vehicle's centre beyond its lane's road edge
+    /// (`road_half_width`, else `lateral_limit`): off the road. `None` when no lane has
+    /// edges.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub off_road: Option<u64>,
 }
 
 /// A share change above this from one step to the next counts as a jump.
@@ -92,6 +105,8 @@ pub struct MetricsAccumulator {
     relaxed_steps: u64,
     relaxed_all_steps: u64,
     shares: ShareTracker,
+    max_lateral: Option<f64>,
+    off_road: Option<u64>,
 }
 
 /// The share metrics: jumps from step to step, and agreement within each pair.
@@ -104,6 +119,8 @@ struct ShareTracker {
     disagreements: u64,
     max_disagreement: f64,
     loosening: u64,
+    /// Per ordered pair `(i, j)`: the smallest and largest `w_ij` seen.
+    range: std::collections::HashMap<(usize, usize), (f64, f64)>,
 }
 
 /// The entry of `id` in `list` (sorted by id, as decisions list their neighbours in
@@ -125,6 +142,11 @@ impl ShareTracker {
         for (i, d) in decisions.iter().enumerate() {
             let prev = &self.previous[i];
             for n in &d.neighbours {
+                if n.share.is_finite() {
+                    let r = self.range.entry((i, n.id)).or_insert((n.share, n.share));
+                    r.0 = r.0.min(n.share);
+                    r.1 = r.1.max(n.share);
+                }
                 if let Ok(k) = prev.binary_search_by_key(&n.id, |p| p.0)
                     && (n.share - prev[k].1).abs() > SHARE_JUMP
                 {
@@ -189,6 +211,12 @@ impl MetricsAccumulator {
             relaxed_steps: 0,
             relaxed_all_steps: 0,
             shares: ShareTracker::default(),
+            max_lateral: None,
+            off_road: scn
+                .lanes
+                .iter()
+                .any(|l| l.off_road_beyond().is_some())
+                .then_some(0),
         }
     }
 
@@ -207,6 +235,21 @@ impl MetricsAccumulator {
             }
         }
         self.violations += u64::from(violated);
+        let mut off = false;
+        for (i, st) in s.iter().enumerate().take(self.n) {
+            let Task::Lane { lane, .. } = self.scenario.agents[i].task else {
+                continue;
+            };
+            let Some(lane) = self.scenario.lanes.get(lane) else {
+                continue;
+            };
+            let e = (lane.project(st.position).1 - st.position).norm();
+            self.max_lateral = Some(self.max_lateral.map_or(e, |m| m.max(e)));
+            off |= lane.off_road_beyond().is_some_and(|edge| e > edge);
+        }
+        if let Some(count) = self.off_road.as_mut() {
+            *count += u64::from(off);
+        }
         if self.completion.is_none()
             && s.len() == self.n
             && s.iter()
@@ -261,6 +304,14 @@ impl MetricsAccumulator {
             share_disagreements: self.shares.disagreements,
             share_disagreement_max: self.shares.max_disagreement,
             share_loosening: self.shares.loosening,
+            share_swing: self
+                .shares
+                .range
+                .values()
+                .map(|(lo, hi)| hi - lo)
+                .fold(0.0, f64::max),
+            max_lateral_deviation_m: self.max_lateral,
+            off_road: self.off_road,
         }
     }
 }

@@ -21,19 +21,58 @@ pub type Vec2 = Vector2<f64>;
 /// A 2x2 matrix (a noise covariance, (m/s)^2).
 pub type Mat2 = Matrix2<f64>;
 
+/// How an agent moves, and what its command is (method.md; second edition, section 5
+/// for double integrators).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum Dynamics {
+    /// `x' = u + eps`: the command `u` is a velocity, `|u_k| <= u_max` per axis.
+    #[default]
+    Single,
+    /// `x' = v + eps`, `v' = u`: the command `u` is an acceleration, `|u_k| <= a_max`
+    /// per axis and `|v_k + u_k dt| <= u_max` (the velocity bound of the next step).
+    /// The agent's `gamma` is the first-order gain `gamma1`.
+    Double {
+        /// Acceleration bound (m/s^2) per axis.
+        a_max: f64,
+        /// Second-order CBF gain `gamma2` (1/s); a pair uses the smaller of the two.
+        gamma2: f64,
+        /// The agent's control period (s): each acceleration is held for `dt`.
+        dt: f64,
+    },
+}
+
+impl Dynamics {
+    /// The name used in scenario files, snapshots and messages.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Dynamics::Single => "single_integrator",
+            Dynamics::Double { .. } => "double_integrator",
+        }
+    }
+
+    /// Whether the command is an acceleration.
+    pub fn is_double(&self) -> bool {
+        matches!(self, Dynamics::Double { .. })
+    }
+}
+
 /// The static specification of one agent: what every other agent can observe of it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AgentSpec {
     /// Safety radius `rho_i` (m). The pairwise margin is `r_ij = rho_i + rho_j`.
     pub radius: f64,
-    /// CBF gain `gamma_i` (1/s). A pair uses `g_ij = min(gamma_i, gamma_j)`.
+    /// CBF gain `gamma_i` (1/s), the first-order gain `gamma1` of a double integrator.
+    /// A pair uses `g_ij = min(gamma_i, gamma_j)`.
     pub gamma: f64,
-    /// Velocity bound (m/s): `|u_k| <= u_max` on each axis.
+    /// Velocity bound (m/s): `|u_k| <= u_max` on each axis for a single integrator's
+    /// command, `|v_k| <= u_max` for a double integrator's velocity (`v_max`).
     pub u_max: f64,
     /// Mean `mu_i` of the Gaussian velocity noise (m/s).
     pub noise_mean: Vec2,
     /// Covariance `S_i` of the Gaussian velocity noise ((m/s)^2), symmetric PSD.
     pub noise_cov: Mat2,
+    /// How it moves (single integrator by default).
+    pub dynamics: Dynamics,
 }
 
 impl AgentSpec {
@@ -56,6 +95,16 @@ impl AgentSpec {
                 "u_max",
                 format!("must be finite and > 0, got {}", self.u_max),
             ));
+        }
+        if let Dynamics::Double { a_max, gamma2, dt } = self.dynamics {
+            for (field, v) in [("a_max", a_max), ("gamma2", gamma2), ("dt", dt)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(SpecError::new(
+                        field,
+                        format!("must be finite and > 0, got {v}"),
+                    ));
+                }
+            }
         }
         if !self.noise_mean.iter().all(|v| v.is_finite()) {
             return Err(SpecError::new("noise_mean", "must be finite"));
@@ -601,6 +650,22 @@ pub struct Lane {
     pub points: Vec<Vec2>,
     /// Arc length (m) of the merge point along the lane (for placing vehicles).
     pub merge_s: f64,
+    /// The road's edges (m): how far a vehicle's centre may leave the centreline on
+    /// either side (hard rows of its QP, [`crate::controller::lane_rows`]); `None`: no
+    /// edges.
+    pub lateral_limit: Option<f64>,
+    /// The paved half-width (m) for a vehicle's centre, for the metrics: a recorded
+    /// state with a centre farther than this from the centreline is off the road.
+    /// `None`: the road is as wide as `lateral_limit` (or has no edges).
+    pub road_half_width: Option<f64>,
+}
+
+impl Lane {
+    /// How far from the centreline a vehicle's centre is off the road, if the lane has
+    /// edges: `road_half_width`, else `lateral_limit`.
+    pub fn off_road_beyond(&self) -> Option<f64> {
+        self.road_half_width.or(self.lateral_limit)
+    }
 }
 
 impl Lane {
@@ -674,6 +739,12 @@ pub struct NominalParams {
     pub right_hand_bias: f64,
     /// Distance (m, between surfaces) under which a neighbour ahead blocks.
     pub blocked_distance: f64,
+    /// Double integrators: the gain (1/s) with which the acceleration tracks the
+    /// single-integrator nominal velocity (goal tasks) or the desired speed (lanes).
+    pub accel_gain: f64,
+    /// Double integrators on lanes: the lateral PD's stiffness (1/s^2) towards the
+    /// centreline; its damping is `2 sqrt(lateral_kp)` (critical).
+    pub lateral_kp: f64,
 }
 
 impl Task {

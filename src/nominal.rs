@@ -7,8 +7,13 @@
 //!   filter never sees it as anything but the nominal.
 //! * Lane following (ramp merge): the desired speed along the lane's tangent at the
 //!   closest centreline point, plus a lateral pull towards the centreline.
+//!
+//! For a double integrator the nominal is an acceleration: move-to-goal tracks the
+//! velocity above (a PD on the position: `a = k_a (ubar(x) - v)`), lane following tracks
+//! the desired speed along the tangent (`k_a (speed - t^T v)`) plus a critically damped
+//! lateral PD on the centreline; both clipped in norm to `a_max`.
 
-use crate::model::{AgentObs, Mission, RightHand, Task, Vec2};
+use crate::model::{AgentObs, Dynamics, Mission, RightHand, Task, Vec2};
 
 /// Clips the norm of `v` to `limit`.
 pub fn clip_norm(v: Vec2, limit: f64) -> Vec2 {
@@ -25,8 +30,37 @@ pub fn right_of(v: Vec2) -> Vec2 {
     Vec2::new(v.y, -v.x)
 }
 
-/// The nominal velocity of `agents[me]` (whose scenario index is `agents[me].id`).
+/// The nominal command of `agents[me]` (whose scenario index is `agents[me].id`): a
+/// velocity for a single integrator, an acceleration for a double integrator.
 pub fn nominal(mission: &dyn Mission, agents: &[AgentObs], me: usize) -> Vec2 {
+    let this = &agents[me];
+    let Dynamics::Double { a_max, .. } = this.spec.dynamics else {
+        return nominal_velocity(mission, agents, me);
+    };
+    let p = mission.nominal_params();
+    let accel = match mission.task(this.id) {
+        None => -this.velocity * p.accel_gain,
+        Some(Task::Goal { .. }) => {
+            (nominal_velocity(mission, agents, me) - this.velocity) * p.accel_gain
+        }
+        Some(Task::Lane { lane, speed }) => {
+            let Some(lane) = mission.lanes().get(*lane) else {
+                return clip_norm(-this.velocity * p.accel_gain, a_max);
+            };
+            let (_, closest, tangent) = lane.project(this.position);
+            let normal = Vec2::new(-tangent.y, tangent.x);
+            let along = (speed - tangent.dot(&this.velocity)) * p.accel_gain;
+            let lateral = normal.dot(&(closest - this.position)) * p.lateral_kp
+                - normal.dot(&this.velocity) * 2.0 * p.lateral_kp.sqrt();
+            tangent * along + normal * lateral
+        }
+    };
+    clip_norm(accel, a_max)
+}
+
+/// The nominal velocity of `agents[me]`: the single integrator's nominal command, and
+/// what a double integrator's move-to-goal nominal tracks.
+pub fn nominal_velocity(mission: &dyn Mission, agents: &[AgentObs], me: usize) -> Vec2 {
     let this = &agents[me];
     let Some(task) = mission.task(this.id) else {
         return Vec2::zeros();

@@ -3,12 +3,17 @@
 //! observations, nominal velocities, radii, speed bound and time step as the
 //! risk-aware controller.
 //!
+//! A double integrator is compared through its velocity: its preferred velocity is the
+//! velocity its nominal acceleration reaches in one step (`v + dt ubar`), and ORCA's new
+//! velocity `v*` becomes the acceleration that reaches it in one step,
+//! `(v* - v) / dt`, clipped to its acceleration box ([`crate::controller::command_box`]).
+//! ORCA knows no road edges.
+//!
 //! `dodgy_2d::Agent::compute_avoiding_velocity` is called directly with the neighbours
 //! chosen here (everyone observed, or everyone within the sensing range); its
 //! `Simulator::step` is not used (its neighbour filter looks inverted).
 
-use crate::model::{AgentObs, Decision, QpStatus, Vec2};
-use crate::qp::clamp_box;
+use crate::model::{AgentObs, Decision, Dynamics, QpStatus, Vec2};
 use dodgy_2d::{Agent, AvoidanceOptions};
 use std::borrow::Cow;
 
@@ -36,8 +41,9 @@ fn orca_agent(a: &AgentObs) -> Agent {
     }
 }
 
-/// ORCA's velocity for `agents[me]` given its nominal (preferred) velocity. The result
-/// is clamped to the box and reported as `optimal` (ORCA has no relaxation status of
+/// ORCA's command for `agents[me]` given its nominal command (for a single integrator
+/// its preferred velocity; a double integrator: see the module docs). The result is
+/// clamped to the box and reported as `optimal` (ORCA has no relaxation status of
 /// its own: when its linear program is infeasible it degrades gracefully inside).
 pub fn orca_decide(agents: &[AgentObs], me: usize, nominal: Vec2, p: &OrcaParams) -> Decision {
     let this = &agents[me];
@@ -55,19 +61,28 @@ pub fn orca_decide(agents: &[AgentObs], me: usize, nominal: Vec2, p: &OrcaParams
         time_horizon: p.time_horizon_s as f32,
         obstacle_time_horizon: p.time_horizon_s as f32,
     };
+    let preferred = match this.spec.dynamics {
+        Dynamics::Single => nominal,
+        Dynamics::Double { dt, .. } => this.velocity + nominal * dt,
+    };
     let u = orca_agent(this).compute_avoiding_velocity(
         &neighbours,
         &[],
-        g(nominal),
+        g(preferred),
         this.spec.u_max as f32,
         p.dt as f32,
         &options,
     );
     let command = Vec2::new(f64::from(u.x), f64::from(u.y));
+    let command = match this.spec.dynamics {
+        Dynamics::Single => command,
+        Dynamics::Double { dt, .. } => (command - this.velocity) / dt,
+    };
+    let bx = crate::controller::command_box(this);
     let command = if command.x.is_finite() && command.y.is_finite() {
-        clamp_box(command, this.spec.u_max)
+        bx.clamp(command)
     } else {
-        Vec2::zeros()
+        bx.clamp(Vec2::zeros())
     };
     Decision {
         command,

@@ -31,18 +31,65 @@ const TINY: f64 = 1e-14;
 
 /// Clamps each axis of `v` to `[-u_max, u_max]`.
 pub fn clamp_box(v: Vec2, u_max: f64) -> Vec2 {
-    Vec2::new(v.x.clamp(-u_max, u_max), v.y.clamp(-u_max, u_max))
+    Bounds::symmetric(u_max).clamp(v)
 }
 
-/// Solves `min |u - target|^2` s.t. every row and the box `|u_k| <= u_max`, exactly.
+/// The box of a command, `lo_k <= u_k <= hi_k` per axis: `|u_k| <= u_max` for a single
+/// integrator ([`Bounds::symmetric`], also what an `f64` converts into), the
+/// acceleration box intersected with the next step's velocity bound for a double
+/// integrator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bounds {
+    /// Lower corner.
+    pub lo: Vec2,
+    /// Upper corner.
+    pub hi: Vec2,
+}
+
+impl Bounds {
+    /// `|u_k| <= limit` on both axes.
+    pub fn symmetric(limit: f64) -> Self {
+        Self {
+            lo: Vec2::new(-limit, -limit),
+            hi: Vec2::new(limit, limit),
+        }
+    }
+
+    /// `v` clamped into the box, axis by axis (never panics: max then min).
+    pub fn clamp(&self, v: Vec2) -> Vec2 {
+        Vec2::new(
+            v.x.max(self.lo.x).min(self.hi.x),
+            v.y.max(self.lo.y).min(self.hi.y),
+        )
+    }
+
+    /// Whether the corners are finite and ordered (the box is not empty).
+    pub fn is_valid(&self) -> bool {
+        (0..2).all(|k| self.lo[k].is_finite() && self.hi[k].is_finite() && self.lo[k] <= self.hi[k])
+    }
+
+    /// Whether `u` lies in the box, to within `tol`.
+    pub fn contains(&self, u: Vec2, tol: f64) -> bool {
+        (0..2).all(|k| u[k] >= self.lo[k] - tol && u[k] <= self.hi[k] + tol)
+    }
+}
+
+impl From<f64> for Bounds {
+    fn from(limit: f64) -> Self {
+        Bounds::symmetric(limit)
+    }
+}
+
+/// Solves `min |u - target|^2` s.t. every row and the box (`|u_k| <= u_max` for an
+/// `f64`), exactly.
 ///
 /// Returns `None` when the rows and the box have no common point (up to a tolerance of
 /// 1e-9 in the normalized rows). The answer is the unique optimum; it satisfies every
 /// row to within that tolerance and lies inside the box.
-pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2> {
+pub fn solve_exact(target: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>) -> Option<Vec2> {
+    let bx: Bounds = bounds.into();
     let finite = |v: &Vec2| v.x.is_finite() && v.y.is_finite();
-    if !(finite(&target) && u_max.is_finite() && u_max >= 0.0)
-        || rows.iter().any(|r| !finite(&r.a) || !r.b.is_finite())
+    if !(finite(&target) && bx.is_valid()) || rows.iter().any(|r| !finite(&r.a) || !r.b.is_finite())
     {
         return None;
     }
@@ -75,7 +122,7 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2>
         };
     }
     let unit = &*unit;
-    let mut u = clamp_box(target, u_max);
+    let mut u = bx.clamp(target);
     for (i, row) in unit.iter().enumerate() {
         if row.a == Vec2::zeros() {
             // 0 . u <= b: either always true or never.
@@ -94,12 +141,12 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2>
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
         for k in 0..2 {
             if dir[k].abs() < TINY {
-                if p[k].abs() > u_max + FEAS_TOL {
+                if p[k] < bx.lo[k] - FEAS_TOL || p[k] > bx.hi[k] + FEAS_TOL {
                     return None;
                 }
             } else {
-                let t1 = (-u_max - p[k]) / dir[k];
-                let t2 = (u_max - p[k]) / dir[k];
+                let t1 = (bx.lo[k] - p[k]) / dir[k];
+                let t2 = (bx.hi[k] - p[k]) / dir[k];
                 lo = lo.max(t1.min(t2));
                 hi = hi.min(t1.max(t2));
             }
@@ -124,15 +171,14 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Option<Vec2>
             return None;
         }
         let t = dir.dot(&(target - p)).clamp(lo, hi.max(lo));
-        u = clamp_box(p + dir * t, u_max);
+        u = bx.clamp(p + dir * t);
     }
     Some(u)
 }
 
 /// Whether `u` satisfies every row and the box to within `tol` (in the normalized rows).
-pub fn is_feasible(u: Vec2, rows: &[HalfPlane], u_max: f64, tol: f64) -> bool {
-    u.x.abs() <= u_max + tol
-        && u.y.abs() <= u_max + tol
+pub fn is_feasible(u: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>, tol: f64) -> bool {
+    bounds.into().contains(u, tol)
         && rows.iter().all(|r| {
             let n = r.a.norm();
             if n < TINY {
@@ -250,7 +296,7 @@ pub fn solve_clarabel(problem: &QpProblem) -> (ClarabelOutcome, Vec<f64>) {
 pub const RELAX_PENALTY: f64 = 1e4;
 
 /// The per-agent QP as a [`QpProblem`] on `u = (x[0], x[1])`; rows normalized.
-pub fn agent_problem(target: Vec2, rows: &[HalfPlane], u_max: f64) -> QpProblem {
+pub fn agent_problem(target: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>) -> QpProblem {
     let mut qp = QpProblem::new(2);
     qp.targets = vec![target.x, target.y];
     for r in rows {
@@ -261,15 +307,16 @@ pub fn agent_problem(target: Vec2, rows: &[HalfPlane], u_max: f64) -> QpProblem 
             qp.push_row(&[(0, r.a.x / n), (1, r.a.y / n)], r.b / n);
         }
     }
-    push_box(&mut qp, 0, u_max);
+    push_box(&mut qp, 0, bounds);
     qp
 }
 
-/// Appends `|x_k| <= u_max` for `x_first` and `x_first + 1`.
-pub fn push_box(qp: &mut QpProblem, first: usize, u_max: f64) {
-    for k in first..first + 2 {
-        qp.push_row(&[(k, 1.0)], u_max);
-        qp.push_row(&[(k, -1.0)], u_max);
+/// Appends the box (`|x_k| <= u_max` for an `f64`) for `x_first` and `x_first + 1`.
+pub fn push_box(qp: &mut QpProblem, first: usize, bounds: impl Into<Bounds>) {
+    let bx: Bounds = bounds.into();
+    for k in 0..2 {
+        qp.push_row(&[(first + k, 1.0)], bx.hi[k]);
+        qp.push_row(&[(first + k, -1.0)], -bx.lo[k]);
     }
 }
 
@@ -285,14 +332,15 @@ pub fn relax_rows(qp: &QpProblem, rows: usize) -> QpProblem {
 ///
 /// Never fails to give a finite command inside the box: on a solver failure it falls
 /// back to the box-clamped target.
-pub fn solve_relaxed(target: Vec2, rows: &[HalfPlane], u_max: f64) -> Vec2 {
-    let qp = relax_rows(&agent_problem(target, rows, u_max), rows.len());
+pub fn solve_relaxed(target: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>) -> Vec2 {
+    let bx: Bounds = bounds.into();
+    let qp = relax_rows(&agent_problem(target, rows, bx), rows.len());
     let (outcome, x) = solve_clarabel(&qp);
     let u = Vec2::new(x[0], x[1]);
     if outcome == ClarabelOutcome::Solved && u.iter().all(|v| v.is_finite()) {
-        clamp_box(u, u_max)
+        bx.clamp(u)
     } else {
-        clamp_box(target, u_max)
+        bx.clamp(target)
     }
 }
 
@@ -348,8 +396,9 @@ pub fn solve_relaxed_staged(
     target: Vec2,
     rows: &[HalfPlane],
     bounds: &[f64],
-    u_max: f64,
+    command_box: impl Into<Bounds>,
 ) -> (Vec2, RelaxStage) {
+    let bx: Bounds = command_box.into();
     let normalized = |r: usize| {
         let (b, n) = (bounds.get(r).copied().unwrap_or(0.0), rows[r].a.norm());
         if n < TINY { b } else { b / n }
@@ -359,14 +408,13 @@ pub fn solve_relaxed_staged(
         .filter(|&r| inside(r))
         .map(|r| rows[r])
         .collect();
-    let qp = agent_problem(target, rows, u_max);
+    let qp = agent_problem(target, rows, bx);
     let solve = |soft: Vec<(usize, f64)>| {
         let (outcome, x) = solve_clarabel(&relax_rows_weighted(&qp, &soft));
         let u = Vec2::new(x[0], x[1]);
-        (outcome == ClarabelOutcome::Solved && u.iter().all(|v| v.is_finite()))
-            .then(|| clamp_box(u, u_max))
+        (outcome == ClarabelOutcome::Solved && u.iter().all(|v| v.is_finite())).then(|| bx.clamp(u))
     };
-    if solve_exact(target, &hard, u_max).is_some() {
+    if solve_exact(target, &hard, bx).is_some() {
         let soft = (0..rows.len())
             .filter(|&r| !inside(r))
             .map(|r| (r, urgency_cost(normalized(r))))
@@ -379,7 +427,7 @@ pub fn solve_relaxed_staged(
         .map(|r| (r, urgency_cost(normalized(r))))
         .collect();
     (
-        solve(all).unwrap_or_else(|| clamp_box(target, u_max)),
+        solve(all).unwrap_or_else(|| bx.clamp(target)),
         RelaxStage::AllRows,
     )
 }

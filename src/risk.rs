@@ -2,7 +2,7 @@
 //! loss, the aggregated risk and the responsibility shares (method.md, "Risk and
 //! responsibility"; the paper's Eq. 3-4 and Theorem 1, with the sign change of method.md).
 
-use crate::model::{AgentObs, Allocation, MethodParams, Vec2};
+use crate::model::{AgentObs, AgentSpec, Allocation, Dynamics, MethodParams, Vec2};
 
 pub use crate::model::cvar_factor;
 
@@ -81,37 +81,92 @@ pub fn pair_scalars(p: PairInputs, k_alpha: f64, c: f64) -> (f64, f64, f64, f64)
     (h, cvar, bound, loss)
 }
 
-/// Evaluates the pairwise terms for `i` and `j` (method.md, "Pairwise terms").
-///
-/// `loss` and `bound` are symmetric in `i` and `j`; `d` flips sign.
-pub fn pair_terms(i: &AgentObs, j: &AgentObs, params: &MethodParams) -> PairTerms {
+/// The [`PairInputs`] of agents `i` and `j`.
+pub fn pair_inputs(i: &AgentObs, j: &AgentObs) -> PairInputs {
     let d = i.position - j.position;
     let s = i.spec.noise_cov + j.spec.noise_cov;
-    let gain = i.spec.gamma.min(j.spec.gamma);
-    let (h, cvar, bound, loss) = pair_scalars(
-        PairInputs {
-            dx: d.x,
-            dy: d.y,
-            dvx: i.velocity.x - j.velocity.x,
-            dvy: i.velocity.y - j.velocity.y,
-            dmx: i.spec.noise_mean.x - j.spec.noise_mean.x,
-            dmy: i.spec.noise_mean.y - j.spec.noise_mean.y,
-            sxx: s[(0, 0)],
-            sxy: s[(0, 1)],
-            syy: s[(1, 1)],
-            margin: margin(i, j),
-            gain,
-        },
-        params.k_alpha(),
-        params.c,
-    );
+    PairInputs {
+        dx: d.x,
+        dy: d.y,
+        dvx: i.velocity.x - j.velocity.x,
+        dvy: i.velocity.y - j.velocity.y,
+        dmx: i.spec.noise_mean.x - j.spec.noise_mean.x,
+        dmy: i.spec.noise_mean.y - j.spec.noise_mean.y,
+        sxx: s[(0, 0)],
+        sxy: s[(0, 1)],
+        syy: s[(1, 1)],
+        margin: margin(i, j),
+        gain: i.spec.gamma.min(j.spec.gamma),
+    }
+}
+
+/// Evaluates the pairwise terms for `i` and `j` (method.md, "Pairwise terms").
+///
+/// `loss` and `bound` are symmetric in `i` and `j`; `d` flips sign. `bound` is the
+/// first-order bound; a pair of double integrators is bounded by [`pair_bound`].
+pub fn pair_terms(i: &AgentObs, j: &AgentObs, params: &MethodParams) -> PairTerms {
+    let p = pair_inputs(i, j);
+    let (h, cvar, bound, loss) = pair_scalars(p, params.k_alpha(), params.c);
     PairTerms {
-        d,
+        d: Vec2::new(p.dx, p.dy),
         h,
-        gain,
+        gain: p.gain,
         cvar,
         bound,
         loss,
+    }
+}
+
+/// The second-order bound `b2_ij` of a pair of double integrators (method.md, second
+/// edition, section 5), with `gain2 = min(gamma2_i, gamma2_j)` and `p.gain = gamma1`:
+///
+/// `b2 = 2 |dv|^2 + 2 (gamma1 + gamma2) d^T dv + gamma1 gamma2 h - cvar2`, where
+/// `cvar2 = CVaR_alpha(-Y2) = -m2 + s2 k_alpha` for `Y2 = 2 (dv + gamma1 d)^T (eps_i - eps_j)`.
+/// Symmetric in `i` and `j` (`d` and `dv` both flip sign).
+#[inline]
+pub fn second_order_bound(p: PairInputs, gain2: f64, k_alpha: f64) -> f64 {
+    let g1 = p.gain;
+    let h = p.dx * p.dx + p.dy * p.dy - p.margin * p.margin;
+    let (ex, ey) = (p.dvx + g1 * p.dx, p.dvy + g1 * p.dy);
+    let m2 = 2.0 * (ex * p.dmx + ey * p.dmy);
+    let s2 = 4.0 * (ex * ex * p.sxx + 2.0 * ex * ey * p.sxy + ey * ey * p.syy);
+    let cvar2 = -m2 + nonneg(s2).sqrt() * k_alpha;
+    let ddv = p.dx * p.dvx + p.dy * p.dvy;
+    2.0 * (p.dvx * p.dvx + p.dvy * p.dvy) + 2.0 * (g1 + gain2) * ddv + g1 * gain2 * h - cvar2
+}
+
+/// `min(gamma2_i, gamma2_j)` when both agents are double integrators (the pair's
+/// condition is then second order), else `None` (first order).
+pub fn second_order_gain(i: &AgentSpec, j: &AgentSpec) -> Option<f64> {
+    match (i.dynamics, j.dynamics) {
+        (Dynamics::Double { gamma2: a, .. }, Dynamics::Double { gamma2: b, .. }) => Some(a.min(b)),
+        _ => None,
+    }
+}
+
+/// The bound `B_ij` of the pair's condition `-2 d^T (q_i - q_j) <= B_ij`: the
+/// second-order `b2_ij` for two double integrators, else the first-order `b_ij`.
+pub fn pair_bound(i: &AgentObs, j: &AgentObs, params: &MethodParams) -> f64 {
+    let p = pair_inputs(i, j);
+    match second_order_gain(&i.spec, &j.spec) {
+        Some(g2) => second_order_bound(p, g2, params.k_alpha()),
+        None => pair_scalars(p, params.k_alpha(), params.c).2,
+    }
+}
+
+/// How agent `i`'s own command `u_i` enters the pair's condition with an agent of spec
+/// `j`: `q_i = scale u_i + offset`, where the pair's condition is
+/// `-2 d^T (q_i - q_j) <= B_ij` (docs/method.md, "Mixed pairs").
+///
+/// * a single integrator: `q = u` (its velocity);
+/// * a double integrator with a double integrator: `q = u` (its acceleration; the
+///   condition is second order);
+/// * a double integrator with a single integrator: `q = v + u dt`, its velocity after the
+///   step (the condition is first order, on the velocities the step will apply).
+pub fn control_map(i: &AgentObs, j: &AgentSpec) -> (f64, Vec2) {
+    match i.spec.dynamics {
+        Dynamics::Double { dt, .. } if !j.dynamics.is_double() => (dt, i.velocity),
+        _ => (1.0, Vec2::zeros()),
     }
 }
 
@@ -165,6 +220,7 @@ pub fn point_risk(
             u_max: 0.0,
             noise_mean: Vec2::zeros(),
             noise_cov: crate::model::Mat2::zeros(),
+            dynamics: Dynamics::Single,
         },
     };
     agents

@@ -6,7 +6,7 @@
 //! ranges instead of numbers) is drawn from the trial's seed by [`Scenario::for_trial`].
 //! Unknown fields are errors; every error names the file, the field and the reason.
 
-use crate::model::{AgentSpec, Allocation, Mat2, MethodParams, Vec2};
+use crate::model::{AgentSpec, Allocation, Dynamics, Mat2, MethodParams, Vec2};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Uniform};
@@ -94,6 +94,9 @@ pub struct LaneDraw {
     pub merge_distance_m: Option<Draw>,
     /// Whether the start velocity was given in the file (else: along the lane at speed).
     pub explicit_velocity: bool,
+    /// The initial speed along the lane, if drawn apart from the desired speed
+    /// (`start_speed`; else the vehicle starts at its desired speed).
+    pub start_speed: Option<Draw>,
 }
 
 /// A scenario, validated and with its randomisation resolved for one trial.
@@ -210,8 +213,15 @@ impl Default for RawMethod {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
+/// The dynamics' names in a scenario file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum RawDynamics {
+    SingleIntegrator,
+    DoubleIntegrator,
+}
+
+#[derive(Clone, Debug, PartialEq, Default)]
 struct RawSpec {
     radius: Option<f64>,
     gamma: Option<f64>,
@@ -219,6 +229,11 @@ struct RawSpec {
     noise_mean: Option<[f64; 2]>,
     noise_cov: Option<[[f64; 2]; 2]>,
     goal_tolerance: Option<f64>,
+    dynamics: Option<RawDynamics>,
+    a_max: Option<f64>,
+    v_max: Option<f64>,
+    gamma1: Option<f64>,
+    gamma2: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -236,6 +251,16 @@ struct RawDefaults {
     noise_cov: [[f64; 2]; 2],
     #[serde(default = "d_tol")]
     goal_tolerance: f64,
+    #[serde(default)]
+    dynamics: Option<RawDynamics>,
+    #[serde(default)]
+    a_max: Option<f64>,
+    #[serde(default)]
+    v_max: Option<f64>,
+    #[serde(default)]
+    gamma1: Option<f64>,
+    #[serde(default)]
+    gamma2: Option<f64>,
 }
 
 fn d_radius() -> f64 {
@@ -260,6 +285,11 @@ impl Default for RawDefaults {
             noise_mean: [0.0; 2],
             noise_cov: d_cov(),
             goal_tolerance: d_tol(),
+            dynamics: None,
+            a_max: None,
+            v_max: None,
+            gamma1: None,
+            gamma2: None,
         }
     }
 }
@@ -277,6 +307,10 @@ struct RawNominal {
     right_hand_bias: f64,
     #[serde(default = "d_blocked")]
     blocked_distance: f64,
+    #[serde(default = "d_one")]
+    accel_gain: f64,
+    #[serde(default = "d_one")]
+    lateral_kp: f64,
 }
 
 fn d_lane_gain() -> f64 {
@@ -300,6 +334,8 @@ impl Default for RawNominal {
             right_hand: d_right_hand(),
             right_hand_bias: d_bias(),
             blocked_distance: d_blocked(),
+            accel_gain: d_one(),
+            lateral_kp: d_one(),
         }
     }
 }
@@ -328,6 +364,10 @@ fn d_prefix() -> String {
 struct RawLane {
     points: Vec<[f64; 2]>,
     merge_s: f64,
+    #[serde(default)]
+    lateral_limit: Option<f64>,
+    #[serde(default)]
+    road_half_width: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -343,6 +383,11 @@ struct RawAgent {
     noise_mean: Option<[f64; 2]>,
     noise_cov: Option<[[f64; 2]; 2]>,
     goal_tolerance: Option<f64>,
+    dynamics: Option<RawDynamics>,
+    a_max: Option<f64>,
+    v_max: Option<f64>,
+    gamma1: Option<f64>,
+    gamma2: Option<f64>,
     start: Option<[f64; 2]>,
     #[serde(default)]
     start_velocity: Option<[f64; 2]>,
@@ -351,6 +396,8 @@ struct RawAgent {
     speed: Option<Draw>,
     /// Distance (m) along its lane before the lane's merge point: places the vehicle.
     merge_distance_m: Option<Draw>,
+    /// Initial speed (m/s) along the lane, drawn apart from the desired speed.
+    start_speed: Option<Draw>,
 }
 
 impl RawAgent {
@@ -363,6 +410,11 @@ impl RawAgent {
             noise_mean: self.noise_mean,
             noise_cov: self.noise_cov,
             goal_tolerance: self.goal_tolerance,
+            dynamics: self.dynamics,
+            a_max: self.a_max,
+            v_max: self.v_max,
+            gamma1: self.gamma1,
+            gamma2: self.gamma2,
         }
     }
 }
@@ -464,7 +516,10 @@ impl Scenario {
                 agent.start = lane.at(lane.merge_s - md.resolve(Some(&mut rng))).0;
             }
             if !draws.explicit_velocity {
-                agent.start_velocity = lane.project(agent.start).2 * *speed;
+                let v0 = draws
+                    .start_speed
+                    .map_or(*speed, |d| d.resolve(Some(&mut rng)));
+                agent.start_velocity = lane.project(agent.start).2 * v0;
             }
         }
         out
@@ -596,6 +651,8 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
             return Err(err("nominal.right_hand_bias", "must be finite and >= 0"));
         },
         blocked_distance: positive(n.blocked_distance, "nominal.blocked_distance")?,
+        accel_gain: positive(n.accel_gain, "nominal.accel_gain")?,
+        lateral_kp: positive(n.lateral_kp, "nominal.lateral_kp")?,
     };
     let d = &raw.defaults;
     let defaults = RawSpec {
@@ -605,17 +662,70 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         noise_mean: Some(d.noise_mean),
         noise_cov: Some(d.noise_cov),
         goal_tolerance: Some(d.goal_tolerance),
+        dynamics: d.dynamics,
+        a_max: d.a_max,
+        v_max: d.v_max,
+        gamma1: d.gamma1,
+        gamma2: d.gamma2,
     };
     let make_spec = |s: &RawSpec, field: &str| -> Result<(AgentSpec, f64), ScenarioError> {
         let pick = |o: Option<f64>, dflt: Option<f64>| o.or(dflt).unwrap_or(f64::NAN);
         let mean = s.noise_mean.or(defaults.noise_mean).unwrap_or([0.0; 2]);
         let cov = s.noise_cov.or(defaults.noise_cov).unwrap_or([[0.0; 2]; 2]);
+        let double = s.dynamics.or(defaults.dynamics) == Some(RawDynamics::DoubleIntegrator);
+        // A double integrator's gains and bounds: its own, then `[defaults]`'s; `gamma1`
+        // and `v_max` fall back on `gamma` and `u_max`.
+        let (gamma, u_max, dynamics) = if double {
+            let a_max = s.a_max.or(defaults.a_max).ok_or_else(|| {
+                err(
+                    &format!("{field}.a_max"),
+                    "a double integrator needs an acceleration bound a_max (m/s^2)",
+                )
+            })?;
+            (
+                s.gamma1
+                    .or(s.gamma)
+                    .or(defaults.gamma1)
+                    .or(defaults.gamma)
+                    .unwrap_or(f64::NAN),
+                s.v_max
+                    .or(s.u_max)
+                    .or(defaults.v_max)
+                    .or(defaults.u_max)
+                    .unwrap_or(f64::NAN),
+                Dynamics::Double {
+                    a_max,
+                    gamma2: pick(s.gamma2, defaults.gamma2.or(Some(1.0))),
+                    dt,
+                },
+            )
+        } else {
+            for (key, v) in [
+                ("a_max", s.a_max),
+                ("v_max", s.v_max),
+                ("gamma1", s.gamma1),
+                ("gamma2", s.gamma2),
+            ] {
+                if v.is_some() {
+                    return Err(err(
+                        &format!("{field}.{key}"),
+                        "is for double integrators only (set dynamics = \"double_integrator\")",
+                    ));
+                }
+            }
+            (
+                pick(s.gamma, defaults.gamma),
+                pick(s.u_max, defaults.u_max),
+                Dynamics::Single,
+            )
+        };
         let spec = AgentSpec {
             radius: pick(s.radius, defaults.radius),
-            gamma: pick(s.gamma, defaults.gamma),
-            u_max: pick(s.u_max, defaults.u_max),
+            gamma,
+            u_max,
             noise_mean: Vec2::new(mean[0], mean[1]),
             noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
+            dynamics,
         };
         crate::validate::spec_within_limits(&spec, &limits)
             .map_err(|e| err(&format!("{field}.{}", e.field()), &e.to_string()))?;
@@ -641,10 +751,24 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
                 &format!("{field}.points"),
             )?;
         }
+        if let Some(e) = l.lateral_limit {
+            positive(e, &format!("{field}.lateral_limit"))?;
+        }
+        if let Some(w) = l.road_half_width {
+            positive(w, &format!("{field}.road_half_width"))?;
+            if l.lateral_limit.is_some_and(|e| e > w) {
+                return Err(err(
+                    &format!("{field}.lateral_limit"),
+                    "must not exceed road_half_width (the rows would let vehicles off the road)",
+                ));
+            }
+        }
         let lane = Lane {
             name: name.clone(),
             points: l.points.iter().map(|p| Vec2::new(p[0], p[1])).collect(),
             merge_s: l.merge_s,
+            lateral_limit: l.lateral_limit,
+            road_half_width: l.road_half_width,
         };
         if !(l.merge_s.is_finite() && l.merge_s >= 0.0 && l.merge_s <= lane.length()) {
             return Err(err(
@@ -764,10 +888,32 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
                         a.merge_distance_m
                     },
                     explicit_velocity: v0.is_some(),
+                    start_speed: a.start_speed,
                 });
+                if let Some(d) = a.start_speed {
+                    if v0.is_some() {
+                        return Err(err(
+                            &format!("{field}.start_speed"),
+                            "give start_velocity or start_speed, not both",
+                        ));
+                    }
+                    d.check(&format!("{field}.start_speed"))
+                        .map_err(|(f, r)| err(&f, &r))?;
+                    let (lo, hi) = match d {
+                        Draw::Fixed(v) => (v, v),
+                        Draw::Range([lo, hi]) => (lo, hi),
+                    };
+                    if !(lo >= 0.0 && hi <= spec.u_max) {
+                        return Err(err(
+                            &format!("{field}.start_speed"),
+                            "must be >= 0 and at most the velocity bound",
+                        ));
+                    }
+                }
+                let v_start = a.start_speed.map_or(speed, |d| d.resolve(None));
                 (
                     start,
-                    v0.unwrap_or(tangent * speed),
+                    v0.unwrap_or(tangent * v_start),
                     Task::Lane { lane: li, speed },
                 )
             }

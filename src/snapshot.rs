@@ -210,6 +210,7 @@ impl Snapshot {
                 u_max: a.u_max.unwrap_or(p.u_max),
                 noise_mean: Vec2::new(mean[0], mean[1]),
                 noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
+                dynamics: Default::default(),
             };
             if let Err(e) = validate::spec_within_limits(&spec, &limits) {
                 let key = e.field();
@@ -244,7 +245,7 @@ impl Snapshot {
 pub fn step(snapshot: &Snapshot, centralized: bool) -> Result<StepOutput, SnapshotError> {
     let r = snapshot.resolve()?;
     let answers = if centralized {
-        controller::centralized_decide(&r.agents, &r.nominals, &r.params)
+        controller::centralized_decide(&r.agents, &r.nominals, &[], &r.params)
             .into_iter()
             .enumerate()
             .map(|(k, d)| StepAnswer {

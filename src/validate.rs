@@ -221,6 +221,7 @@ pub fn agent_spec_within(msg: &AgentSpecMsg, limits: &Limits) -> Result<AgentSpe
         u_max: msg.u_max,
         noise_mean: Vec2::new(mx, my),
         noise_cov: Mat2::new(c[0], c[1], c[2], c[3]),
+        dynamics: Default::default(),
     };
     spec_within_limits(&spec, limits)?;
     Ok(spec)
@@ -451,6 +452,7 @@ mod tests {
             u_max: 1.0,
             noise_mean: Vec2::new(0.01, -0.02),
             noise_cov: Mat2::new(1e-4, 2e-5, 2e-5, 3e-4),
+            dynamics: Default::default(),
         }
     }
 

@@ -1,9 +1,9 @@
-//! The world: the agents' true states, the single-integrator dynamics with Gaussian
-//! velocity noise from a seeded generator, and the sim clock. The in-process runner and
+//! The world: the agents' true states, each agent's dynamics (single or double
+//! integrator) with Gaussian velocity noise from a seeded generator, and the sim clock. The in-process runner and
 //! the simulator node both step this same type, so a lockstep run over DDS and an
 //! in-process run of the same scenario and seed visit the same states.
 
-use crate::model::{AgentObs, AgentSpec, Decision, Lane, Mat2, Mission, Task, Vec2};
+use crate::model::{AgentObs, AgentSpec, Decision, Dynamics, Lane, Mat2, Mission, Task, Vec2};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -13,7 +13,9 @@ use rand_distr::{Distribution, StandardNormal};
 pub struct AgentState {
     /// Position (m).
     pub position: Vec2,
-    /// Realized velocity over the last step (m/s): command plus noise.
+    /// Velocity (m/s): for a single integrator the realized velocity over the last step
+    /// (command plus noise); for a double integrator its velocity state `v` (the noise
+    /// acts on the position: `x' = v + eps`).
     pub velocity: Vec2,
 }
 
@@ -90,8 +92,10 @@ impl World {
         observe_with(&self.states, &self.specs)
     }
 
-    /// Advances one step: `v = u + eps`, `x += dt v`, noise drawn in agent order (two
-    /// standard normals per agent). A non-finite command is taken as zero.
+    /// Advances one step, noise drawn in agent order (two standard normals per agent): a
+    /// single integrator moves with `v = u + eps`, `x += dt v`; a double integrator with
+    /// `v += dt u`, `x += dt (v + eps)` (method.md, second edition, section 5). A
+    /// non-finite command is taken as zero.
     pub fn integrate(&mut self, commands: &[Vec2]) {
         let dt = self.dt;
         for (i, state) in self.states.iter_mut().enumerate() {
@@ -105,8 +109,16 @@ impl World {
                 .copied()
                 .filter(|u| u.x.is_finite() && u.y.is_finite())
                 .unwrap_or_else(Vec2::zeros);
-            state.velocity = u + eps;
-            state.position += state.velocity * dt;
+            match self.specs[i].dynamics {
+                Dynamics::Single => {
+                    state.velocity = u + eps;
+                    state.position += state.velocity * dt;
+                }
+                Dynamics::Double { .. } => {
+                    state.velocity += u * dt;
+                    state.position += (state.velocity + eps) * dt;
+                }
+            }
         }
         self.step += 1;
     }

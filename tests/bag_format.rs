@@ -15,6 +15,7 @@ fn spec(radius: f64) -> AgentSpec {
         u_max: 1.0,
         noise_mean: Vec2::zeros(),
         noise_cov: Mat2::identity() * 1e-4,
+        dynamics: Default::default(),
     }
 }
 

@@ -37,6 +37,7 @@ fn agent_strategy(extent: f64) -> impl Strategy<Value = AgentObs> {
                     let xy = r * (sx * sy).sqrt();
                     Mat2::new(sx, xy, xy, sy)
                 },
+                dynamics: Default::default(),
             },
         })
 }
@@ -227,7 +228,7 @@ proptest! {
         let params = params.with_relaxation(Relaxation::Staged);
         for i in 0..agents.len() {
             let mut ws = Workspace::default();
-            let d = riskshare::controller::decide_with(&agents, i, Vec2::new(nominal.0, nominal.1), &params, riskshare::controller::Solver::Exact, &mut ws);
+            let d = riskshare::controller::decide_with(&agents, i, (Vec2::new(nominal.0, nominal.1), &[]), &params, riskshare::controller::Solver::Exact, &mut ws);
             let u_max = agents[i].spec.u_max;
             let buffer: Vec<HalfPlane> = ws.rows().iter().zip(ws.row_bounds()).filter(|(_, b)| **b < 0.0).map(|(r, _)| *r).collect();
             // Whether the buffer rows and the box have a common point.
@@ -313,6 +314,7 @@ fn quiet_spec(radius: f64, u_max: f64) -> AgentSpec {
         u_max,
         noise_mean: Vec2::zeros(),
         noise_cov: Mat2::identity() * 1e-3,
+        dynamics: Default::default(),
     }
 }
 

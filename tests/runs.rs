@@ -40,9 +40,28 @@ fn swap6_completes_without_violations_for_every_controller() {
 }
 
 #[test]
-fn ramp_merge_has_no_violation_in_fifty_trials_at_confidence_0_999() {
+fn double_integrator_ramp_merge_keeps_every_pair_apart_on_the_road_and_moves_the_shares() {
     let s = load("ramp_merge.toml");
     assert_eq!(s.method.alpha, 0.999);
+    assert!(s.agents.iter().all(|a| a.spec.dynamics.is_double()));
+    let mut moved = 0;
+    for seed in 1..=50 {
+        let t = run(&s, ControllerKind::Risk, seed);
+        assert_eq!(t.violations, 0, "seed {seed}: {t:?}");
+        assert!(t.min_distance_m > 5.0, "seed {seed}: {t:?}");
+        assert!(t.completion_time_s.is_some(), "seed {seed}: {t:?}");
+        assert_eq!(t.off_road, Some(0), "seed {seed}: {t:?}");
+        moved += u32::from(t.share_swing >= 0.2);
+    }
+    // The bar: shares move by 0.2 or more in at least a fifth of the trials.
+    assert!(moved >= 10, "shares moved in only {moved} of 50 trials");
+}
+
+#[test]
+fn single_integrator_ramp_merge_has_no_violation_in_fifty_trials_at_confidence_0_999() {
+    let s = load("ramp_merge_si.toml");
+    assert_eq!(s.method.alpha, 0.999);
+    assert!(s.agents.iter().all(|a| !a.spec.dynamics.is_double()));
     for seed in 1..=50 {
         let t = run(&s, ControllerKind::Risk, seed);
         assert_eq!(t.violations, 0, "seed {seed}: {t:?}");

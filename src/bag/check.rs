@@ -14,6 +14,7 @@
 use super::replay::Trace;
 use crate::controller::{self, Solver, Workspace};
 use crate::model::{AgentObs, Decision, Observed, QpStatus, Vec2};
+use crate::qp::HalfPlane;
 use crate::world::observe;
 use std::collections::HashMap;
 
@@ -160,7 +161,11 @@ pub fn check_decisions(trace: &Trace) -> DecisionCheck {
             match (complete, method) {
                 (true, Some(m)) => {
                     let nominals: Vec<Vec2> = step.decisions.iter().map(|d| d.nominal).collect();
-                    let again = controller::centralized_decide(&obs, &nominals, &m);
+                    let own: Vec<_> = obs
+                        .iter()
+                        .map(|a| controller::lane_rows(scn, a, &m))
+                        .collect();
+                    let again = controller::centralized_decide(&obs, &nominals, &own, &m);
                     for (k, d) in step.decisions.iter().enumerate() {
                         out.note(step.step, step.decided[k], d, &again[k]);
                     }
@@ -185,8 +190,16 @@ pub fn check_decisions(trace: &Trace) -> DecisionCheck {
         };
         match observation_of(trace, &by_stamp, p.agent, p.stamp_nanos, &d.observed) {
             Ok((obs, me)) => {
-                let again =
-                    controller::decide_with(&obs, me, d.nominal, &method, Solver::Exact, &mut ws);
+                let road = controller::lane_rows(scn, &obs[me], &method);
+                let own: &[HalfPlane] = road.as_ref().map_or(&[], |r| &r[..]);
+                let again = controller::decide_with(
+                    &obs,
+                    me,
+                    (d.nominal, own),
+                    &method,
+                    Solver::Exact,
+                    &mut ws,
+                );
                 out.note(step_of(p.stamp_nanos), p.agent, d, &again);
             }
             Err(why) => {

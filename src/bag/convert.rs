@@ -405,6 +405,7 @@ mod tests {
             u_max: 1.5,
             noise_mean: Vec2::new(0.01, 0.0),
             noise_cov: Mat2::new(1e-4, 2e-5, 2e-5, 3e-4),
+            dynamics: Default::default(),
         };
         assert_eq!(
             crate::validate::agent_spec(&spec_msg("a", 0, &spec)).expect("valid"),
@@ -419,6 +420,7 @@ mod tests {
                 u_max: 1.5,
                 noise_mean: Vec2::zeros(),
                 noise_cov: Mat2::zeros(),
+                dynamics: Default::default(),
             },
         );
         bad.radius = -1.0;

@@ -323,6 +323,7 @@ mod tests {
                 u_max: 1.0,
                 noise_mean: Vec2::zeros(),
                 noise_cov: Mat2::identity() * 1e-3,
+                dynamics: Default::default(),
             },
         }
     }

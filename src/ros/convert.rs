@@ -83,6 +83,7 @@ mod tests {
             u_max: 1.0,
             noise_mean: Vec2::new(0.01, -0.02),
             noise_cov: Mat2::new(1e-4, 2e-5, 2e-5, 3e-4),
+            dynamics: Default::default(),
         }
     }
 

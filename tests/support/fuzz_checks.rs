@@ -222,6 +222,7 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
         u_max: 1.0,
         noise_mean: Vec2::new(0.01, 0.0),
         noise_cov: Mat2::new(1e-4, 1e-5, 1e-5, 2e-4),
+        dynamics: Default::default(),
     };
     let decision = Decision {
         command: Vec2::new(0.3, -0.2),

@@ -802,6 +802,7 @@ mod tests {
                     u_max: 1.0,
                     noise_mean: Vec2::zeros(),
                     noise_cov: crate::model::Mat2::zeros(),
+                    dynamics: Default::default(),
                 },
             ),
             Gid::from([0u8; 16]),
