@@ -56,6 +56,17 @@ impl Dynamics {
     }
 }
 
+/// The name of a [`Dynamics`] in files and snapshots: `single_integrator` or
+/// `double_integrator`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DynamicsKind {
+    /// [`Dynamics::Single`].
+    SingleIntegrator,
+    /// [`Dynamics::Double`].
+    DoubleIntegrator,
+}
+
 /// The static specification of one agent: what every other agent can observe of it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AgentSpec {

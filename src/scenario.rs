@@ -213,13 +213,7 @@ impl Default for RawMethod {
     }
 }
 
-/// The dynamics' names in a scenario file.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "snake_case")]
-enum RawDynamics {
-    SingleIntegrator,
-    DoubleIntegrator,
-}
+use crate::model::DynamicsKind as RawDynamics;
 
 #[derive(Clone, Debug, PartialEq, Default)]
 struct RawSpec {

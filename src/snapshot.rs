@@ -1,9 +1,16 @@
 //! The `riskshare step` contract: one decision for every agent of a snapshot, JSON in
 //! and out. Per-agent `gamma`, `radius`, `u_max`, `noise_mean`, `noise_cov` override
 //! `params`; `noise_mean` defaults to zero everywhere.
+//!
+//! Double integrators: `"dynamics": "double_integrator"` (in `params` or per agent) with
+//! `a_max` (m/s^2), `v_max` (m/s, else `u_max`), `gamma1` (else `gamma`), `gamma2`
+//! (default 1) and `dt` (s), each in `params` or per agent. Such an agent's `nominal`
+//! and `command` are accelerations (m/s^2); its `velocity` is its velocity state.
 
 use crate::controller;
-use crate::model::{AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Vec2};
+use crate::model::{
+    AgentObs, AgentSpec, Allocation, Dynamics, DynamicsKind, Mat2, MethodParams, QpStatus, Vec2,
+};
 use crate::validate::{self, Limits};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
@@ -59,6 +66,24 @@ pub struct SnapshotParams {
     /// `staged` (default) or `uniform`: see [`crate::model::Relaxation`].
     #[serde(default)]
     pub relaxation: crate::model::Relaxation,
+    /// `single_integrator` (default) or `double_integrator`.
+    #[serde(default)]
+    pub dynamics: Option<DynamicsKind>,
+    /// Double integrators: acceleration bound (m/s^2) per axis.
+    #[serde(default)]
+    pub a_max: Option<f64>,
+    /// Double integrators: velocity bound (m/s) per axis (else `u_max`).
+    #[serde(default)]
+    pub v_max: Option<f64>,
+    /// Double integrators: first-order gain (1/s) (else `gamma`).
+    #[serde(default)]
+    pub gamma1: Option<f64>,
+    /// Double integrators: second-order gain (1/s) (default 1).
+    #[serde(default)]
+    pub gamma2: Option<f64>,
+    /// Double integrators: control period (s).
+    #[serde(default)]
+    pub dt: Option<f64>,
 }
 
 fn default_gate() -> f64 {
@@ -75,7 +100,8 @@ pub struct SnapshotAgent {
     pub position: [f64; 2],
     /// Velocity (m/s).
     pub velocity: [f64; 2],
-    /// Nominal velocity (m/s).
+    /// Nominal command: a velocity (m/s), or an acceleration (m/s^2) for a double
+    /// integrator.
     pub nominal: [f64; 2],
     /// Overrides `params.gamma`.
     #[serde(default)]
@@ -92,6 +118,24 @@ pub struct SnapshotAgent {
     /// Overrides `params.noise_cov`.
     #[serde(default)]
     pub noise_cov: Option<[[f64; 2]; 2]>,
+    /// Overrides `params`: `single_integrator` (default) or `double_integrator`.
+    #[serde(default)]
+    pub dynamics: Option<DynamicsKind>,
+    /// Overrides `params`: Double integrators: acceleration bound (m/s^2) per axis.
+    #[serde(default)]
+    pub a_max: Option<f64>,
+    /// Overrides `params`: Double integrators: velocity bound (m/s) per axis (else `u_max`).
+    #[serde(default)]
+    pub v_max: Option<f64>,
+    /// Overrides `params`: Double integrators: first-order gain (1/s) (else `gamma`).
+    #[serde(default)]
+    pub gamma1: Option<f64>,
+    /// Overrides `params`: Double integrators: second-order gain (1/s) (default 1).
+    #[serde(default)]
+    pub gamma2: Option<f64>,
+    /// Overrides `params`: Double integrators: control period (s).
+    #[serde(default)]
+    pub dt: Option<f64>,
 }
 
 /// A snapshot: parameters and agents.
@@ -115,7 +159,8 @@ pub struct StepAnswer {
     /// Its share towards each other agent, by id (absent for the centralized QP).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub shares: Option<BTreeMap<String, f64>>,
-    /// The chosen velocity (m/s).
+    /// The chosen command: a velocity (m/s), or an acceleration (m/s^2) for a double
+    /// integrator.
     pub command: [f64; 2],
     /// `optimal`, `relaxed` (rows inside the buffer kept) or `relaxed_all`.
     pub status: QpStatus,
@@ -204,20 +249,64 @@ impl Snapshot {
             }
             let mean = a.noise_mean.or(p.noise_mean).unwrap_or([0.0; 2]);
             let cov = a.noise_cov.unwrap_or(p.noise_cov);
+            let double = a.dynamics.or(p.dynamics) == Some(DynamicsKind::DoubleIntegrator);
+            let (gamma, u_max, dynamics) = if double {
+                let need = |own: Option<f64>, shared: Option<f64>, key: &str| {
+                    own.or(shared).ok_or_else(|| {
+                        err(
+                            f(key),
+                            format!("a double integrator needs `{key}` (per agent or in params)"),
+                        )
+                    })
+                };
+                (
+                    a.gamma1.or(a.gamma).or(p.gamma1).unwrap_or(p.gamma),
+                    a.v_max.or(a.u_max).or(p.v_max).unwrap_or(p.u_max),
+                    Dynamics::Double {
+                        a_max: need(a.a_max, p.a_max, "a_max")?,
+                        gamma2: a.gamma2.or(p.gamma2).unwrap_or(1.0),
+                        dt: need(a.dt, p.dt, "dt")?,
+                    },
+                )
+            } else {
+                let own = [
+                    ("a_max", a.a_max),
+                    ("v_max", a.v_max),
+                    ("gamma1", a.gamma1),
+                    ("gamma2", a.gamma2),
+                    ("dt", a.dt),
+                ];
+                if let Some((key, _)) = own.iter().find(|(_, v)| v.is_some()) {
+                    return Err(err(
+                        f(key),
+                        "is for double integrators only (set \"dynamics\": \"double_integrator\")",
+                    ));
+                }
+                (
+                    a.gamma.unwrap_or(p.gamma),
+                    a.u_max.unwrap_or(p.u_max),
+                    Dynamics::Single,
+                )
+            };
             let spec = AgentSpec {
                 radius: a.radius.unwrap_or(p.radius),
-                gamma: a.gamma.unwrap_or(p.gamma),
-                u_max: a.u_max.unwrap_or(p.u_max),
+                gamma,
+                u_max,
                 noise_mean: Vec2::new(mean[0], mean[1]),
                 noise_cov: Mat2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]),
-                dynamics: Default::default(),
+                dynamics,
             };
             if let Err(e) = validate::spec_within_limits(&spec, &limits) {
                 let key = e.field();
                 let field = if match key {
                     "radius" => a.radius.is_some(),
+                    "gamma" if double => a.gamma1.or(a.gamma).is_some(),
                     "gamma" => a.gamma.is_some(),
+                    "u_max" if double => a.v_max.or(a.u_max).is_some(),
                     "u_max" => a.u_max.is_some(),
+                    "a_max" => a.a_max.is_some(),
+                    "gamma2" => a.gamma2.is_some(),
+                    "dt" => a.dt.is_some(),
                     "noise_mean" => a.noise_mean.is_some(),
                     _ => a.noise_cov.is_some(),
                 } {

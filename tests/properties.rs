@@ -9,12 +9,13 @@
 use proptest::prelude::*;
 use riskshare::controller::{Workspace, constraints, decide};
 use riskshare::model::{
-    AgentObs, AgentSpec, Allocation, Mat2, MethodParams, QpStatus, Relaxation, Split, Vec2,
+    AgentObs, AgentSpec, Allocation, Dynamics, Mat2, MethodParams, QpStatus, Relaxation, Split,
+    Vec2,
 };
 use riskshare::qp::{
     ClarabelOutcome, HalfPlane, agent_problem, is_feasible, solve_clarabel, solve_exact,
 };
-use riskshare::risk::{pair_terms, share};
+use riskshare::risk::{control_map, pair_bound, pair_terms, share};
 
 fn agent_strategy(extent: f64) -> impl Strategy<Value = AgentObs> {
     (
@@ -160,6 +161,52 @@ proptest! {
                 prop_assert!((rj.a - 2.0 * central.d).norm() <= 1e-12 * (1.0 + central.d.norm()));
                 let tol = 1e-9 * (1.0 + central.bound.abs());
                 prop_assert!((ri.b + rj.b - central.bound).abs() <= tol, "{} + {} vs {}", ri.b, rj.b, central.bound);
+            }
+        }
+    }
+
+    /// docs/method.md, section 6: in crowds of single and double integrators every
+    /// pair's two rows (each in its agent's own command: a velocity or an acceleration)
+    /// sum to the pair's row `-2 d^T (q_i - q_j) <= B_ij`, where `q` is the command or a
+    /// double integrator's next velocity `v + dt a` in a mixed pair, and `B` is `b_ij`
+    /// or, for two double integrators, `b2_ij`; the recorded allowances sum to `B_ij`.
+    #[test]
+    fn rows_of_mixed_single_and_double_integrator_pairs_sum_to_the_pairs_row(
+        agents in agents_strategy(5.0),
+        kinds in prop::collection::vec((any::<bool>(), 0.2..5.0f64, 0.2..3.0f64, 0.01..0.3f64), 9),
+        params in params_strategy(),
+    ) {
+        let mut agents = agents;
+        for (a, (double, a_max, gamma2, dt)) in agents.iter_mut().zip(kinds) {
+            if double {
+                a.spec.dynamics = Dynamics::Double { a_max, gamma2, dt };
+            }
+        }
+        let n = agents.len();
+        let mut rows = Vec::new();
+        for i in 0..n {
+            let mut ws = Workspace::default();
+            let (_, nb) = constraints(&agents, i, &params, &mut ws);
+            let r: Vec<(usize, HalfPlane, f64)> = nb.iter().zip(ws.rows().iter().copied()).map(|(s, r)| (s.id, r, s.allowance)).collect();
+            rows.push(r);
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                let (_, ri, allow_i) = *rows[i].iter().find(|(id, _, _)| *id == j).expect("row");
+                let (_, rj, allow_j) = *rows[j].iter().find(|(id, _, _)| *id == i).expect("row");
+                let d = agents[i].position - agents[j].position;
+                let bound = pair_bound(&agents[i], &agents[j], &params);
+                let (si, oi) = control_map(&agents[i], &agents[j].spec);
+                let (sj, oj) = control_map(&agents[j], &agents[i].spec);
+                let scale = 1e-12 * (1.0 + d.norm());
+                prop_assert!((ri.a + 2.0 * si * d).norm() <= scale);
+                prop_assert!((rj.a - 2.0 * sj * d).norm() <= scale);
+                // Back in q: -2 d^T q_i <= b_i - 2 d^T o_i and 2 d^T q_j <= b_j + 2 d^T o_j.
+                let qi = ri.b - 2.0 * d.dot(&oi);
+                let qj = rj.b + 2.0 * d.dot(&oj);
+                let tol = 1e-9 * (1.0 + bound.abs() + 2.0 * d.norm() * (oi.norm() + oj.norm()));
+                prop_assert!((qi + qj - bound).abs() <= tol, "{qi} + {qj} vs {bound}");
+                prop_assert!((allow_i + allow_j - bound).abs() <= tol, "{allow_i} + {allow_j} vs {bound}");
             }
         }
     }

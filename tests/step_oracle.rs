@@ -482,3 +482,211 @@ fn step_agrees_with_an_independent_reference_on_random_heterogeneous_snapshots()
          exercise every outcome"
     );
 }
+
+/// A double integrator of the section-5 reference (`a` is `None` for a single integrator).
+#[derive(Clone, Debug)]
+struct Di {
+    base: A,
+    /// `(a_max, gamma2, dt)` of a double integrator.
+    a: Option<(f64, f64, f64)>,
+}
+
+/// Method.md, second edition, section 5, written from its formulas: the pair's bound
+/// `b2` for two double integrators.
+fn bound2(i: &Di, j: &Di, ka: f64) -> f64 {
+    let (x, y) = (&i.base, &j.base);
+    let d = [x.x[0] - y.x[0], x.x[1] - y.x[1]];
+    let dv = [x.v[0] - y.v[0], x.v[1] - y.v[1]];
+    let r = x.rho + y.rho;
+    let g1 = x.gamma.min(y.gamma);
+    let g2 = i.a.map_or(0.0, |a| a.1).min(j.a.map_or(0.0, |a| a.1));
+    let h = d[0] * d[0] + d[1] * d[1] - r * r;
+    let e = [dv[0] + g1 * d[0], dv[1] + g1 * d[1]];
+    let m2 = 2.0 * (e[0] * (x.mu[0] - y.mu[0]) + e[1] * (x.mu[1] - y.mu[1]));
+    let mut s2 = 0.0;
+    for a in 0..2 {
+        for b in 0..2 {
+            s2 += 4.0 * e[a] * (x.s[a][b] + y.s[a][b]) * e[b];
+        }
+    }
+    let cvar2 = -m2 + s2.max(0.0).sqrt() * ka;
+    let ddv = d[0] * dv[0] + d[1] * dv[1];
+    2.0 * (dv[0] * dv[0] + dv[1] * dv[1]) + 2.0 * (g1 + g2) * ddv + g1 * g2 * h - cvar2
+}
+
+/// The reference decision of agent `me` among `all` (gated shares, world split, full
+/// observation): `(risk, shares, command)`, or `None` when its QP is infeasible.
+fn reference_di(
+    all: &[Di],
+    me: usize,
+    ka: f64,
+    c: f64,
+    gate: f64,
+) -> (f64, Vec<f64>, Option<[f64; 2]>) {
+    let n = all.len();
+    let mut loss = vec![vec![0.0; n]; n];
+    let mut bound = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in 0..n {
+            if i != j {
+                (loss[i][j], bound[i][j]) = pair(&all[i].base, &all[j].base, ka, c);
+            }
+        }
+    }
+    let risk: Vec<f64> = (0..n)
+        .map(|i| (0..n).filter(|&j| j != i).map(|j| loss[i][j]).sum())
+        .collect();
+    let me_a = &all[me];
+    let mut rows = Vec::new();
+    let mut shares = Vec::new();
+    for j in (0..n).filter(|&j| j != me) {
+        let lambda = (loss[me][j] / gate).min(1.0);
+        let total = risk[me] + risk[j];
+        let w = if lambda > 0.0 && total > 0.0 {
+            0.5 + 0.5 * lambda * (risk[j] - risk[me]) / total
+        } else {
+            0.5
+        };
+        shares.push(w);
+        let d = [
+            me_a.base.x[0] - all[j].base.x[0],
+            me_a.base.x[1] - all[j].base.x[1],
+        ];
+        // The pair's row -2 d^T (q_i - q_j) <= B, q = the command, or a double
+        // integrator's next velocity v + dt a in a pair with a single integrator.
+        let (b, scale, offset) = match (me_a.a, all[j].a) {
+            (Some(_), Some(_)) => (bound2(me_a, &all[j], ka), 1.0, [0.0, 0.0]),
+            (Some((_, _, dt)), None) => (bound[me][j], dt, me_a.base.v),
+            (None, _) => (bound[me][j], 1.0, [0.0, 0.0]),
+        };
+        rows.push((
+            [-2.0 * scale * d[0], -2.0 * scale * d[1]],
+            w * b + 2.0 * (d[0] * offset[0] + d[1] * offset[1]),
+        ));
+    }
+    // The box: |a_k| <= a_max and |v_k + a_k dt| <= v_max, or |u_k| <= u_max.
+    for k in 0..2 {
+        let mut e = [0.0; 2];
+        e[k] = 1.0;
+        let (lo, hi) = match me_a.a {
+            Some((a_max, _, dt)) => (
+                (-a_max).max((-me_a.base.umax - me_a.base.v[k]) / dt),
+                a_max.min((me_a.base.umax - me_a.base.v[k]) / dt),
+            ),
+            None => (-me_a.base.umax, me_a.base.umax),
+        };
+        rows.push((e, hi));
+        rows.push(([-e[0], -e[1]], -lo));
+    }
+    (risk[me], shares, brute_qp(me_a.base.nom, &rows))
+}
+
+#[test]
+fn step_for_double_integrators_agrees_with_an_independent_section_5_computation_to_1e_9() {
+    let mut rng = StdRng::seed_from_u64(0x5ec7_1005);
+    let (mut compared, mut cases) = (0, 0);
+    for case in 0..300 {
+        let n = rng.random_range(2..=6);
+        let mixed = case % 3 == 2;
+        let alpha: f64 = rng.random_range(0.9..0.999);
+        let c: f64 = rng.random_range(0.0..1.0);
+        let gate: f64 = rng.random_range(0.05..20.0);
+        let ka = k_alpha(alpha);
+        let mut agents = Vec::new();
+        let mut docs = Vec::new();
+        for k in 0..n {
+            let ang = k as f64 / n as f64 * std::f64::consts::TAU;
+            let rad = rng.random_range(2.0..8.0);
+            let x = [
+                rad * ang.cos() + rng.random_range(-0.5..0.5),
+                rad * ang.sin() + rng.random_range(-0.5..0.5),
+            ];
+            let umax = rng.random_range(1.0..6.0);
+            let v = [rng.random_range(-umax..umax), rng.random_range(-umax..umax)];
+            let double = !mixed || k % 2 == 0;
+            let a = double.then(|| {
+                (
+                    rng.random_range(0.5..5.0),
+                    rng.random_range(0.2..3.0),
+                    rng.random_range(0.02..0.2),
+                )
+            });
+            let var = rng.random_range(1e-4..0.05);
+            let base = A {
+                x,
+                v,
+                nom: [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)],
+                rho: rng.random_range(0.2..0.6),
+                gamma: rng.random_range(0.2..2.0),
+                umax,
+                mu: [rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05)],
+                s: [[var, 0.3 * var], [0.3 * var, 1.5 * var]],
+            };
+            let mut doc = json!({
+                "id": format!("a{k}"), "position": base.x, "velocity": base.v, "nominal": base.nom,
+                "radius": base.rho, "noise_mean": base.mu, "noise_cov": base.s,
+            });
+            match a {
+                Some((a_max, g2, dt)) => {
+                    doc["dynamics"] = json!("double_integrator");
+                    doc["gamma1"] = json!(base.gamma);
+                    doc["v_max"] = json!(base.umax);
+                    doc["a_max"] = json!(a_max);
+                    doc["gamma2"] = json!(g2);
+                    doc["dt"] = json!(dt);
+                }
+                None => {
+                    doc["gamma"] = json!(base.gamma);
+                    doc["u_max"] = json!(base.umax);
+                }
+            }
+            docs.push(doc);
+            agents.push(Di { base, a });
+        }
+        let doc = json!({
+            "params": {
+                "gamma": 1.0, "radius": 0.4, "alpha": alpha, "c": c, "u_max": 1.0,
+                "noise_cov": [[1e-4, 0.0], [0.0, 1e-4]], "allocation": "gated", "share_gate": gate,
+                // Pairs with a double integrator always split in the world frame; the
+                // single-integrator pairs of a mixed snapshot use it too here.
+                "split": if mixed { "world" } else { "relclip" },
+            },
+            "agents": docs,
+        });
+        let out = run_step(&doc);
+        for (me, ans) in out["agents"].as_array().expect("agents").iter().enumerate() {
+            cases += 1;
+            let (risk, shares, command) = reference_di(&agents, me, ka, c, gate);
+            let got_risk = ans["risk"].as_f64().expect("risk");
+            assert!(
+                close(got_risk, risk, 1e-9),
+                "case {case} agent {me}: risk {got_risk} vs {risk}"
+            );
+            let others: Vec<usize> = (0..n).filter(|&j| j != me).collect();
+            for (w, j) in shares.iter().zip(&others) {
+                let got = ans["shares"][format!("a{j}")].as_f64().expect("share");
+                assert!(
+                    close(got, *w, 1e-9),
+                    "case {case} agent {me} share to {j}: {got} vs {w}"
+                );
+            }
+            let (Some(u), Some("optimal")) = (command, ans["status"].as_str()) else {
+                continue;
+            };
+            let got = [
+                ans["command"][0].as_f64().expect("x"),
+                ans["command"][1].as_f64().expect("y"),
+            ];
+            assert!(
+                close(got[0], u[0], 1e-9) && close(got[1], u[1], 1e-9),
+                "case {case} agent {me}: command {got:?} vs reference {u:?}"
+            );
+            compared += 1;
+        }
+    }
+    // Most decisions must be feasible ones, or the comparison says little.
+    assert!(
+        compared * 2 > cases,
+        "only {compared} of {cases} decisions compared"
+    );
+}
