@@ -6,7 +6,9 @@ use super::{Ctx, Job, JobResult, fmt_opt, mean, progress, run_jobs};
 use crate::bag::{BagOptions, Trace, read_trace, record_trial};
 use crate::metrics::TrialSummary;
 use crate::model::AgentObs;
-use crate::report::plots::{deviation_figure, distance_figure, share_figure, trajectory_figure};
+use crate::report::plots::{
+    deviation_figure, distance_figure, pair_share_figure, share_figure, trajectory_figure,
+};
 use crate::report::riskmap::{Extent, MapStyle, Probe, RiskGrid, render};
 use crate::runner::ControllerKind;
 use crate::scenario::Scenario;
@@ -61,15 +63,30 @@ pub struct RampRow {
     pub min_distance_m: f64,
     /// Mean completion time (s) over completed trials.
     pub mean_completion_s: Option<f64>,
-    /// Mean of the mean deviations (m/s).
+    /// Mean of the mean deviations (m/s, or m/s^2 for double integrators).
     pub mean_deviation: Option<f64>,
+    /// Trials with a relaxed step (either stage).
+    pub trials_relaxed: usize,
+    /// Trials with a stage-2 step (every row softened).
+    pub trials_relaxed_all: usize,
+    /// Recorded states with a vehicle off the road, summed (`None`: no road edges).
+    pub off_road: Option<u64>,
+    /// The largest distance of a vehicle's centre from its lane's centreline (m).
+    pub max_lateral_m: Option<f64>,
+    /// Trials in which some share moved by 0.2 or more.
+    pub trials_shares_moved: usize,
 }
 
 /// Everything the paper study measured (written as `paper.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct PaperResults {
-    /// Ramp merge, one row per controller (the paper: risk only).
+    /// Ramp merge in the paper's dynamics (double integrators), one row per controller
+    /// (the paper: risk only).
     pub ramp: Vec<RampRow>,
+    /// The trial whose shares are drawn like the paper's Fig. 2 (`ramp_pair_shares.png`).
+    pub ramp_share_trial: u64,
+    /// The same ramp merge with single integrators (`ramp_merge_si.toml`).
+    pub ramp_si: Vec<RampRow>,
     /// Six-agent swap, one row per controller.
     pub swap: Vec<SwapRow>,
     /// The seed of the swap runs with figures.
@@ -93,7 +110,71 @@ fn ramp_row(kind: ControllerKind, trials: &[TrialSummary]) -> RampRow {
             .fold(f64::INFINITY, f64::min),
         mean_completion_s: mean(trials.iter().filter_map(|t| t.completion_time_s)),
         mean_deviation: mean(trials.iter().map(|t| t.mean_deviation)),
+        trials_relaxed: trials.iter().filter(|t| t.relaxed_steps > 0).count(),
+        trials_relaxed_all: trials.iter().filter(|t| t.relaxed_all_steps > 0).count(),
+        off_road: trials
+            .iter()
+            .filter_map(|t| t.off_road)
+            .reduce(|a, b| a + b),
+        max_lateral_m: trials
+            .iter()
+            .filter_map(|t| t.max_lateral_deviation_m)
+            .reduce(f64::max),
+        trials_shares_moved: trials
+            .iter()
+            .filter(|t| t.share_swing >= SHARES_MOVED)
+            .count(),
     }
+}
+
+/// A share that swings by this much over a trial has "moved" (the bar).
+pub const SHARES_MOVED: f64 = 0.2;
+
+/// The other controllers of the ramp tables, run in-process.
+const RAMP_OTHERS: [ControllerKind; 3] = [
+    ControllerKind::Equal,
+    ControllerKind::Centralized,
+    ControllerKind::Orca,
+];
+
+/// Every controller of the single-integrator ramp table.
+const SI_KINDS: [ControllerKind; 4] = [
+    ControllerKind::Risk,
+    ControllerKind::Equal,
+    ControllerKind::Centralized,
+    ControllerKind::Orca,
+];
+
+/// Ramp table rows: `trials` seeds of each of `kinds` on `scn`, in-process.
+fn ramp_rows_of(
+    scn: &Scenario,
+    label: &str,
+    trials: u64,
+    kinds: &[ControllerKind],
+) -> Result<Vec<RampRow>> {
+    let jobs: Vec<Job> = kinds
+        .iter()
+        .flat_map(|&kind| (1..=trials).map(move |seed| (kind, seed)))
+        .map(|(kind, seed)| Job {
+            label: label.into(),
+            scenario: scn.clone(),
+            kind,
+            seed,
+            options: Default::default(),
+        })
+        .collect();
+    let results = run_jobs(jobs, label)?;
+    Ok(kinds
+        .iter()
+        .map(|&kind| {
+            let t: Vec<TrialSummary> = results
+                .iter()
+                .filter(|r| r.kind == kind)
+                .map(|r| r.summary.clone())
+                .collect();
+            ramp_row(kind, &t)
+        })
+        .collect())
 }
 
 /// The swap table rows from the figure runs and the multi-seed runs.
@@ -217,34 +298,30 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         ControllerKind::Risk,
         &recorded.iter().map(|r| r.1.clone()).collect::<Vec<_>>(),
     )];
-    let others = [
-        ControllerKind::Equal,
-        ControllerKind::Centralized,
-        ControllerKind::Orca,
-    ];
-    let jobs: Vec<Job> = others
-        .iter()
-        .flat_map(|&kind| (1..=ramp_trials).map(move |seed| (kind, seed)))
-        .map(|(kind, seed)| Job {
-            label: "ramp_merge".into(),
-            scenario: ramp.clone(),
-            kind,
-            seed,
-            options: Default::default(),
-        })
-        .collect();
-    let results = run_jobs(jobs, "ramp merge (others)")?;
-    for kind in others {
-        let t: Vec<TrialSummary> = results
-            .iter()
-            .filter(|r| r.kind == kind)
-            .map(|r| r.summary.clone())
-            .collect();
-        ramp_rows.push(ramp_row(kind, &t));
-    }
+    let others = ramp_rows_of(&ramp, "ramp merge (others)", ramp_trials, &RAMP_OTHERS)?;
+    ramp_rows.extend(others);
+    let ramp_si = ramp_rows_of(
+        &ctx.scenario("ramp_merge_si.toml")?,
+        "ramp merge, single integrators",
+        ramp_trials,
+        &SI_KINDS,
+    )?;
     let ramp_traces = traces(&recorded.iter().map(|r| r.0.clone()).collect::<Vec<_>>())?;
     distance_figure(&ramp_traces, &ctx.path("ramp_distance.png")?)?;
     share_figure(&ramp_traces[..1], &ctx.path("ramp_shares.png")?)?;
+    // The paper's Fig. 2: the trial whose shares swing the most, both views of each pair.
+    let (share_index, _) = recorded
+        .iter()
+        .enumerate()
+        .map(|(k, r)| (k, r.1.share_swing))
+        .fold(
+            (0, f64::NEG_INFINITY),
+            |best, x| if x.1 > best.1 { x } else { best },
+        );
+    let ramp_share_trial = recorded.get(share_index).map_or(1, |r| r.1.seed);
+    if let Some(t) = ramp_traces.get(share_index) {
+        pair_share_figure(t, &ctx.path("ramp_pair_shares.png")?)?;
+    }
     trajectory_figure(&ramp_traces[0], &ctx.path("ramp_trajectories.png")?)?;
 
     // Six-agent swap: one recorded run per controller (figures), and several seeds
@@ -380,6 +457,8 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         .collect();
     let results = PaperResults {
         ramp: ramp_rows,
+        ramp_share_trial,
+        ramp_si,
         swap: rows,
         swap_seed: seed,
         swap_soft: swap_rows(&soft_first, &soft_stats),
@@ -401,6 +480,31 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     Ok(())
 }
 
+/// One ramp table (`unit`: of the deviation).
+fn ramp_table(rows: &[RampRow], unit: &str) -> String {
+    let mut md = format!(
+        "| controller | trials | trials with a violation | violating states | min distance (m) | mean completion (s) | mean deviation ({unit}) | relaxed (stage 2) | shares moved | max lateral (m) | off-road states |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for row in rows {
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {:.2} | {} | {} | {} ({}) | {} | {} | {} |\n",
+            row.controller,
+            row.trials,
+            row.trials_with_violation,
+            row.violations,
+            row.min_distance_m,
+            fmt_opt(row.mean_completion_s, 2),
+            fmt_opt(row.mean_deviation, 3),
+            row.trials_relaxed,
+            row.trials_relaxed_all,
+            row.trials_shares_moved,
+            fmt_opt(row.max_lateral_m, 2),
+            row.off_road.map_or("-".into(), |n| n.to_string()),
+        ));
+    }
+    md
+}
+
 fn pct(a: f64, b: f64) -> String {
     format!("{:+.0}%", 100.0 * (a - b) / b)
 }
@@ -415,22 +519,14 @@ pub fn paper_markdown(
 ) -> String {
     let mut md = String::from("# The paper's experiments, reproduced\n\n");
     md.push_str(&format!("{preamble} Every number and figure below comes from that command; the bags it records are under `bags/`.\n\n"));
-    md.push_str(&format!("## Ramp merge: safety at confidence 0.999 ({ramp_trials} randomised trials, R_safe = 5 m)\n\n"));
-    md.push_str("| controller | trials | trials with a violation | violating states | min distance (m) | mean completion (s) | mean deviation (m/s) |\n|---|---|---|---|---|---|---|\n");
-    for row in &r.ramp {
-        md.push_str(&format!(
-            "| {} | {} | {} | {} | {:.2} | {} | {} |\n",
-            row.controller,
-            row.trials,
-            row.trials_with_violation,
-            row.violations,
-            row.min_distance_m,
-            fmt_opt(row.mean_completion_s, 2),
-            fmt_opt(row.mean_deviation, 3)
-        ));
-    }
-    md.push_str("\nThe paper: every pairwise distance of its 50 trials stayed above 5 m. Ours: see the risk row; all pairwise distances of all trials are in the figure.\n\n");
-    md.push_str("![pairwise distance, all trials](ramp_distance.png)\n\n![shares, trial 1](ramp_shares.png)\n\n![trajectories, trial 1](ramp_trajectories.png)\n\n");
+    md.push_str(&format!("## Ramp merge in the paper's dynamics: safety at confidence 0.999 ({ramp_trials} randomised trials, R_safe = 5 m)\n\n"));
+    md.push_str("Double integrators (`scenarios/ramp_merge.toml`: `x' = v + eps`, `v' = u`, the command an acceleration, a_max 4 m/s^2, gamma1 0.5, gamma2 2, share gate 10 m^2/s, road edges: the QP keeps each centre within 1.5 m of its lane's centreline, off the road beyond 2 m). ORCA is compared through its velocity: its new velocity becomes the acceleration that reaches it in one step, clipped to the box; it knows no road edges.\n\n");
+    md.push_str(&ramp_table(&r.ramp, "m/s^2"));
+    md.push_str(&format!("\nThe paper: every pairwise distance of its 50 trials stayed above 5 m. Ours: see the risk row; all {} pairwise distances of the risk-aware trials are in the figure. \"shares moved\": trials in which some share swung by {SHARES_MOVED} or more; relaxed: trials with a relaxed step (stage 2: every row softened, the road rows last).\n\n", 3 * ramp_trials));
+    md.push_str(&format!("![pairwise distance, all trials](ramp_distance.png)\n\nThe shares of trial {} (the trial whose shares swing the most), each pair seen by both of its agents, like the paper's Fig. 2:\n\n![shares of each pair](ramp_pair_shares.png)\n\n![shares, trial 1](ramp_shares.png)\n\n![trajectories, trial 1](ramp_trajectories.png)\n\n", r.ramp_share_trial));
+    md.push_str("### The same ramp merge with single integrators\n\n`scenarios/ramp_merge_si.toml` (the first round's model: the command a velocity, straight 12-degree ramp, no road edges):\n\n");
+    md.push_str(&ramp_table(&r.ramp_si, "m/s"));
+    md.push('\n');
 
     md.push_str(&format!(
         "## Six-agent position swap (seed {} for the figures; statistics over seeds 1-{seeds})\n\n",
@@ -494,6 +590,8 @@ pub fn paper_markdown(
     }
     let soft = PaperResults {
         ramp: Vec::new(),
+        ramp_share_trial: r.ramp_share_trial,
+        ramp_si: Vec::new(),
         swap: r.swap_soft.clone(),
         swap_seed: r.swap_seed,
         swap_soft: Vec::new(),

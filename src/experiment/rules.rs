@@ -230,9 +230,11 @@ fn cases(ctx: &Ctx) -> Result<Vec<(String, Scenario, u64)>> {
             ));
         }
     }
+    // The splits matter for single integrators only (pairs of double integrators always
+    // split in the world frame), so the rules study keeps the single-integrator ramp.
     out.push((
         "ramp merge".into(),
-        ctx.scenario("ramp_merge.toml")?,
+        ctx.scenario("ramp_merge_si.toml")?,
         if q { 3 } else { 50 },
     ));
     Ok(out)
@@ -474,7 +476,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     let swap = ctx.scenario("swap6.toml")?;
     share_chart(ctx, &swap, Allocation::Gated, "rules_shares_gated.png")?;
     share_chart(ctx, &swap, Allocation::Paper, "rules_shares_paper.png")?;
-    ramp_speed_chart(ctx, &ctx.scenario("ramp_merge.toml")?)?;
+    ramp_speed_chart(ctx, &ctx.scenario("ramp_merge_si.toml")?)?;
     let curve = |v: &Variant| -> Series {
         (
             v.label(),
@@ -522,7 +524,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
          `paper` (`R_j / (R_i + R_j)`) and `equal` (1/2); splits `relclip` (the default), `world` and `relative`. Every decentralized row uses the staged relaxation \
          except `first edition` (paper / world with the uniform relaxation, exactly the method before its second edition). \
          Swap: N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode, step limit 120 s per 5 m of radius; `r_s` rows observe within {SENSING_RANGE_M} m and interact within half of it. \
-         Ramp merge: `scenarios/ramp_merge.toml`, randomised per trial. Seeds: the scenario's seed and the ones after it. \
+         Ramp merge: `scenarios/ramp_merge_si.toml` (single integrators: the splits act on single-integrator pairs only), randomised per trial. Seeds: the scenario's seed and the ones after it. \
          Relaxed steps: steps on which some agent relaxed (any stage) / had to soften every row. Share jumps: steps on which some agent's share towards a neighbour changed by more than 0.5 while the pair stayed neighbours. \
          Agreement: `|w_ij + w_ji - 1|` over every pair and step at which both agents decided with each other as neighbours; loosening: pair observations whose two allowances summed to more than the pair's `b_ij`.\n\n",
         defaults.share_gate

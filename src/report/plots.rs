@@ -216,6 +216,74 @@ pub fn share_figure(traces: &[Trace], out: &Path) -> Result<bool> {
     Ok(true)
 }
 
+/// The paper's Fig. 2 for one trace: one panel per pair, each with both agents' shares
+/// `w_ij` and `w_ji` over time (they sum to one when both decided from the same state).
+/// Returns false (and writes nothing) if the trace has no shares.
+pub fn pair_share_figure(trace: &Trace, out: &Path) -> Result<bool> {
+    let n = trace.names.len();
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+        .collect();
+    let share_of = |a: usize, b: usize| -> Vec<(f64, f64)> {
+        trace
+            .steps
+            .iter()
+            .filter_map(|s| {
+                let k = s.decided.iter().position(|&i| i == a)?;
+                let nb = s.decisions[k].neighbours.iter().find(|x| x.id == b)?;
+                Some((s.time_s, nb.share))
+            })
+            .collect()
+    };
+    if pairs.is_empty() || pairs.iter().all(|&(a, b)| share_of(a, b).is_empty()) {
+        return Ok(false);
+    }
+    let height = 260 * pairs.len() as u32 + 40;
+    let root = crate::report::png_canvas(out, (SIZE.0, height));
+    root.fill(&WHITE).map_err(err)?;
+    let root = root
+        .titled(
+            "Responsibility shares of each pair (both agents' views)",
+            ("sans-serif", 26),
+        )
+        .map_err(err)?;
+    let t_max = t_end(std::slice::from_ref(trace));
+    for (panel, &(a, b)) in root.split_evenly((pairs.len(), 1)).iter().zip(&pairs) {
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_max, 0.0..1.0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("share")
+            .draw()
+            .map_err(err)?;
+        for (k, (i, j)) in [(a, b), (b, a)].into_iter().enumerate() {
+            let c = colour(if k == 0 { a } else { b });
+            chart
+                .draw_series(LineSeries::new(share_of(i, j), c.stroke_width(2)))
+                .map_err(err)?
+                .label(format!("w({},{})", trace.names[i], trace.names[j]))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+    }
+    root.present()
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(true)
+}
+
 /// One point of a deviation band: (time s, mean, min, max) in m/s.
 pub type BandPoint = (f64, f64, f64, f64);
 
