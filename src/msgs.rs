@@ -8,8 +8,9 @@
 //!
 //! Standard types: `builtin_interfaces/Time`, `std_msgs/Header`, `geometry_msgs/{Point,
 //! Quaternion, Pose, PoseWithCovariance, Vector3, Twist, TwistWithCovariance,
-//! TwistStamped}`, `nav_msgs/Odometry`, `rosgraph_msgs/Clock`. riskshare's own types are
-//! `riskshare_msgs/{AgentSpec, RiskState}`, defined in `msgs/msg/*.msg`.
+//! TwistStamped, Accel, AccelStamped}`, `nav_msgs/Odometry`, `rosgraph_msgs/Clock`.
+//! riskshare's own types are `riskshare_msgs/{AgentSpec, RiskState}`, defined in
+//! `msgs/msg/*.msg`.
 
 use serde::de::{Deserializer, Error as _, SeqAccess, Visitor};
 use serde::ser::{SerializeTuple, Serializer};
@@ -201,6 +202,25 @@ pub struct TwistStamped {
     pub twist: Twist,
 }
 
+/// `geometry_msgs/msg/Accel`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Accel {
+    /// Linear acceleration (m/s^2).
+    pub linear: Vector3,
+    /// Angular acceleration (rad/s^2).
+    pub angular: Vector3,
+}
+
+/// `geometry_msgs/msg/AccelStamped`: the acceleration command a double-integrator agent
+/// sends the simulator (`/<agent>/cmd_accel`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AccelStamped {
+    /// `stamp` is the stamp of the observation the command answers.
+    pub header: Header,
+    /// The commanded acceleration (m/s^2) in `linear.x`, `linear.y`.
+    pub accel: Accel,
+}
+
 /// `nav_msgs/msg/Odometry`: one agent's state, as the simulator publishes it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Odometry {
@@ -238,6 +258,21 @@ pub struct AgentSpecMsg {
     pub noise_mean: F64Array<2>,
     /// Noise covariance, row-major 2x2.
     pub noise_cov: F64Array<4>,
+    /// [`AgentSpecMsg::SINGLE_INTEGRATOR`] or [`AgentSpecMsg::DOUBLE_INTEGRATOR`].
+    pub dynamics: u8,
+    /// Double integrators: acceleration bound per axis (m/s^2); 0 otherwise.
+    pub a_max: f64,
+    /// Double integrators: second-order CBF gain (1/s); 0 otherwise.
+    pub gamma2: f64,
+    /// Double integrators: control period (s); 0 otherwise.
+    pub dt: f64,
+}
+
+impl AgentSpecMsg {
+    /// `x' = u + eps`: the command is a velocity (`cmd_vel`).
+    pub const SINGLE_INTEGRATOR: u8 = 0;
+    /// `x' = v + eps`, `v' = u`: the command is an acceleration (`cmd_accel`).
+    pub const DOUBLE_INTEGRATOR: u8 = 1;
 }
 
 /// `riskshare_msgs/msg/RiskState` (see `msgs/msg/RiskState.msg`).

@@ -11,8 +11,12 @@ use crate::bag::MsgType;
 pub enum MessageKind {
     /// `/<agent>/odom`, `nav_msgs/msg/Odometry`: the simulator's state of the agent.
     Odom,
-    /// `/<agent>/cmd_vel`, `geometry_msgs/msg/TwistStamped`: the agent's command.
+    /// `/<agent>/cmd_vel`, `geometry_msgs/msg/TwistStamped`: a single integrator's
+    /// command (a velocity).
     CmdVel,
+    /// `/<agent>/cmd_accel`, `geometry_msgs/msg/AccelStamped`: a double integrator's
+    /// command (an acceleration).
+    CmdAccel,
     /// `/<agent>/spec`, `riskshare_msgs/msg/AgentSpec`: the agent's specification.
     Spec,
     /// `/<agent>/risk`, `riskshare_msgs/msg/RiskState`: the agent's decision.
@@ -22,6 +26,9 @@ pub enum MessageKind {
     /// `/<agent>/cmd_vel_applied`, `geometry_msgs/msg/TwistStamped`: what the simulator
     /// integrated for the agent at each step (its own view, published by the simulator).
     AppliedCmd,
+    /// `/<agent>/cmd_accel_applied`, `geometry_msgs/msg/AccelStamped`: the acceleration
+    /// the simulator integrated for a double-integrator agent at each step.
+    AppliedAccel,
     /// `/parameter_events`, `rcl_interfaces/msg/ParameterEvent`.
     ParameterEvents,
     /// `/diagnostics`, `diagnostic_msgs/msg/DiagnosticArray`: the simulator's account of
@@ -42,13 +49,15 @@ pub struct QosSpec {
 
 impl MessageKind {
     /// Every kind.
-    pub const ALL: [MessageKind; 8] = [
+    pub const ALL: [MessageKind; 10] = [
         MessageKind::Odom,
         MessageKind::CmdVel,
+        MessageKind::CmdAccel,
         MessageKind::Spec,
         MessageKind::Risk,
         MessageKind::Clock,
         MessageKind::AppliedCmd,
+        MessageKind::AppliedAccel,
         MessageKind::ParameterEvents,
         MessageKind::Diagnostics,
     ];
@@ -58,10 +67,12 @@ impl MessageKind {
         match self {
             MessageKind::Odom => "odom",
             MessageKind::CmdVel => "cmd_vel",
+            MessageKind::CmdAccel => "cmd_accel",
             MessageKind::Spec => "spec",
             MessageKind::Risk => "risk",
             MessageKind::Clock => "clock",
             MessageKind::AppliedCmd => "cmd_vel_applied",
+            MessageKind::AppliedAccel => "cmd_accel_applied",
             MessageKind::ParameterEvents => "parameter_events",
             MessageKind::Diagnostics => "diagnostics",
         }
@@ -81,6 +92,7 @@ impl MessageKind {
         match self {
             MessageKind::Odom => MsgType::Odometry,
             MessageKind::CmdVel | MessageKind::AppliedCmd => MsgType::TwistStamped,
+            MessageKind::CmdAccel | MessageKind::AppliedAccel => MsgType::AccelStamped,
             MessageKind::Spec => MsgType::AgentSpec,
             MessageKind::Risk => MsgType::RiskState,
             MessageKind::Clock => MsgType::Clock,
@@ -111,8 +123,10 @@ impl MessageKind {
         match self {
             MessageKind::Odom
             | MessageKind::CmdVel
+            | MessageKind::CmdAccel
             | MessageKind::Risk
-            | MessageKind::AppliedCmd => reliable,
+            | MessageKind::AppliedCmd
+            | MessageKind::AppliedAccel => reliable,
             MessageKind::Spec => QosSpec {
                 transient_local: true,
                 ..reliable
@@ -129,6 +143,16 @@ impl MessageKind {
                 depth: 10,
                 ..reliable
             },
+        }
+    }
+
+    /// The command topic of an agent (`cmd_accel` for a double integrator, else
+    /// `cmd_vel`), and the simulator's topic of what it applied.
+    pub fn commands(double_integrator: bool) -> (MessageKind, MessageKind) {
+        if double_integrator {
+            (MessageKind::CmdAccel, MessageKind::AppliedAccel)
+        } else {
+            (MessageKind::CmdVel, MessageKind::AppliedCmd)
         }
     }
 
@@ -179,5 +203,28 @@ mod tests {
             ("rcl_interfaces", "ParameterEvent")
         );
         assert_eq!(MessageKind::AppliedCmd.msg_type(), MsgType::TwistStamped);
+        assert_eq!(
+            MessageKind::CmdAccel.ros_type(),
+            ("geometry_msgs", "AccelStamped")
+        );
+        assert_eq!(MessageKind::AppliedAccel.msg_type(), MsgType::AccelStamped);
+    }
+
+    #[test]
+    fn a_double_integrator_commands_on_cmd_accel_with_cmd_vel_qos() {
+        assert_eq!(
+            MessageKind::commands(true),
+            (MessageKind::CmdAccel, MessageKind::AppliedAccel)
+        );
+        assert_eq!(
+            MessageKind::commands(false),
+            (MessageKind::CmdVel, MessageKind::AppliedCmd)
+        );
+        assert_eq!(MessageKind::CmdAccel.topic("V1"), "/V1/cmd_accel");
+        assert_eq!(MessageKind::CmdAccel.qos(), MessageKind::CmdVel.qos());
+        assert_eq!(
+            MessageKind::AppliedAccel.qos(),
+            MessageKind::AppliedCmd.qos()
+        );
     }
 }

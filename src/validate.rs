@@ -11,8 +11,9 @@
 //! finite (|d|^2 <= 4e12 m^2, g h <= 4e18, d^T S d <= 1.6e19), so an accepted observation
 //! cannot become a non-finite command.
 
-use crate::model::{AgentSpec, Mat2, SpecError, Vec2};
-use crate::msgs::{AgentSpecMsg, Odometry, TwistStamped};
+use crate::model::{AgentSpec, Dynamics, Mat2, SpecError, Vec2};
+use crate::msgs::{AccelStamped, AgentSpecMsg, Odometry, TwistStamped};
+use crate::qp::Bounds;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::time::{Duration, Instant};
@@ -26,21 +27,27 @@ pub struct Limits {
     pub max_speed_mps: f64,
     /// Largest accepted safety radius (m); radii must also be > 0.
     pub max_radius_m: f64,
-    /// Largest accepted CBF gain (1/s).
+    /// Largest accepted CBF gain (1/s), `gamma2` of a double integrator included.
     pub max_gamma: f64,
+    /// Largest accepted acceleration bound `a_max` of a double integrator (m/s^2).
+    pub max_accel_mps2: f64,
+    /// Largest accepted control period `dt` of a double integrator (s).
+    pub max_period_s: f64,
     /// Largest accepted loss offset `c` (risks sum `c` over every pair, so it must stay
     /// far from overflow).
     pub max_offset: f64,
 }
 
 impl Default for Limits {
-    /// 1e6 m, 1e3 m/s, 1e3 m, 1e6 1/s, c <= 1e9.
+    /// 1e6 m, 1e3 m/s, 1e3 m, 1e6 1/s, 1e4 m/s^2, 60 s, c <= 1e9.
     fn default() -> Self {
         Self {
             max_position_m: 1e6,
             max_speed_mps: 1e3,
             max_radius_m: 1e3,
             max_gamma: 1e6,
+            max_accel_mps2: 1e4,
+            max_period_s: 60.0,
             max_offset: 1e9,
         }
     }
@@ -117,6 +124,9 @@ pub enum InputError {
     /// The receiver's own velocity bound is unusable (a bug upstream, never input).
     #[error("velocity bound u_max must be finite and > 0, got {0}")]
     InvalidBound(f64),
+    /// The receiver's own command box is unusable (a bug upstream, never input).
+    #[error("command box must be finite and not empty, got {0:?}")]
+    InvalidBox(Bounds),
     /// Fields that do not fit together (ragged arrays, unknown codes or names).
     #[error("{0}")]
     Malformed(String),
@@ -129,7 +139,9 @@ impl InputError {
             InputError::NonFinite { field, .. }
             | InputError::TooLarge { field, .. }
             | InputError::InvalidSpec { field, .. } => field,
-            InputError::InvalidBound(_) | InputError::Malformed(_) => "",
+            InputError::InvalidBound(_) | InputError::InvalidBox(_) | InputError::Malformed(_) => {
+                ""
+            }
         }
     }
 
@@ -139,7 +151,7 @@ impl InputError {
             InputError::NonFinite { .. } => Reason::NonFinite,
             InputError::TooLarge { .. } => Reason::TooLarge,
             InputError::InvalidSpec { .. } => Reason::InvalidSpec,
-            InputError::InvalidBound(_) => Reason::InvalidBound,
+            InputError::InvalidBound(_) | InputError::InvalidBox(_) => Reason::InvalidBound,
             InputError::Malformed(_) => Reason::Malformed,
         }
     }
@@ -208,20 +220,56 @@ pub fn agent_spec(msg: &AgentSpecMsg) -> Result<AgentSpec, InputError> {
 /// The specification an `AgentSpec` message carries, if it may be used.
 ///
 /// Everything [`AgentSpec::validate`] checks (finite; radius, gamma, u_max > 0; noise
-/// covariance symmetric positive semi-definite), and in addition the magnitudes: radius
-/// below `limits.max_radius_m`, gamma at most `limits.max_gamma`, u_max and |noise_mean|
-/// at most `limits.max_speed_mps`, noise variances at most `limits.max_speed_mps^2`.
-/// `noise_cov` is row-major.
+/// covariance symmetric positive semi-definite; a double integrator's a_max, gamma2 and
+/// dt finite and > 0), and in addition the magnitudes: radius below
+/// `limits.max_radius_m`, gamma (and gamma2) at most `limits.max_gamma`, u_max and
+/// |noise_mean| at most `limits.max_speed_mps`, noise variances at most
+/// `limits.max_speed_mps^2`, a_max at most `limits.max_accel_mps2`, dt at most
+/// `limits.max_period_s`. `noise_cov` is row-major. `dynamics` must be one of the
+/// message's constants; a single integrator's a_max, gamma2 and dt must be 0 (what the
+/// message definition says), so that no bound is silently dropped.
 pub fn agent_spec_within(msg: &AgentSpecMsg, limits: &Limits) -> Result<AgentSpec, InputError> {
     let c = msg.noise_cov.0;
     let [mx, my] = msg.noise_mean.0;
+    let dynamics = match msg.dynamics {
+        AgentSpecMsg::SINGLE_INTEGRATOR => {
+            for (field, v) in [("a_max", msg.a_max), ("gamma2", msg.gamma2), ("dt", msg.dt)] {
+                if v != 0.0 {
+                    return Err(InputError::InvalidSpec {
+                        field,
+                        reason: format!(
+                            "{field} must be 0 for a single integrator (dynamics \
+                             SINGLE_INTEGRATOR), got {v}"
+                        ),
+                    });
+                }
+            }
+            Dynamics::Single
+        }
+        AgentSpecMsg::DOUBLE_INTEGRATOR => Dynamics::Double {
+            a_max: msg.a_max,
+            gamma2: msg.gamma2,
+            dt: msg.dt,
+        },
+        code => {
+            return Err(InputError::InvalidSpec {
+                field: "dynamics",
+                reason: format!(
+                    "dynamics must be {} (SINGLE_INTEGRATOR) or {} (DOUBLE_INTEGRATOR), got \
+                     {code}",
+                    AgentSpecMsg::SINGLE_INTEGRATOR,
+                    AgentSpecMsg::DOUBLE_INTEGRATOR
+                ),
+            });
+        }
+    };
     let spec = AgentSpec {
         radius: msg.radius,
         gamma: msg.gamma,
         u_max: msg.u_max,
         noise_mean: Vec2::new(mx, my),
         noise_cov: Mat2::new(c[0], c[1], c[2], c[3]),
-        dynamics: Default::default(),
+        dynamics,
     };
     spec_within_limits(&spec, limits)?;
     Ok(spec)
@@ -257,11 +305,30 @@ pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), Input
     }
     too_large("gamma", spec.gamma, limits.max_gamma)?;
     too_large("u_max", spec.u_max, limits.max_speed_mps)?;
+    if let crate::model::Dynamics::Double { a_max, gamma2, dt } = spec.dynamics {
+        // An acceleration that changes the speed by more than the speed limit in one
+        // millisecond, a gain beyond the first-order one's, a control period of
+        // more than an hour: none of them is a vehicle, and all of them overflow.
+        too_large("a_max", a_max, limits.max_speed_mps * 1e3)?;
+        too_large("gamma2", gamma2, limits.max_gamma)?;
+        too_large("dt", dt, 3600.0)?;
+        if dt < 1e-6 {
+            return Err(InputError::InvalidSpec {
+                field: "dt",
+                reason: format!("dt must be at least 1e-6 s, got {dt}"),
+            });
+        }
+    }
     too_large("noise_mean", spec.noise_mean.norm(), limits.max_speed_mps)?;
     let max_var = limits.max_speed_mps * limits.max_speed_mps;
     // For a PSD matrix the diagonal bounds every entry: |s_xy| <= sqrt(s_xx s_yy).
     let c = &spec.noise_cov;
     too_large("noise_cov", c[(0, 0)].max(c[(1, 1)]), max_var)?;
+    if let Dynamics::Double { a_max, gamma2, dt } = spec.dynamics {
+        too_large("a_max", a_max, limits.max_accel_mps2)?;
+        too_large("gamma2", gamma2, limits.max_gamma)?;
+        too_large("dt", dt, limits.max_period_s)?;
+    }
     Ok(())
 }
 
@@ -346,6 +413,40 @@ pub fn command(msg: &TwistStamped, u_max: f64) -> Result<CheckedCommand, InputEr
     Ok(CheckedCommand {
         velocity,
         clamped: velocity.x != l.x || velocity.y != l.y,
+    })
+}
+
+/// An acceleration command as the simulator may apply it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CheckedAccel {
+    /// The planar acceleration (m/s^2), inside the box it was checked against.
+    pub acceleration: Vec2,
+    /// Whether the command was outside the box and has been clamped into it (count it
+    /// as [`Reason::Clamped`]).
+    pub clamped: bool,
+}
+
+/// The planar acceleration of a `cmd_accel` message, as the simulator may apply it to a
+/// double-integrator agent whose command box at this step is `bx`
+/// ([`crate::controller::command_box`]: `|u_k| <= a_max` intersected with the next
+/// step's velocity bound, so not symmetric in general).
+///
+/// A non-finite `accel.linear.x` or `.y` is refused; a finite command outside the box
+/// is clamped into it per axis and marked `clamped`. z and the angular part are ignored.
+pub fn accel_command(msg: &AccelStamped, bx: &Bounds) -> Result<CheckedAccel, InputError> {
+    if !bx.is_valid() {
+        return Err(InputError::InvalidBox(*bx));
+    }
+    let l = &msg.accel.linear;
+    for (field, value) in [("accel.linear.x", l.x), ("accel.linear.y", l.y)] {
+        if !value.is_finite() {
+            return Err(InputError::NonFinite { field, value });
+        }
+    }
+    let acceleration = bx.clamp(Vec2::new(l.x, l.y));
+    Ok(CheckedAccel {
+        acceleration,
+        clamped: acceleration.x != l.x || acceleration.y != l.y,
     })
 }
 
@@ -572,6 +673,109 @@ mod tests {
     #[test]
     fn a_valid_spec_message_gives_the_spec_it_was_made_from() {
         assert_eq!(agent_spec(&good_spec_msg()), Ok(good_spec()));
+    }
+
+    fn good_di_spec() -> AgentSpec {
+        AgentSpec {
+            dynamics: Dynamics::Double {
+                a_max: 4.0,
+                gamma2: 1.0,
+                dt: 0.05,
+            },
+            u_max: 30.0,
+            ..good_spec()
+        }
+    }
+
+    #[test]
+    fn a_double_integrator_spec_message_gives_its_dynamics_and_bounds_back() {
+        let msg = convert::spec_msg("V1", 0, &good_di_spec());
+        assert_eq!(msg.dynamics, AgentSpecMsg::DOUBLE_INTEGRATOR);
+        assert_eq!(agent_spec(&msg), Ok(good_di_spec()));
+    }
+
+    #[test]
+    fn unknown_dynamics_and_out_of_range_double_integrator_fields_are_refused_by_name() {
+        type Mutate = fn(&mut AgentSpecMsg);
+        let di = || convert::spec_msg("V1", 0, &good_di_spec());
+        let cases: Vec<(AgentSpecMsg, Mutate, &str, Reason)> = vec![
+            (di(), |m| m.dynamics = 2, "dynamics", Reason::InvalidSpec),
+            (di(), |m| m.dynamics = 255, "dynamics", Reason::InvalidSpec),
+            (di(), |m| m.a_max = 0.0, "a_max", Reason::InvalidSpec),
+            (di(), |m| m.a_max = f64::NAN, "a_max", Reason::InvalidSpec),
+            (di(), |m| m.a_max = 2e4, "a_max", Reason::TooLarge),
+            (di(), |m| m.gamma2 = -1.0, "gamma2", Reason::InvalidSpec),
+            (
+                di(),
+                |m| m.gamma2 = f64::INFINITY,
+                "gamma2",
+                Reason::InvalidSpec,
+            ),
+            (di(), |m| m.gamma2 = 2e6, "gamma2", Reason::TooLarge),
+            (di(), |m| m.dt = 0.0, "dt", Reason::InvalidSpec),
+            (di(), |m| m.dt = 61.0, "dt", Reason::TooLarge),
+            // A single integrator carries no double-integrator bounds.
+            (
+                good_spec_msg(),
+                |m| m.a_max = 4.0,
+                "a_max",
+                Reason::InvalidSpec,
+            ),
+            (
+                good_spec_msg(),
+                |m| m.gamma2 = 1.0,
+                "gamma2",
+                Reason::InvalidSpec,
+            ),
+            (
+                good_spec_msg(),
+                |m| m.dt = f64::NAN,
+                "dt",
+                Reason::InvalidSpec,
+            ),
+        ];
+        for (k, (mut m, mutate, name, reason)) in cases.into_iter().enumerate() {
+            mutate(&mut m);
+            let e = agent_spec(&m).expect_err(&format!("case {k} ({name}) accepted"));
+            assert_eq!((e.field(), e.reason()), (name, reason), "case {k}: {e}");
+            assert!(e.to_string().contains(name), "case {k}: {e}");
+        }
+    }
+
+    #[test]
+    fn an_acceleration_is_clamped_into_the_asymmetric_box_and_non_finite_ones_refused() {
+        // v_x = 29.9 with v_max 30, a_max 4, dt 0.05: the next step's velocity bound
+        // leaves u_x <= (30 - 29.9) / 0.05 = 2, tighter than a_max; u_y in [-4, 4].
+        let obs = AgentObs {
+            id: 0,
+            position: Vec2::zeros(),
+            velocity: Vec2::new(29.9, -1.0),
+            spec: good_di_spec(),
+        };
+        let bx = controller::command_box(&obs);
+        assert!((bx.hi.x - 2.0).abs() < 1e-9 && bx.lo.x == -4.0, "{bx:?}");
+        let acc = |x, y| convert::accel_command(0, Vec2::new(x, y));
+        let inside = accel_command(&acc(1.0, -3.0), &bx).expect("finite");
+        assert_eq!(
+            (inside.acceleration, inside.clamped),
+            (Vec2::new(1.0, -3.0), false)
+        );
+        let out = accel_command(&acc(3.0, -5.0), &bx).expect("finite");
+        assert_eq!(out.acceleration, Vec2::new(bx.hi.x, -4.0));
+        assert!(out.clamped);
+        let e = accel_command(&acc(f64::NAN, 0.0), &bx).expect_err("nan");
+        assert_eq!(
+            (e.field(), e.reason()),
+            ("accel.linear.x", Reason::NonFinite)
+        );
+        let empty = Bounds {
+            lo: Vec2::new(1.0, 0.0),
+            hi: Vec2::new(0.0, 0.0),
+        };
+        assert_eq!(
+            accel_command(&acc(0.0, 0.0), &empty).map_err(|e| e.reason()),
+            Err(Reason::InvalidBound)
+        );
     }
 
     #[test]

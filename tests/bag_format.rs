@@ -337,3 +337,123 @@ fn schemas_carry_the_type_names_rosbag2_uses() {
     assert_eq!(header[0], mcap::records::op::HEADER);
     assert_eq!(&header[9 + 4..9 + 8], b"ros2");
 }
+
+#[test]
+fn a_double_integrator_ramp_merge_records_its_accelerations_as_accel_stamped_on_cmd_accel() {
+    use riskshare::bag::{convert, read_trace, record_trial};
+    use riskshare::msgs::AgentSpecMsg;
+    use riskshare::runner::ControllerKind;
+    use riskshare::scenario::Scenario;
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("ramp.mcap");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut scn = Scenario::from_file(&root.join("scenarios/ramp_merge.toml")).expect("ramp");
+    scn.max_steps = 30;
+    assert!(
+        scn.agents.iter().all(|a| a.spec.dynamics.is_double()),
+        "ramp_merge.toml is all double integrators"
+    );
+    let live =
+        record_trial(&path, &scn, ControllerKind::Risk, 2, BagOptions::default()).expect("run");
+    let mut channels = std::collections::BTreeMap::new();
+    let mut accels = 0;
+    for rec in BagReader::open(&path).expect("open") {
+        let rec = rec.expect("message");
+        channels.insert(rec.topic.clone(), rec.ty);
+        match &rec.message {
+            BagMessage::AccelStamped(m) => {
+                accels += 1;
+                assert_eq!(m.header.stamp.to_nanos(), rec.log_time);
+                assert_eq!(m.header.frame_id, "world");
+            }
+            BagMessage::AgentSpec(m) => {
+                assert_eq!(m.dynamics, AgentSpecMsg::DOUBLE_INTEGRATOR, "{}", m.name);
+                let spec = riskshare::validate::agent_spec(m).expect("valid spec");
+                let want = &scn.for_trial(2).agents;
+                let a = want.iter().find(|a| a.name == m.name).expect("agent");
+                assert_eq!(spec, a.spec, "{}", m.name);
+            }
+            _ => {}
+        }
+    }
+    for a in &scn.agents {
+        let accel = format!("/{}/cmd_accel", a.name);
+        assert_eq!(
+            channels.get(&accel),
+            Some(&MsgType::AccelStamped),
+            "{accel}"
+        );
+        assert!(
+            !channels.contains_key(&format!("/{}/cmd_vel", a.name)),
+            "{} has no cmd_vel",
+            a.name
+        );
+    }
+    assert_eq!(accels as u64, live.steps * scn.agents.len() as u64);
+    // The accelerations are the decisions' commands, and the bag scores as the run did.
+    let trace = read_trace(&path).expect("trace");
+    assert_eq!(trace.summary(), live);
+    let first = &trace.steps[0].decisions[0];
+    let mut reader = BagReader::open(&path).expect("open");
+    let cmd = reader
+        .by_ref()
+        .filter_map(Result::ok)
+        .find_map(|r| match r.message {
+            BagMessage::AccelStamped(m)
+                if r.topic == format!("/{}/cmd_accel", scn.agents[0].name) =>
+            {
+                Some(m)
+            }
+            _ => None,
+        })
+        .expect("a cmd_accel");
+    assert_eq!(convert::command_acceleration(&cmd), first.command);
+}
+
+#[test]
+fn a_command_of_the_wrong_kind_for_an_agents_dynamics_is_not_written() {
+    use riskshare::bag::convert;
+    use riskshare::model::Dynamics;
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("mixed.mcap");
+    let di = AgentSpec {
+        dynamics: Dynamics::Double {
+            a_max: 4.0,
+            gamma2: 1.0,
+            dt: 0.1,
+        },
+        ..spec(0.3)
+    };
+    let agents = vec![("si".to_string(), spec(0.3)), ("di".to_string(), di)];
+    let mut w = BagWriter::create(&path, &run(), &agents, BagOptions::live()).expect("create");
+    let twist = convert::command(0, Vec2::new(0.1, 0.0));
+    let accel = convert::accel_command(0, Vec2::new(0.1, 0.0));
+    w.write_cmd_msg(0, 0, &twist).expect("si on cmd_vel");
+    w.write_accel_msg(1, 0, &accel).expect("di on cmd_accel");
+    let e = w.write_cmd_msg(1, 0, &twist).expect_err("di on cmd_vel");
+    assert!(e.to_string().contains("cmd_accel"), "{e}");
+    let e = w
+        .write_accel_msg(0, 0, &accel)
+        .expect_err("si on cmd_accel");
+    assert!(e.to_string().contains("cmd_vel"), "{e}");
+    w.write_applied(0, 0, Vec2::new(0.1, 0.0))
+        .expect("applied si");
+    w.write_applied(1, 0, Vec2::new(0.2, 0.0))
+        .expect("applied di");
+    w.finish().expect("finish");
+    let mut types = std::collections::BTreeMap::new();
+    for rec in BagReader::open(&path).expect("open") {
+        let rec = rec.expect("message");
+        types.insert(rec.topic, rec.ty);
+    }
+    assert_eq!(types.get("/si/cmd_vel"), Some(&MsgType::TwistStamped));
+    assert_eq!(
+        types.get("/si/cmd_vel_applied"),
+        Some(&MsgType::TwistStamped)
+    );
+    assert_eq!(types.get("/di/cmd_accel"), Some(&MsgType::AccelStamped));
+    assert_eq!(
+        types.get("/di/cmd_accel_applied"),
+        Some(&MsgType::AccelStamped)
+    );
+}

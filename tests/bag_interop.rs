@@ -107,3 +107,44 @@ fn python_readers_decode_every_message_and_agree_on_the_minimum_distance() {
         assert_eq!(report_min, live.min_distance_m);
     }
 }
+
+#[test]
+fn python_readers_open_a_double_integrator_ramp_merge_with_its_accel_stamped_topics() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().expect("tmp");
+    let scn = Scenario::from_file(&Path::new(MANIFEST).join("scenarios/ramp_merge.toml"))
+        .expect("ramp_merge");
+    assert!(scn.agents.iter().all(|a| a.spec.dynamics.is_double()));
+    let bag = dir.path().join("ramp_merge.mcap");
+    let live =
+        record_trial(&bag, &scn, ControllerKind::Risk, 1, BagOptions::default()).expect("run");
+    let py_view = check(&py, &bag);
+    assert_eq!(py_view["steps"].as_u64(), Some(live.steps + 1));
+    for a in &scn.agents {
+        let topic = format!("/{}/cmd_accel", a.name);
+        assert_eq!(
+            py_view["types"][&topic].as_str(),
+            Some("geometry_msgs/msg/AccelStamped"),
+            "{topic}: {py_view}"
+        );
+        assert_eq!(
+            py_view["topics"][&topic].as_u64(),
+            Some(live.steps),
+            "one acceleration per step: {py_view}"
+        );
+        assert!(
+            py_view["types"][format!("/{}/cmd_vel", a.name)].is_null(),
+            "a double integrator has no cmd_vel: {py_view}"
+        );
+        assert_eq!(
+            py_view["types"][format!("/{}/spec", a.name)].as_str(),
+            Some("riskshare_msgs/msg/AgentSpec")
+        );
+    }
+    let py_min = py_view["min_distance_m"].as_f64().expect("py min");
+    assert!(
+        (py_min - live.min_distance_m).abs() <= 1e-12,
+        "{py_min} vs {}",
+        live.min_distance_m
+    );
+}

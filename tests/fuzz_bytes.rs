@@ -115,7 +115,14 @@ fn every_decoder_accepts_its_own_valid_encoding() {
                 let m = cdr::decode(&bytes).expect("decodes");
                 riskshare::validate::command(&m, 1.0).expect("valid command");
             }
-            "cdr_agent_spec" => {
+            "cdr_accel_stamped" => {
+                let m = cdr::decode(&bytes).expect("decodes");
+                let c =
+                    riskshare::validate::accel_command(&m, &riskshare::qp::Bounds::symmetric(4.0))
+                        .expect("valid acceleration");
+                assert!(!c.clamped, "the sample lies inside the box");
+            }
+            "cdr_agent_spec" | "cdr_agent_spec_double_integrator" => {
                 let m = cdr::decode(&bytes).expect("decodes");
                 riskshare::validate::agent_spec(&m).expect("valid spec");
             }

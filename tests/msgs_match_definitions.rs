@@ -335,13 +335,35 @@ fn msg_layout(file: &str) -> (Vec<(String, String)>, MsgDef) {
 
 #[test]
 fn agent_spec_struct_matches_agent_spec_msg_field_for_field() {
-    let (expected, def) = msg_layout("AgentSpec.msg");
-    assert!(def.constants.is_empty());
+    let (expected, _) = msg_layout("AgentSpec.msg");
     let actual = layout(&AgentSpecMsg::default());
     assert_eq!(actual, expected);
     // the fixed arrays really are fixed: 2 and 4 doubles
     assert!(expected.contains(&("noise_mean".into(), "float64[2]".into())));
     assert!(expected.contains(&("noise_cov".into(), "float64[4]".into())));
+    assert!(expected.contains(&("dynamics".into(), "uint8".into())));
+}
+
+#[test]
+fn agent_spec_dynamics_constants_match_the_msg() {
+    let (_, def) = msg_layout("AgentSpec.msg");
+    let mut constants = def.constants.clone();
+    constants.sort();
+    assert_eq!(
+        constants,
+        vec![
+            (
+                "uint8".to_string(),
+                "DOUBLE_INTEGRATOR".to_string(),
+                AgentSpecMsg::DOUBLE_INTEGRATOR.to_string()
+            ),
+            (
+                "uint8".to_string(),
+                "SINGLE_INTEGRATOR".to_string(),
+                AgentSpecMsg::SINGLE_INTEGRATOR.to_string()
+            ),
+        ]
+    );
 }
 
 #[test]

@@ -41,12 +41,26 @@ fn lockstep_scenario_equals_in_process(
     kind: ControllerKind,
     max_steps: Option<u64>,
 ) {
+    lockstep_trial_equals_in_process(scenario, controller, kind, max_steps, None);
+}
+
+/// Trial `seed` (the scenario's own seed if `None`) of `scenario`, run by the simulator
+/// and one agent process per agent in lockstep over DDS, equals the in-process run bit
+/// for bit (every state of every step), and so do its summary and its bag's.
+fn lockstep_trial_equals_in_process(
+    scenario: &Path,
+    controller: &str,
+    kind: ControllerKind,
+    max_steps: Option<u64>,
+    seed: Option<u64>,
+) {
     let tag = format!(
-        "{controller}-{}",
+        "{controller}-{}-{}",
         scenario
             .file_stem()
             .and_then(|s| s.to_str())
-            .unwrap_or("scn")
+            .unwrap_or("scn"),
+        seed.map_or_else(|| "default".to_string(), |s| s.to_string())
     );
     let dump = tmp(&format!("states-{tag}.jsonl"));
     let graph = tmp(&format!("graph-{tag}.json"));
@@ -54,9 +68,10 @@ fn lockstep_scenario_equals_in_process(
         Some(m) => format!(" --max-steps {m}"),
         None => String::new(),
     };
+    let seed_arg = seed.map_or_else(String::new, |s| format!(" --seed {s}"));
     let bag = tmp(&format!("run-{tag}.mcap"));
     let out = in_netns(&format!(
-        "launch_scripts/launch.sh {} --mode lockstep --controller {controller} \
+        "launch_scripts/launch.sh {} --mode lockstep --controller {controller}{seed_arg} \
          --out {} -- --dump-states {} --graph-dump {}{extra}",
         scenario.display(),
         bag.display(),
@@ -81,7 +96,8 @@ fn lockstep_scenario_equals_in_process(
         scn.max_steps = m;
     }
     let mut cap = Capture(Vec::new());
-    let expected = runner::run_trial(&scn, kind, scn.seed, &mut cap).expect("in-process run");
+    let expected =
+        runner::run_trial(&scn, kind, seed.unwrap_or(scn.seed), &mut cap).expect("in-process run");
 
     let lines: Vec<StateLine> = std::fs::read_to_string(&dump)
         .expect("state dump")
@@ -164,7 +180,9 @@ fn lockstep_scenario_equals_in_process(
                 || topic == "rt/parameter_events";
             assert!(allowed, "{agent} subscribes to {topic} ({ty})");
             assert!(
-                !topic.ends_with("/risk") && !topic.ends_with("/cmd_vel"),
+                !topic.ends_with("/risk")
+                    && !topic.ends_with("/cmd_vel")
+                    && !topic.ends_with("/cmd_accel"),
                 "{agent} reads {topic}"
             );
         }
@@ -192,6 +210,52 @@ fn lockstep_with_equal_shares_reproduces_the_in_process_equal_run() {
         return;
     }
     lockstep_run_equals_in_process("equal", ControllerKind::Equal, None);
+}
+
+#[test]
+fn lockstep_double_integrator_ramp_merge_over_dds_reproduces_the_in_process_run_exactly() {
+    if !netns_available() {
+        return;
+    }
+    // Every vehicle a double integrator: accelerations on /<agent>/cmd_accel
+    // (AccelStamped), clamped by the simulator into the box of the step they answer.
+    let ramp = root().join("scenarios/ramp_merge.toml");
+    let scn = Scenario::from_file(&ramp).expect("ramp_merge");
+    assert!(scn.agents.iter().all(|a| a.spec.dynamics.is_double()));
+    for seed in [1, 4] {
+        lockstep_trial_equals_in_process(&ramp, "risk", ControllerKind::Risk, None, Some(seed));
+    }
+    // The simulator's bag records the agents' accelerations and what it applied.
+    let bag = tmp("run-risk-ramp_merge-4.mcap");
+    let mut types = std::collections::BTreeMap::new();
+    for rec in riskshare::bag::BagReader::open(&bag).expect("bag") {
+        let rec = rec.expect("message");
+        types.insert(rec.topic, rec.ty);
+    }
+    for a in &scn.agents {
+        for topic in ["cmd_accel", "cmd_accel_applied"] {
+            assert_eq!(
+                types.get(&format!("/{}/{topic}", a.name)),
+                Some(&riskshare::bag::MsgType::AccelStamped),
+                "{} {topic}: {types:?}",
+                a.name
+            );
+        }
+        assert!(!types.contains_key(&format!("/{}/cmd_vel", a.name)));
+    }
+    // And the live bag opens in rosbags and mcap-ros2-support with those types.
+    if let Some(py) = support::python() {
+        let view = support::check_bag(&py, &bag);
+        for a in &scn.agents {
+            for topic in ["cmd_accel", "cmd_accel_applied"] {
+                assert_eq!(
+                    view["types"][format!("/{}/{topic}", a.name)].as_str(),
+                    Some("geometry_msgs/msg/AccelStamped"),
+                    "{view}"
+                );
+            }
+        }
+    }
 }
 
 #[test]

@@ -7,12 +7,12 @@
 //! heading of the velocity (identity at rest); covariances are zero.
 
 use crate::model::{
-    AgentSpec, Allocation, Choice, Decision, MethodParams, NeighbourShare, Observed, QpStatus,
-    Relaxation, Split, Vec2,
+    AgentSpec, Allocation, Choice, Decision, Dynamics, MethodParams, NeighbourShare, Observed,
+    QpStatus, Relaxation, Split, Vec2,
 };
 use crate::msgs::{
-    AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance, RiskStateMsg, Time,
-    Twist, TwistStamped, TwistWithCovariance, Vector3,
+    Accel, AccelStamped, AgentSpecMsg, F64Array, Header, Odometry, Point, Pose, PoseWithCovariance,
+    RiskStateMsg, Time, Twist, TwistStamped, TwistWithCovariance, Vector3,
 };
 
 /// The fixed frame every position and velocity is expressed in.
@@ -95,9 +95,32 @@ pub fn command_velocity(cmd: &TwistStamped) -> Vec2 {
     vec2(&cmd.twist.linear)
 }
 
-/// An agent's specification as `riskshare_msgs/AgentSpec`.
+/// An acceleration command (a double integrator's) as `geometry_msgs/AccelStamped`.
+pub fn accel_command(stamp_nanos: u64, command: Vec2) -> AccelStamped {
+    AccelStamped {
+        header: header(stamp_nanos),
+        accel: Accel {
+            linear: vector3(command),
+            angular: Vector3::default(),
+        },
+    }
+}
+
+/// The commanded planar acceleration of an `AccelStamped`.
+pub fn command_acceleration(cmd: &AccelStamped) -> Vec2 {
+    vec2(&cmd.accel.linear)
+}
+
+/// An agent's specification as `riskshare_msgs/AgentSpec` (the dynamics' code and
+/// bounds; zero bounds for a single integrator).
 pub fn spec_msg(agent: &str, stamp_nanos: u64, spec: &AgentSpec) -> AgentSpecMsg {
     let s = &spec.noise_cov;
+    let (dynamics, a_max, gamma2, dt) = match spec.dynamics {
+        Dynamics::Single => (AgentSpecMsg::SINGLE_INTEGRATOR, 0.0, 0.0, 0.0),
+        Dynamics::Double { a_max, gamma2, dt } => {
+            (AgentSpecMsg::DOUBLE_INTEGRATOR, a_max, gamma2, dt)
+        }
+    };
     AgentSpecMsg {
         header: header(stamp_nanos),
         name: agent.to_string(),
@@ -106,6 +129,10 @@ pub fn spec_msg(agent: &str, stamp_nanos: u64, spec: &AgentSpec) -> AgentSpecMsg
         u_max: spec.u_max,
         noise_mean: F64Array([spec.noise_mean.x, spec.noise_mean.y]),
         noise_cov: F64Array([s[(0, 0)], s[(0, 1)], s[(1, 0)], s[(1, 1)]]),
+        dynamics,
+        a_max,
+        gamma2,
+        dt,
     }
 }
 
@@ -423,6 +450,29 @@ mod tests {
                 dynamics: Default::default(),
             },
         );
+        let di = AgentSpec {
+            dynamics: Dynamics::Double {
+                a_max: 4.0,
+                gamma2: 1.0,
+                dt: 0.05,
+            },
+            ..spec.clone()
+        };
+        let msg = spec_msg("a", 0, &di);
+        assert_eq!(
+            (msg.dynamics, msg.a_max, msg.gamma2, msg.dt),
+            (AgentSpecMsg::DOUBLE_INTEGRATOR, 4.0, 1.0, 0.05)
+        );
+        assert_eq!(crate::validate::agent_spec(&msg).expect("valid"), di);
+        let si = spec_msg("a", 0, &spec);
+        assert_eq!(
+            (si.dynamics, si.a_max, si.gamma2, si.dt),
+            (AgentSpecMsg::SINGLE_INTEGRATOR, 0.0, 0.0, 0.0)
+        );
+        let accel = accel_command(9, Vec2::new(-1.5, 0.25));
+        assert_eq!(accel.header.stamp.to_nanos(), 9);
+        assert_eq!(accel.header.frame_id, WORLD_FRAME);
+        assert_eq!(command_acceleration(&accel), Vec2::new(-1.5, 0.25));
         bad.radius = -1.0;
         assert!(
             crate::validate::agent_spec(&bad)

@@ -18,12 +18,14 @@
 //! - chunked (zstd), with message indexes, chunk indexes, statistics and summary offsets.
 //!
 //! Topics, all in sim time (nanoseconds): `/clock`, and for every agent `/<agent>/odom`
-//! (`nav_msgs/Odometry`), `/<agent>/cmd_vel` (`geometry_msgs/TwistStamped`),
-//! `/<agent>/spec` (`riskshare_msgs/AgentSpec`), `/<agent>/risk`
-//! (`riskshare_msgs/RiskState`). In-process bags log every message at its own stamp.
-//! Live bags (the simulator node's, [`BagOptions::live`]) hold what each agent published
-//! as it arrived (log time = the sim time of arrival), every node's `/parameter_events`,
-//! and the simulator's own view: `/<agent>/cmd_vel_applied` and `/diagnostics`.
+//! (`nav_msgs/Odometry`), `/<agent>/cmd_vel` (`geometry_msgs/TwistStamped`; for a double
+//! integrator `/<agent>/cmd_accel`, `geometry_msgs/AccelStamped`), `/<agent>/spec`
+//! (`riskshare_msgs/AgentSpec`), `/<agent>/risk` (`riskshare_msgs/RiskState`).
+//! In-process bags log every message at its own stamp. Live bags (the simulator node's,
+//! [`BagOptions::live`]) hold what each agent published as it arrived (log time = the
+//! sim time of arrival), every node's `/parameter_events`, and the simulator's own view:
+//! `/<agent>/cmd_vel_applied` (`cmd_accel_applied` for a double integrator) and
+//! `/diagnostics`.
 
 pub mod cdr;
 pub mod check;
@@ -88,7 +90,8 @@ pub enum BagError {
     /// A message on a channel whose schema riskshare cannot decode.
     #[error(
         "{path}: topic {topic} has schema {schema:?} (encoding {encoding:?}), which riskshare \
-         does not know (known: Odometry, TwistStamped, Clock, AgentSpec, RiskState as ros2msg)"
+         does not know (known: Odometry, TwistStamped, AccelStamped, Clock, AgentSpec, \
+         RiskState, ParameterEvent, DiagnosticArray as ros2msg)"
     )]
     UnknownSchema {
         /// The bag.

@@ -10,7 +10,8 @@ use super::schemas::MsgType;
 use super::writer::RunInfo;
 use super::{BagError, RISKSHARE_METADATA, cdr};
 use crate::msgs::{
-    AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg, TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg,
+    TwistStamped,
 };
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -27,6 +28,8 @@ pub enum BagMessage {
     Odometry(Box<Odometry>),
     /// `geometry_msgs/TwistStamped`.
     TwistStamped(TwistStamped),
+    /// `geometry_msgs/AccelStamped` (a double integrator's command).
+    AccelStamped(AccelStamped),
     /// `riskshare_msgs/AgentSpec`.
     AgentSpec(AgentSpecMsg),
     /// `riskshare_msgs/RiskState` (boxed: the largest message).
@@ -345,6 +348,9 @@ impl BagReader {
             }
             MsgType::TwistStamped => {
                 BagMessage::TwistStamped(cdr::decode(&raw.data).map_err(decode_err)?)
+            }
+            MsgType::AccelStamped => {
+                BagMessage::AccelStamped(cdr::decode(&raw.data).map_err(decode_err)?)
             }
             MsgType::AgentSpec => {
                 BagMessage::AgentSpec(cdr::decode(&raw.data).map_err(decode_err)?)

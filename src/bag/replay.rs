@@ -6,7 +6,7 @@
 //! published for that stamp (command, nominal, risk, shares, status) as far as it was
 //! received within the step. A live recording (the simulator node's) also holds, on the
 //! simulator's own topics, the command it applied to each agent
-//! (`/<agent>/cmd_vel_applied`): the step's decision then carries that command, and an
+//! (`/<agent>/cmd_vel_applied`, or `/<agent>/cmd_accel_applied` for a double integrator): the step's decision then carries that command, and an
 //! agent whose `RiskState` did not arrive in time gets [`Decision::missing`], exactly as
 //! the simulator scored it. Every `RiskState` as published, late ones included, is kept
 //! in [`Trace::published`] for [`super::check`]. The scenario (goals, radii, dt,
@@ -281,6 +281,18 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
                     .and_then(|t| t.strip_suffix("/cmd_vel_applied"))
                     .unwrap_or_default();
                 (agent_of(name)?, Item::Applied(convert::command_velocity(m)))
+            }
+            BagMessage::AccelStamped(m) if rec.topic.ends_with("/cmd_accel_applied") => {
+                live = true;
+                let name = rec
+                    .topic
+                    .strip_prefix('/')
+                    .and_then(|t| t.strip_suffix("/cmd_accel_applied"))
+                    .unwrap_or_default();
+                (
+                    agent_of(name)?,
+                    Item::Applied(convert::command_acceleration(m)),
+                )
             }
             BagMessage::AgentSpec(m) => {
                 let agent = agent_of(&m.name)?;

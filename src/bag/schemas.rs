@@ -24,6 +24,8 @@ const VECTOR3: &str = "float64 x\nfloat64 y\nfloat64 z\n";
 const TWIST: &str = "Vector3  linear\nVector3  angular\n";
 const TWIST_WITH_COVARIANCE: &str = "Twist twist\nfloat64[36] covariance\n";
 const TWIST_STAMPED: &str = "std_msgs/Header header\nTwist twist\n";
+const ACCEL: &str = "Vector3  linear\nVector3  angular\n";
+const ACCEL_STAMPED: &str = "std_msgs/Header header\nAccel accel\n";
 const ODOMETRY: &str = "std_msgs/Header header\nstring child_frame_id\n\
 geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n";
 const CLOCK: &str = "builtin_interfaces/Time clock\n";
@@ -47,6 +49,8 @@ pub enum MsgType {
     Odometry,
     /// `geometry_msgs/msg/TwistStamped` (`/<agent>/cmd_vel`).
     TwistStamped,
+    /// `geometry_msgs/msg/AccelStamped` (`/<agent>/cmd_accel`, double integrators).
+    AccelStamped,
     /// `rosgraph_msgs/msg/Clock` (`/clock`).
     Clock,
     /// `riskshare_msgs/msg/AgentSpec` (`/<agent>/spec`).
@@ -61,11 +65,12 @@ pub enum MsgType {
 
 impl MsgType {
     /// Every type, in the order the writer registers their schemas.
-    pub const ALL: [MsgType; 7] = [
+    pub const ALL: [MsgType; 8] = [
         MsgType::Clock,
         MsgType::AgentSpec,
         MsgType::Odometry,
         MsgType::TwistStamped,
+        MsgType::AccelStamped,
         MsgType::RiskState,
         MsgType::ParameterEvent,
         MsgType::DiagnosticArray,
@@ -76,6 +81,7 @@ impl MsgType {
         match self {
             MsgType::Odometry => "nav_msgs/msg/Odometry",
             MsgType::TwistStamped => "geometry_msgs/msg/TwistStamped",
+            MsgType::AccelStamped => "geometry_msgs/msg/AccelStamped",
             MsgType::Clock => "rosgraph_msgs/msg/Clock",
             MsgType::AgentSpec => "riskshare_msgs/msg/AgentSpec",
             MsgType::RiskState => "riskshare_msgs/msg/RiskState",
@@ -112,6 +118,15 @@ impl MsgType {
                     ("std_msgs/Header", HEADER),
                     ("builtin_interfaces/Time", TIME),
                     ("geometry_msgs/Twist", TWIST),
+                    ("geometry_msgs/Vector3", VECTOR3),
+                ],
+            ),
+            MsgType::AccelStamped => (
+                ACCEL_STAMPED,
+                &[
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("geometry_msgs/Accel", ACCEL),
                     ("geometry_msgs/Vector3", VECTOR3),
                 ],
             ),
@@ -274,6 +289,27 @@ mod tests {
             MsgType::AgentSpec
                 .schema_text()
                 .contains("float64[4] noise_cov")
+        );
+        let spec = MsgType::AgentSpec.schema_text();
+        for line in [
+            "uint8 DOUBLE_INTEGRATOR=1",
+            "uint8 dynamics",
+            "float64 a_max",
+            "float64 gamma2",
+            "float64 dt",
+        ] {
+            assert!(spec.contains(line), "AgentSpec schema lacks {line:?}");
+        }
+    }
+
+    #[test]
+    fn accel_stamped_fields_are_the_canonical_ones() {
+        let secs = sections(&MsgType::AccelStamped.schema_text());
+        assert_eq!(secs[0].1, vec!["std_msgs/Header header", "Accel accel"]);
+        let accel = secs.iter().find(|s| s.0 == "geometry_msgs/Accel");
+        assert_eq!(
+            accel.map(|s| s.1.clone()),
+            Some(vec!["Vector3 linear".to_string(), "Vector3 angular".into()])
         );
     }
 

@@ -5,7 +5,8 @@ use super::schemas::MsgType;
 use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, cdr};
 use crate::model::{AgentSpec, Decision, Vec2};
 use crate::msgs::{
-    AgentSpecMsg, Clock, DiagnosticArray, ParameterEvent, RiskStateMsg, Time, TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, ParameterEvent, RiskStateMsg, Time,
+    TwistStamped,
 };
 use crate::runner::{ControllerKind, StepRecord, StepSink};
 use crate::scenario::Scenario;
@@ -19,8 +20,10 @@ use std::path::{Path, PathBuf};
 /// The version of the `riskshare` metadata record and of the message layout it goes with
 /// (3: `RiskState` with bounds, allowances, the method of every decision and what it
 /// observed besides the state at its stamp; live recordings with the agents' messages
-/// as published and the simulator's own topics).
-pub const BAG_FORMAT: &str = "3";
+/// as published and the simulator's own topics. 4: `AgentSpec` with the dynamics and
+/// a double integrator's bounds, and a double integrator's commands as
+/// `geometry_msgs/AccelStamped` on `/<agent>/cmd_accel` and `/<agent>/cmd_accel_applied`).
+pub const BAG_FORMAT: &str = "4";
 
 /// What a bag records about the run besides its messages: enough to recompute the
 /// run's metrics from the bag alone. Stored in the `riskshare` metadata record.
@@ -91,8 +94,8 @@ impl RunInfo {
         if format != BAG_FORMAT {
             return Err(format!(
                 "riskshare metadata format {format:?} is not supported ({BAG_FORMAT} is; \
-                 format 1 bags predate the second edition's RiskState and are read by \
-                 riskshare before it)"
+                 format 3 bags predate the AgentSpec with dynamics, format 1 the second \
+                 edition's RiskState: they are read by the riskshare of their time)"
             ));
         }
         let seed = get("seed")?;
@@ -138,7 +141,8 @@ pub struct BagOptions {
     pub zstd: bool,
     /// A recording of a live run (the simulator node): the agents' specs are written as
     /// they arrive (not the scenario's at stamp 0), and the simulator's own topics are
-    /// added: `/<agent>/cmd_vel_applied`, `/diagnostics` and `/parameter_events`.
+    /// added: `/<agent>/cmd_vel_applied` (`cmd_accel_applied` for a double integrator),
+    /// `/diagnostics` and `/parameter_events`.
     pub live: bool,
 }
 
@@ -176,7 +180,10 @@ fn offered_qos(kind: MessageKind) -> String {
 #[derive(Clone, Copy, Debug)]
 struct AgentChannels {
     odom: u16,
-    cmd_vel: u16,
+    /// `cmd_vel`, or `cmd_accel` for a double integrator (`accel`).
+    cmd: u16,
+    /// Whether the agent is a double integrator: its commands are `AccelStamped`.
+    accel: bool,
     spec: u16,
     risk: u16,
     /// Live recordings only: the command the simulator applied.
@@ -217,7 +224,9 @@ pub struct BagWriter {
 
 impl BagWriter {
     /// Creates (truncates) the bag at `path` for the agents `(name, spec)` in scenario
-    /// order, and writes everything that precedes the first step.
+    /// order, and writes everything that precedes the first step. A double integrator's
+    /// commands go on `/<agent>/cmd_accel` (and `cmd_accel_applied`), a single
+    /// integrator's on `/<agent>/cmd_vel` (and `cmd_vel_applied`).
     pub fn create(
         path: &Path,
         run: &RunInfo,
@@ -307,19 +316,22 @@ impl BagWriter {
             Ok(id)
         };
         writer.clock = add(&mut writer, &mut mcap, MessageKind::Clock, "")?;
-        for name in writer.names.clone() {
-            let spec = add(&mut writer, &mut mcap, MessageKind::Spec, &name)?;
-            let odom = add(&mut writer, &mut mcap, MessageKind::Odom, &name)?;
-            let cmd_vel = add(&mut writer, &mut mcap, MessageKind::CmdVel, &name)?;
-            let risk = add(&mut writer, &mut mcap, MessageKind::Risk, &name)?;
+        for (name, agent_spec) in agents {
+            let accel = agent_spec.dynamics.is_double();
+            let (cmd_kind, applied_kind) = MessageKind::commands(accel);
+            let spec = add(&mut writer, &mut mcap, MessageKind::Spec, name)?;
+            let odom = add(&mut writer, &mut mcap, MessageKind::Odom, name)?;
+            let cmd = add(&mut writer, &mut mcap, cmd_kind, name)?;
+            let risk = add(&mut writer, &mut mcap, MessageKind::Risk, name)?;
             let applied = if options.live {
-                Some(add(&mut writer, &mut mcap, MessageKind::AppliedCmd, &name)?)
+                Some(add(&mut writer, &mut mcap, applied_kind, name)?)
             } else {
                 None
             };
             writer.agents.push(AgentChannels {
                 odom,
-                cmd_vel,
+                cmd,
+                accel,
                 spec,
                 risk,
                 applied,
@@ -463,7 +475,8 @@ impl BagWriter {
     }
 
     /// Writes agent `agent`'s decision answering the observation stamped `stamp_nanos`:
-    /// its `cmd_vel` and its `risk` state (`solve_time_us` as measured; 0 in-process).
+    /// its `cmd_vel` (`cmd_accel` for a double integrator) and its `risk` state
+    /// (`solve_time_us` as measured; 0 in-process).
     pub fn write_decision(
         &mut self,
         agent: usize,
@@ -472,8 +485,13 @@ impl BagWriter {
         solve_time_us: f64,
     ) -> Result<(), BagError> {
         let ch = self.agent(agent)?;
-        let cmd = convert::command(stamp_nanos, decision.command);
-        self.write_on(ch.cmd_vel, stamp_nanos, &cmd)?;
+        if ch.accel {
+            let cmd = convert::accel_command(stamp_nanos, decision.command);
+            self.write_on(ch.cmd, stamp_nanos, &cmd)?;
+        } else {
+            let cmd = convert::command(stamp_nanos, decision.command);
+            self.write_on(ch.cmd, stamp_nanos, &cmd)?;
+        }
         let risk = convert::risk_state(
             &self.names[agent],
             stamp_nanos,
@@ -496,15 +514,44 @@ impl BagWriter {
         self.write_on(ch.risk, log_nanos, msg)
     }
 
-    /// Writes a `cmd_vel` as an agent published it, at log time `log_nanos`.
+    /// The command channel of `agent`, if its commands are of the kind asked for
+    /// (`accel`: `AccelStamped`), else a usage error naming both.
+    fn cmd_channel(&self, agent: usize, accel: bool) -> Result<u16, BagError> {
+        let ch = self.agent(agent)?;
+        if ch.accel != accel {
+            let kind = |a| MessageKind::commands(a).0.base_name();
+            return Err(BagError::Usage(format!(
+                "agent {} commands on {}, not {}",
+                self.names[agent],
+                kind(ch.accel),
+                kind(accel)
+            )));
+        }
+        Ok(ch.cmd)
+    }
+
+    /// Writes a `cmd_vel` as a single-integrator agent published it, at log time
+    /// `log_nanos`.
     pub fn write_cmd_msg(
         &mut self,
         agent: usize,
         log_nanos: u64,
         msg: &TwistStamped,
     ) -> Result<(), BagError> {
-        let ch = self.agent(agent)?;
-        self.write_on(ch.cmd_vel, log_nanos, msg)
+        let ch = self.cmd_channel(agent, false)?;
+        self.write_on(ch, log_nanos, msg)
+    }
+
+    /// Writes a `cmd_accel` as a double-integrator agent published it, at log time
+    /// `log_nanos`.
+    pub fn write_accel_msg(
+        &mut self,
+        agent: usize,
+        log_nanos: u64,
+        msg: &AccelStamped,
+    ) -> Result<(), BagError> {
+        let ch = self.cmd_channel(agent, true)?;
+        self.write_on(ch, log_nanos, msg)
     }
 
     /// Writes a spec as an agent published it, at log time `log_nanos`.
@@ -524,15 +571,25 @@ impl BagWriter {
         })
     }
 
-    /// Live recordings: the command the simulator applied to `agent` at step `stamp_nanos`.
+    /// Live recordings: the command the simulator applied to `agent` at step
+    /// `stamp_nanos` (`cmd_vel_applied`; `cmd_accel_applied` for a double integrator).
     pub fn write_applied(
         &mut self,
         agent: usize,
         stamp_nanos: u64,
         applied: Vec2,
     ) -> Result<(), BagError> {
-        let ch = self.live_channel(self.agent(agent)?.applied, "cmd_vel_applied")?;
-        self.write_on(ch, stamp_nanos, &convert::command(stamp_nanos, applied))
+        let agent = self.agent(agent)?;
+        let ch = self.live_channel(agent.applied, "the applied command")?;
+        if agent.accel {
+            self.write_on(
+                ch,
+                stamp_nanos,
+                &convert::accel_command(stamp_nanos, applied),
+            )
+        } else {
+            self.write_on(ch, stamp_nanos, &convert::command(stamp_nanos, applied))
+        }
     }
 
     /// Live recordings: the simulator's `/diagnostics` of step `stamp_nanos`.
@@ -746,6 +803,10 @@ mod tests {
         let names = vec!["a".to_string(), "b".to_string()];
         let m = run.to_metadata(&names);
         assert_eq!(RunInfo::from_metadata(&m), Ok((run, names)));
+        let mut old = m.clone();
+        old.insert("format".into(), "3".into());
+        let e = RunInfo::from_metadata(&old).expect_err("format 3");
+        assert!(e.contains("\"3\"") && e.contains("AgentSpec"), "{e}");
         let mut bad = m.clone();
         bad.insert("seed".into(), "x".into());
         assert!(

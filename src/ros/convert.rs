@@ -6,7 +6,7 @@
 use crate::model::{AgentSpec, Decision, Vec2};
 use crate::msgs::{AgentSpecMsg, Odometry, RiskStateMsg};
 
-pub use crate::bag::convert::{command, odometry, risk_state, spec_msg};
+pub use crate::bag::convert::{accel_command, command, odometry, risk_state, spec_msg};
 
 /// An agent's state as read from odometry: (stamp in ns, position, velocity).
 #[derive(Clone, Copy, Debug, PartialEq)]

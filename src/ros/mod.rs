@@ -10,12 +10,13 @@
 //! | topic | type | who | QoS |
 //! | --- | --- | --- | --- |
 //! | `/<agent>/odom` | `nav_msgs/msg/Odometry` | sim -> all | reliable, volatile, keep last 1 |
-//! | `/<agent>/cmd_vel` | `geometry_msgs/msg/TwistStamped` | agent -> sim | reliable, volatile, keep last 1 |
+//! | `/<agent>/cmd_vel` | `geometry_msgs/msg/TwistStamped` | agent -> sim (single integrators) | reliable, volatile, keep last 1 |
+//! | `/<agent>/cmd_accel` | `geometry_msgs/msg/AccelStamped` | agent -> sim (double integrators) | reliable, volatile, keep last 1 |
 //! | `/<agent>/spec` | `riskshare_msgs/msg/AgentSpec` | agent -> all | reliable, transient local, keep last 1 |
 //! | `/<agent>/risk` | `riskshare_msgs/msg/RiskState` | agent -> sim, tools | reliable, volatile, keep last 1 |
 //! | `/clock` | `rosgraph_msgs/msg/Clock` | sim -> all | best effort, volatile, keep last 1 (as rclcpp) |
 //!
-//! No agent subscribes to another agent's `risk` or `cmd_vel`.
+//! No agent subscribes to another agent's `risk`, `cmd_vel` or `cmd_accel`.
 
 pub mod agent;
 pub mod context;
@@ -230,6 +231,49 @@ pub(crate) fn subscribe<M: 'static>(
     let topic = &create_topic(node, agent, kind)?;
     node.create_subscription::<M>(topic, Some(qos))
         .map_err(|e| anyhow::anyhow!("{} subscription of {agent}: {e:?}", kind.base_name()))
+}
+
+/// A publisher of one agent's commands: `TwistStamped` velocities for a single
+/// integrator, `AccelStamped` accelerations for a double integrator (the agent's
+/// `cmd_vel` / `cmd_accel`, or the simulator's `cmd_vel_applied` /
+/// `cmd_accel_applied`).
+pub enum CommandPublisher {
+    /// A single integrator's.
+    Velocity(ros2_client::Publisher<crate::msgs::TwistStamped>),
+    /// A double integrator's.
+    Acceleration(ros2_client::Publisher<crate::msgs::AccelStamped>),
+}
+
+impl CommandPublisher {
+    /// The publisher of `agent`'s commands (`accel`: a double integrator's) on its
+    /// command topic, or (`applied`) on the simulator's topic of what it applied.
+    pub fn create(
+        node: &mut ros2_client::Node,
+        agent: &str,
+        accel: bool,
+        applied: bool,
+    ) -> anyhow::Result<Self> {
+        let (cmd, applied_kind) = MessageKind::commands(accel);
+        let kind = if applied { applied_kind } else { cmd };
+        Ok(if accel {
+            CommandPublisher::Acceleration(create_publisher(node, agent, kind)?)
+        } else {
+            CommandPublisher::Velocity(create_publisher(node, agent, kind)?)
+        })
+    }
+
+    /// Publishes the command `u` (m/s or m/s^2) stamped `stamp_nanos` (the observation
+    /// it answers, or the step it was applied at).
+    pub fn publish(&self, stamp_nanos: u64, u: crate::model::Vec2) -> Result<(), String> {
+        match self {
+            CommandPublisher::Velocity(p) => p
+                .publish(convert::command(stamp_nanos, u))
+                .map_err(|e| format!("{e:?}")),
+            CommandPublisher::Acceleration(p) => p
+                .publish(convert::accel_command(stamp_nanos, u))
+                .map_err(|e| format!("{e:?}")),
+        }
+    }
 }
 
 /// Aborts the forwarding tasks and waits until they are gone (their readers dropped).

@@ -25,8 +25,8 @@
 
 use crate::bag::{BagError, BagMessage, BagReader, MsgType};
 use crate::msgs::{
-    AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg, Time,
-    TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg,
+    Time, TwistStamped,
 };
 use crate::ros::agent::shutdown_signal;
 use crate::ros::{self, DdsKind, DiscoveryRange, MessageKind, RosContextConfig};
@@ -274,6 +274,7 @@ enum AnyPublisher {
     Clock(Publisher<Clock>),
     Odometry(Publisher<Odometry>),
     TwistStamped(Publisher<TwistStamped>),
+    AccelStamped(Publisher<AccelStamped>),
     AgentSpec(Publisher<AgentSpecMsg>),
     RiskState(Publisher<RiskStateMsg>),
     ParameterEvent(Publisher<ParameterEvent>),
@@ -295,6 +296,9 @@ impl AnyPublisher {
             MsgType::Odometry => AnyPublisher::Odometry(node.create_publisher(&t, q).map_err(err)?),
             MsgType::TwistStamped => {
                 AnyPublisher::TwistStamped(node.create_publisher(&t, q).map_err(err)?)
+            }
+            MsgType::AccelStamped => {
+                AnyPublisher::AccelStamped(node.create_publisher(&t, q).map_err(err)?)
             }
             MsgType::AgentSpec => {
                 AnyPublisher::AgentSpec(node.create_publisher(&t, q).map_err(err)?)
@@ -319,6 +323,7 @@ impl AnyPublisher {
             (AnyPublisher::Clock(p), BagMessage::Clock(m)) => p.publish(m).map_err(e),
             (AnyPublisher::Odometry(p), BagMessage::Odometry(m)) => p.publish(*m).map_err(e),
             (AnyPublisher::TwistStamped(p), BagMessage::TwistStamped(m)) => p.publish(m).map_err(e),
+            (AnyPublisher::AccelStamped(p), BagMessage::AccelStamped(m)) => p.publish(m).map_err(e),
             (AnyPublisher::AgentSpec(p), BagMessage::AgentSpec(m)) => p.publish(m).map_err(e),
             (AnyPublisher::RiskState(p), BagMessage::RiskState(m)) => p.publish(*m).map_err(e),
             (AnyPublisher::ParameterEvent(p), BagMessage::ParameterEvent(m)) => {
@@ -336,6 +341,7 @@ impl AnyPublisher {
             AnyPublisher::Clock(p) => p.get_subscription_count(node),
             AnyPublisher::Odometry(p) => p.get_subscription_count(node),
             AnyPublisher::TwistStamped(p) => p.get_subscription_count(node),
+            AnyPublisher::AccelStamped(p) => p.get_subscription_count(node),
             AnyPublisher::AgentSpec(p) => p.get_subscription_count(node),
             AnyPublisher::RiskState(p) => p.get_subscription_count(node),
             AnyPublisher::ParameterEvent(p) => p.get_subscription_count(node),

@@ -13,8 +13,11 @@ Both readers must agree message for message on the odometry. From the odometry t
 script recomputes, per stamp, the smallest centre distance over all pairs of agents
 and the smallest |d| - (r_i + r_j) (radii from the spec topics), and prints JSON:
 
-  {"messages": N, "topics": {topic: count}, "steps": S,
+  {"messages": N, "topics": {topic: count}, "types": {topic: type}, "steps": S,
    "min_distance_m": D, "min_margin_m": M}
+
+where each topic's type is the one both readers agree on (e.g.
+geometry_msgs/msg/AccelStamped for a double integrator's /<agent>/cmd_accel).
 
 Exit status 0 when every check passes, 1 (with a message on stderr) otherwise.
 """
@@ -57,7 +60,10 @@ def read_with_mcap(path):
         for schema in summary.schemas.values():
             if schema.encoding != "ros2msg":
                 fail(f"schema {schema.name} has encoding {schema.encoding!r}")
-        live = any(c.topic.endswith("/cmd_vel_applied") for c in summary.channels.values())
+        live = any(c.topic.endswith(("/cmd_vel_applied", "/cmd_accel_applied"))
+                   for c in summary.channels.values())
+        types = {c.topic: summary.schemas[c.schema_id].name
+                 for c in summary.channels.values()}
         for channel in summary.channels.values():
             if channel.message_encoding != "cdr":
                 fail(f"{channel.topic}: message encoding {channel.message_encoding!r}")
@@ -86,11 +92,10 @@ def read_with_mcap(path):
                 stamp = ros_msg.clock.sec * 10**9 + ros_msg.clock.nanosec
             # What the recorder published itself (odometry, /clock, the simulator's applied
             # commands and diagnostics) is logged at its own stamp. What it received from
-            # the agents (live recordings: cmd_vel, risk) is logged at the sim time it
-            # arrived, never before the stamp it answers; specs carry their publication
-            # time.
-            received = live and (channel.topic.endswith("/cmd_vel")
-                                 or channel.topic.endswith("/risk"))
+            # the agents (live recordings: cmd_vel or cmd_accel, risk) is logged at the sim
+            # time it arrived, never before the stamp it answers; specs carry their
+            # publication time.
+            received = live and channel.topic.endswith(("/cmd_vel", "/cmd_accel", "/risk"))
             if schema.name == "riskshare_msgs/msg/AgentSpec" and live:
                 stamp = None
             if stamp is not None and received:
@@ -107,7 +112,7 @@ def read_with_mcap(path):
         counted = summary.statistics.message_count
         if counted != total:
             fail(f"statistics count {counted} messages, decoded {total}")
-    return odom, radius, dict(topics), total
+    return odom, radius, dict(topics), types, total
 
 
 def read_with_rosbags(path):
@@ -116,6 +121,7 @@ def read_with_rosbags(path):
 
     store = get_typestore(Stores.EMPTY)
     odom = {}
+    types_rb = {}
     total = 0
     with Reader(Path(path)) as reader:
         types = {}
@@ -124,6 +130,7 @@ def read_with_rosbags(path):
                 fail(f"rosbags: {conn.topic} is {conn.ext.serialization_format}")
             if not conn.ext.offered_qos_profiles:
                 fail(f"rosbags: {conn.topic} has no offered QoS profile")
+            types_rb[conn.topic] = conn.msgtype
             # The bag's own (ros2msg) definition, dependencies included.
             sections = conn.msgdef.data.split("=" * 80 + "\n")
             name = conn.msgtype
@@ -143,7 +150,7 @@ def read_with_rosbags(path):
                 odom[(stamp, msg.child_frame_id)] = (p.x, p.y)
         if reader.message_count != total:
             fail(f"rosbags: metadata says {reader.message_count} messages, read {total}")
-    return odom, total
+    return odom, types_rb, total
 
 
 def main():
@@ -151,10 +158,12 @@ def main():
         print("usage: check_bag.py BAG.mcap", file=sys.stderr)
         sys.exit(2)
     path = sys.argv[1]
-    odom, radius, topics, total = read_with_mcap(path)
-    odom_rb, total_rb = read_with_rosbags(path)
+    odom, radius, topics, types, total = read_with_mcap(path)
+    odom_rb, types_rb, total_rb = read_with_rosbags(path)
     if total_rb != total:
         fail(f"mcap read {total} messages, rosbags {total_rb}")
+    if types_rb != types:
+        fail(f"mcap and rosbags see different topic types: {types} vs {types_rb}")
     if odom_rb != odom:
         fail("mcap and rosbags decode different odometry")
     by_stamp = defaultdict(dict)
@@ -171,6 +180,7 @@ def main():
     print(json.dumps({
         "messages": total,
         "topics": topics,
+        "types": types,
         "steps": len(by_stamp),
         "min_distance_m": min_d if math.isfinite(min_d) else None,
         "min_margin_m": min_margin if math.isfinite(min_margin) else None,

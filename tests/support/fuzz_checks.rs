@@ -9,8 +9,13 @@
 use riskshare::bag::cdr;
 use riskshare::bag::convert;
 use riskshare::controller;
-use riskshare::model::{AgentSpec, Decision, Mat2, MethodParams, NeighbourShare, QpStatus, Vec2};
-use riskshare::msgs::{AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped};
+use riskshare::model::{
+    AgentSpec, Decision, Dynamics, Mat2, MethodParams, NeighbourShare, QpStatus, Vec2,
+};
+use riskshare::msgs::{
+    AccelStamped, AgentSpecMsg, Clock, Odometry, RiskStateMsg, Time, TwistStamped,
+};
+use riskshare::qp::Bounds;
 use riskshare::scenario::Scenario;
 use riskshare::snapshot::{self, Snapshot};
 use riskshare::validate::{self, Limits};
@@ -47,6 +52,17 @@ fn assert_spec_in_range(s: &AgentSpec, limits: &Limits) {
     );
     assert!(s.noise_mean.iter().all(|v| v.is_finite()), "noise_mean");
     assert!(s.noise_cov.iter().all(|v| v.is_finite()), "noise_cov");
+    if let Dynamics::Double { a_max, gamma2, dt } = s.dynamics {
+        assert!(
+            a_max > 0.0 && a_max <= limits.max_accel_mps2,
+            "a_max {a_max}"
+        );
+        assert!(
+            gamma2 > 0.0 && gamma2 <= limits.max_gamma,
+            "gamma2 {gamma2}"
+        );
+        assert!(dt > 0.0 && dt <= limits.max_period_s, "dt {dt}");
+    }
     assert!(s.validate().is_ok(), "accepted spec fails validate");
 }
 
@@ -85,6 +101,31 @@ pub fn cdr_twist_stamped(bytes: &[u8]) {
             assert_in_box(c.velocity, u_max, "cmd_vel");
             let raw = convert::command_velocity(&m);
             assert_eq!(c.clamped, raw != c.velocity, "clamped flag");
+        }
+    }
+    let _ = m.header.stamp.to_nanos();
+}
+
+/// `geometry_msgs/AccelStamped` bytes: an accepted acceleration is finite and inside the
+/// (asymmetric) box it was checked against.
+pub fn cdr_accel_stamped(bytes: &[u8]) {
+    let Some(m) = decode_stable::<AccelStamped>(bytes) else {
+        return;
+    };
+    let boxes = [
+        Bounds::symmetric(4.0),
+        Bounds {
+            lo: Vec2::new(-4.0, -0.5),
+            hi: Vec2::new(1.5, 4.0),
+        },
+    ];
+    for bx in boxes {
+        if let Ok(c) = validate::accel_command(&m, &bx) {
+            let a = c.acceleration;
+            assert!(a.x.is_finite() && a.y.is_finite(), "cmd_accel {a:?}");
+            assert!(bx.contains(a, 0.0), "cmd_accel {a:?} outside {bx:?}");
+            let raw = convert::command_acceleration(&m);
+            assert_eq!(c.clamped, raw != a, "clamped flag");
         }
     }
     let _ = m.header.stamp.to_nanos();
@@ -270,9 +311,33 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
             ))),
         ),
         (
+            "cdr_accel_stamped",
+            cdr_accel_stamped,
+            enc(cdr::encode(&convert::accel_command(
+                7_000_000,
+                Vec2::new(1.25, -3.5),
+            ))),
+        ),
+        (
             "cdr_agent_spec",
             cdr_agent_spec,
             enc(cdr::encode(&convert::spec_msg("agent_0", 0, &spec))),
+        ),
+        (
+            "cdr_agent_spec_double_integrator",
+            cdr_agent_spec,
+            enc(cdr::encode(&convert::spec_msg(
+                "V1",
+                0,
+                &AgentSpec {
+                    dynamics: Dynamics::Double {
+                        a_max: 4.0,
+                        gamma2: 1.0,
+                        dt: 0.05,
+                    },
+                    ..spec.clone()
+                },
+            ))),
         ),
         (
             "cdr_risk_state",

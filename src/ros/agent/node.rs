@@ -3,7 +3,7 @@
 use super::core::AgentCore;
 use super::settings::{AgentArgs, AgentMode, Settings, initial_settings};
 use crate::model::{Decision, Vec2};
-use crate::msgs::{AgentSpecMsg, Odometry, ParameterEvent, RiskStateMsg, Time, TwistStamped};
+use crate::msgs::{AgentSpecMsg, Odometry, ParameterEvent, RiskStateMsg, Time};
 use crate::ros::convert;
 use crate::ros::{self, DdsKind, MessageKind, RosContextConfig};
 use crate::scenario::Scenario;
@@ -276,8 +276,12 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let me_name = args.name.clone();
     let spec_pub: Publisher<AgentSpecMsg> =
         ros::create_publisher(&mut node, &me_name, MessageKind::Spec)?;
-    let cmd_pub: Publisher<TwistStamped> =
-        ros::create_publisher(&mut node, &me_name, MessageKind::CmdVel)?;
+    // A double integrator commands accelerations on cmd_accel, a single integrator
+    // velocities on cmd_vel (its dynamics is the scenario's: a parameter changes only
+    // gamma).
+    let own_accel = core.own_spec().dynamics.is_double();
+    let cmd_topic = MessageKind::commands(own_accel).0.base_name();
+    let cmd_pub = ros::CommandPublisher::create(&mut node, &me_name, own_accel, false)?;
     let risk_pub: Publisher<RiskStateMsg> =
         ros::create_publisher(&mut node, &me_name, MessageKind::Risk)?;
     let start_events = announce_settings(&mut node, &me_name, core.settings())?;
@@ -370,9 +374,8 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         let now = Instant::now();
         if let Some(ans) = core.try_answer(now) {
             // The command first: it is what the simulator waits for.
-            if let Err(e) = cmd_pub.publish(convert::command(ans.stamp_nanos, ans.decision.command))
-            {
-                tracing::warn!("cannot publish cmd_vel: {e:?}");
+            if let Err(e) = cmd_pub.publish(ans.stamp_nanos, ans.decision.command) {
+                tracing::warn!("cannot publish {cmd_topic}: {e}");
             }
             let risk = convert::risk_state(
                 &me_name,
@@ -392,7 +395,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             // Own odometry stale: stop, and say so.
             let stop = Decision::stop(Vec2::zeros(), core.settings().method().ok());
             let _ = risk_pub.publish(convert::risk_state(&me_name, stamp, &stop, &names, 0.0));
-            let _ = cmd_pub.publish(convert::command(stamp, Vec2::zeros()));
+            let _ = cmd_pub.publish(stamp, Vec2::zeros());
             if last_stale_report.is_none() && answers > 0 {
                 tracing::warn!("own odometry stale: commanding zero");
             }

@@ -3,13 +3,15 @@
 //! on its own.
 
 use crate::bag::BagWriter;
-use crate::model::{Decision, Vec2};
+use crate::model::{AgentObs, AgentSpec, Decision, Vec2};
 use crate::msgs::{
-    AgentSpecMsg, DiagnosticArray, DiagnosticStatus, KeyValue, ParameterEvent, RiskStateMsg, Time,
-    TwistStamped,
+    AccelStamped, AgentSpecMsg, DiagnosticArray, DiagnosticStatus, KeyValue, ParameterEvent,
+    RiskStateMsg, Time, TwistStamped,
 };
+use crate::qp::Bounds;
 use crate::ros::convert;
 use crate::runner::{StepRecord, StepSink};
+use crate::topics::MessageKind;
 use ros2_client::Gid;
 use serde::Serialize;
 use std::io::Write;
@@ -40,12 +42,14 @@ pub struct SimStats {
     /// The largest wall-clock interval between two consecutive step publications (ms):
     /// in realtime, how far the simulator itself fell behind its rate.
     pub max_step_interval_ms: f64,
-    /// `cmd_vel` and `risk` samples ignored for their stamp: newer than the current step
-    /// (a clock running ahead) or older than the one already held (out of order).
+    /// `cmd_vel` / `cmd_accel` and `risk` samples ignored for their stamp: newer than the
+    /// current step (a clock running ahead) or older than the one already held (out of
+    /// order).
     pub rejected_stamps: u64,
-    /// `cmd_vel` samples refused for their content (non-finite velocity).
+    /// `cmd_vel` / `cmd_accel` samples refused for their content (non-finite command).
     pub rejected_commands: u64,
-    /// `cmd_vel` samples outside the agent's box, applied clamped into it.
+    /// Commands outside the agent's box, applied clamped into it (a double integrator's
+    /// held command is clamped again into each later step's box).
     pub clamped_commands: u64,
     /// Realtime: how many applied commands answered the current step (index 0), the
     /// one before (1), two before (2), or older (3): a late command is held and applied
@@ -146,8 +150,10 @@ impl StateLine {
 /// What the node hands the core.
 #[derive(Debug)]
 pub enum Event {
-    /// A `cmd_vel` of agent `.0`, received at `.2`.
+    /// A `cmd_vel` of (single-integrator) agent `.0`, received at `.2`.
     Cmd(usize, TwistStamped, Instant),
+    /// A `cmd_accel` of (double-integrator) agent `.0`, received at `.2`.
+    Accel(usize, AccelStamped, Instant),
     /// A `RiskState` of agent `.0`.
     Risk(usize, Box<RiskStateMsg>),
     /// A spec on agent `.0`'s topic, from the writer `.2`.
@@ -164,6 +170,7 @@ pub enum Event {
 #[derive(Debug)]
 enum Received {
     Cmd(usize, TwistStamped),
+    Accel(usize, AccelStamped),
     Risk(usize, Box<RiskStateMsg>),
     Spec(usize, AgentSpecMsg),
     Param(Box<ParameterEvent>),
@@ -238,8 +245,12 @@ fn note_miss(link: &mut AgentLink) {
 #[derive(Debug)]
 pub struct SimCore {
     pub(crate) names: Vec<String>,
-    /// Each agent's velocity bound: commands are applied clamped into its box.
-    u_max: Vec<f64>,
+    /// Whether each agent is a double integrator (commands on `cmd_accel`).
+    accel: Vec<bool>,
+    /// Each agent's command box at the current step: commands are applied clamped into
+    /// it. Fixed (`|u_k| <= u_max`) for a single integrator; for a double integrator
+    /// [`crate::controller::command_box`] of its state, set by [`SimCore::set_boxes`].
+    boxes: Vec<Bounds>,
     /// Refused and clamped commands, with rate-limited warnings.
     pub(crate) rejects: crate::validate::RejectCounter,
     pub(crate) links: Vec<AgentLink>,
@@ -273,13 +284,21 @@ pub struct Applied {
 pub const LOCKSTEP_GIVE_UP: u32 = 3;
 
 impl SimCore {
-    /// The core for agents `names` with velocity bounds `u_max`, steps of `dt_s`;
-    /// `recording`: keep what arrives for a bag.
-    pub fn new(names: Vec<String>, u_max: Vec<f64>, dt_s: f64, recording: bool) -> Self {
+    /// The core for agents `names` with specifications `specs` (their dynamics and
+    /// command bounds), steps of `dt_s`; `recording`: keep what arrives for a bag. A
+    /// double integrator's box is `|u_k| <= a_max` until [`SimCore::set_boxes`].
+    pub fn new(names: Vec<String>, specs: &[AgentSpec], dt_s: f64, recording: bool) -> Self {
         let n = names.len();
         Self {
             names,
-            u_max,
+            accel: specs.iter().map(|s| s.dynamics.is_double()).collect(),
+            boxes: specs
+                .iter()
+                .map(|s| match s.dynamics {
+                    crate::model::Dynamics::Single => Bounds::symmetric(s.u_max),
+                    crate::model::Dynamics::Double { a_max, .. } => Bounds::symmetric(a_max),
+                })
+                .collect(),
             rejects: crate::validate::RejectCounter::new(crate::ros::agent::REJECT_WARN_PERIOD),
             links: vec![AgentLink::default(); n],
             current_stamp: 0,
@@ -293,6 +312,40 @@ impl SimCore {
             expired: 0,
             missing_risk: 0,
         }
+    }
+
+    /// Whether agent `j` is a double integrator (its commands are accelerations on
+    /// `cmd_accel`).
+    pub fn is_accel(&self, j: usize) -> bool {
+        self.accel.get(j).copied().unwrap_or(false)
+    }
+
+    /// The command box of every agent at the step about to be published, from what the
+    /// agents observe of themselves at it ([`crate::controller::command_box`], the box
+    /// the agents' own decisions are clamped into): a double integrator's depends on its
+    /// velocity. Call before [`SimCore::begin_step`].
+    pub fn set_boxes(&mut self, obs: &[AgentObs]) {
+        for (j, o) in obs.iter().enumerate() {
+            if let Some(b) = self.boxes.get_mut(j) {
+                *b = crate::controller::command_box(o);
+            }
+        }
+    }
+
+    /// A double integrator's held command clamped into this step's box (a command held
+    /// from an earlier step may lie outside it); counted as a clamp when it moves.
+    fn in_box(&mut self, j: usize, u: Vec2) -> Vec2 {
+        if !self.is_accel(j) {
+            return u;
+        }
+        let c = self.boxes[j].clamp(u);
+        if c != u {
+            self.links[j].cmd_clamped = true;
+            let topic = MessageKind::CmdAccel.topic(&self.names[j]);
+            self.rejects
+                .record(&topic, crate::validate::Reason::Clamped);
+        }
+        c
     }
 
     /// The step stamped `k` (ns) is being published: from now on a sample stamped
@@ -332,7 +385,7 @@ impl SimCore {
         for j in 0..n {
             match self.links[j].cmd {
                 Some((s, u, at)) if s == k => {
-                    out.commands[j] = u;
+                    out.commands[j] = self.in_box(j, u);
                     out.answered[j] = Some(s);
                     self.latencies
                         .push(at.saturating_duration_since(t_pub).as_secs_f64() * 1e6);
@@ -366,7 +419,7 @@ impl SimCore {
         for j in 0..n {
             if let Some((s, u, at)) = self.links[j].cmd {
                 if now.saturating_duration_since(at) <= cmd_timeout {
-                    out.commands[j] = u;
+                    out.commands[j] = self.in_box(j, u);
                     out.answered[j] = Some(s);
                     let age = (k.saturating_sub(s) as f64 / self.step_nanos).round() as usize;
                     self.applied_age[age.min(AGE_BUCKETS - 1)] += 1;
@@ -444,58 +497,47 @@ impl SimCore {
 
     /// Takes one message from an agent (or a `/parameter_events` sample).
     pub fn handle(&mut self, ev: Event) {
-        // Every command is recorded as it arrived, whatever is made of it.
-        if let Event::Cmd(j, msg, _) = &ev
-            && self.recording
-        {
-            self.received
-                .push((self.current_stamp, Received::Cmd(*j, msg.clone())));
+        // Every command is recorded as it arrived, whatever is made of it (one of the
+        // wrong kind for the agent's dynamics has no channel in the bag: it is only
+        // refused and counted).
+        if self.recording {
+            match &ev {
+                Event::Cmd(j, msg, _) if !self.is_accel(*j) => self
+                    .received
+                    .push((self.current_stamp, Received::Cmd(*j, msg.clone()))),
+                Event::Accel(j, msg, _) if self.is_accel(*j) => self
+                    .received
+                    .push((self.current_stamp, Received::Accel(*j, msg.clone()))),
+                _ => {}
+            }
         }
         match ev {
-            Event::Cmd(j, msg, at) => match crate::validate::command(&msg, self.u_max[j]) {
-                Ok(checked) => {
-                    let (stamp, u) = (msg.header.stamp.to_nanos(), checked.velocity);
-                    if checked.clamped {
-                        // Outside the agent's box (a faulty or hostile publisher): applied
-                        // clamped into the box, counted, reported at a limited rate.
-                        let topic = format!("/{}/cmd_vel", self.names[j]);
-                        self.rejects
-                            .record(&topic, crate::validate::Reason::Clamped);
-                        if self.rejects.should_warn(&topic, Instant::now()) {
-                            tracing::warn!(
-                                "cmd_vel of {} outside its box (u_max {}): clamped",
-                                self.names[j],
-                                self.u_max[j]
-                            );
-                        }
-                    }
-                    let link = &mut self.links[j];
-                    let held = link.cmd.map(|(s, _, _)| s);
-                    if stamp_acceptable(stamp, held, self.current_stamp) {
-                        if let Some((_, _, prev)) = link.cmd {
-                            link.max_command_gap =
-                                link.max_command_gap.max(at.saturating_duration_since(prev));
-                        }
-                        link.cmd = Some((stamp, u, at));
-                        link.cmd_clamped = checked.clamped;
-                    } else {
-                        self.rejected_stamps += 1;
-                        tracing::warn!(
-                            agent = %self.names[j],
-                            stamp,
-                            held = ?held,
-                            current = self.current_stamp,
-                            "cmd_vel with a stamp from the future or older than the held one: ignored"
-                        );
-                    }
-                }
-                Err(e) => {
-                    let topic = format!("/{}/cmd_vel", self.names[j]);
-                    if let Some(line) = self.rejects.reject(&topic, &e, Instant::now()) {
-                        tracing::warn!("{line}");
-                    }
-                }
-            },
+            Event::Cmd(j, msg, at) => {
+                let checked = if self.is_accel(j) {
+                    Err(crate::validate::InputError::Malformed(format!(
+                        "{} is a double integrator: its commands are accelerations on \
+                         cmd_accel",
+                        self.names[j]
+                    )))
+                } else {
+                    // A single integrator's box is symmetric: `hi.x` is its u_max.
+                    crate::validate::command(&msg, self.boxes[j].hi.x)
+                        .map(|c| (c.velocity, c.clamped))
+                };
+                self.take_command(j, msg.header.stamp.to_nanos(), checked, at);
+            }
+            Event::Accel(j, msg, at) => {
+                let checked = if self.is_accel(j) {
+                    crate::validate::accel_command(&msg, &self.boxes[j])
+                        .map(|c| (c.acceleration, c.clamped))
+                } else {
+                    Err(crate::validate::InputError::Malformed(format!(
+                        "{} is a single integrator: its commands are velocities on cmd_vel",
+                        self.names[j]
+                    )))
+                };
+                self.take_command(j, msg.header.stamp.to_nanos(), checked, at);
+            }
             Event::Risk(j, msg) => {
                 // Only a well-formed RiskState is recorded and scored (a malformed one is
                 // refused and counted, like a malformed command).
@@ -555,6 +597,58 @@ impl SimCore {
                 }
             }
             Event::Bad(e) => tracing::warn!("undecodable sample: {e}"),
+        }
+    }
+
+    /// Holds agent `j`'s command stamped `stamp` (received at `at`), as checked (the
+    /// command inside the box and whether it was clamped into it), if its stamp may
+    /// replace the held one; counts and reports what is refused or clamped, on the
+    /// topic the command came from.
+    fn take_command(
+        &mut self,
+        j: usize,
+        stamp: u64,
+        checked: Result<(Vec2, bool), crate::validate::InputError>,
+        at: Instant,
+    ) {
+        let topic = MessageKind::commands(self.is_accel(j))
+            .0
+            .topic(&self.names[j]);
+        let (u, clamped) = match checked {
+            Ok(c) => c,
+            Err(e) => {
+                if let Some(line) = self.rejects.reject(&topic, &e, Instant::now()) {
+                    tracing::warn!("{line}");
+                }
+                return;
+            }
+        };
+        if clamped {
+            // Outside the agent's box (a faulty or hostile publisher): applied clamped
+            // into the box, counted, reported at a limited rate.
+            self.rejects
+                .record(&topic, crate::validate::Reason::Clamped);
+            if self.rejects.should_warn(&topic, Instant::now()) {
+                tracing::warn!("{topic} outside its box ({:?}): clamped", self.boxes[j]);
+            }
+        }
+        let link = &mut self.links[j];
+        let held = link.cmd.map(|(s, _, _)| s);
+        if stamp_acceptable(stamp, held, self.current_stamp) {
+            if let Some((_, _, prev)) = link.cmd {
+                link.max_command_gap = link.max_command_gap.max(at.saturating_duration_since(prev));
+            }
+            link.cmd = Some((stamp, u, at));
+            link.cmd_clamped = clamped;
+        } else {
+            self.rejected_stamps += 1;
+            tracing::warn!(
+                agent = %self.names[j],
+                stamp,
+                held = ?held,
+                current = self.current_stamp,
+                "{topic} with a stamp from the future or older than the held one: ignored"
+            );
         }
     }
 
@@ -647,6 +741,7 @@ impl SimCore {
         for (at, r) in self.received.drain(..) {
             match r {
                 Received::Cmd(j, m) => bag.write_cmd_msg(j, at, &m),
+                Received::Accel(j, m) => bag.write_accel_msg(j, at, &m),
                 Received::Risk(j, m) => bag.write_risk_msg(j, at, &m),
                 Received::Spec(j, m) => bag.write_spec_msg(j, at, &m),
                 Received::Param(m) => bag.write_parameter_event(at, &m),
@@ -709,8 +804,20 @@ mod tests {
     const DT: f64 = 0.1;
     const STEP: u64 = 100_000_000;
 
+    fn spec(dynamics: crate::model::Dynamics) -> AgentSpec {
+        AgentSpec {
+            radius: 0.5,
+            gamma: 1.0,
+            u_max: 1.0,
+            noise_mean: Vec2::zeros(),
+            noise_cov: crate::model::Mat2::zeros(),
+            dynamics,
+        }
+    }
+
     fn core() -> SimCore {
-        SimCore::new(vec!["a".into(), "b".into()], vec![1.0, 1.0], DT, true)
+        let si = spec(Default::default());
+        SimCore::new(vec!["a".into(), "b".into()], &[si.clone(), si], DT, true)
     }
 
     fn cmd(j: usize, stamp: u64, u: Vec2, at: Instant) -> Event {
@@ -888,5 +995,132 @@ mod tests {
         let applied = c.apply_lockstep(STEP, t);
         assert_eq!(applied.commands[0], Vec2::zeros());
         assert_eq!(c.stats("lockstep", 1, 1.0).rejected_stamps, 1);
+    }
+
+    fn di_core() -> SimCore {
+        let di = spec(crate::model::Dynamics::Double {
+            a_max: 4.0,
+            gamma2: 1.0,
+            dt: DT,
+        });
+        SimCore::new(
+            vec!["a".into(), "b".into()],
+            &[di, spec(Default::default())],
+            DT,
+            true,
+        )
+    }
+
+    fn obs(velocity: Vec2) -> Vec<AgentObs> {
+        let di = spec(crate::model::Dynamics::Double {
+            a_max: 4.0,
+            gamma2: 1.0,
+            dt: DT,
+        });
+        vec![
+            AgentObs {
+                id: 0,
+                position: Vec2::zeros(),
+                velocity,
+                spec: di,
+            },
+            AgentObs {
+                id: 1,
+                position: Vec2::new(5.0, 0.0),
+                velocity: Vec2::zeros(),
+                spec: spec(Default::default()),
+            },
+        ]
+    }
+
+    fn accel(j: usize, stamp: u64, u: Vec2, at: Instant) -> Event {
+        Event::Accel(j, convert::accel_command(stamp, u), at)
+    }
+
+    #[test]
+    fn a_double_integrators_acceleration_is_applied_exactly_inside_its_box_and_clamped_outside() {
+        let mut c = di_core();
+        let t = Instant::now();
+        // v_x = 0.9 with v_max 1, dt 0.1: u_x <= (1 - 0.9) / 0.1 = 1, well inside a_max 4.
+        c.set_boxes(&obs(Vec2::new(0.9, 0.0)));
+        c.begin_step(0);
+        let inside = Vec2::new(0.1 + 0.2, -3.5);
+        c.handle(accel(0, 0, inside, t));
+        c.handle(cmd(1, 0, Vec2::new(0.5, 0.0), t));
+        c.handle(risk("a", 0));
+        c.handle(risk("b", 0));
+        assert!(c.answered_all(&c.live(), 0));
+        let applied = c.apply_lockstep(0, t);
+        assert_eq!(applied.commands[0], inside, "applied bit for bit");
+        assert_eq!(c.stats("lockstep", 1, 1.0).clamped_commands, 0);
+        // Next step: 3 m/s^2 along x would exceed the next step's velocity bound.
+        c.set_boxes(&obs(Vec2::new(0.9, 0.0)));
+        c.begin_step(STEP);
+        c.handle(accel(0, STEP, Vec2::new(3.0, -9.0), t));
+        let applied = c.apply_lockstep(STEP, t);
+        let hi = (1.0 - 0.9) / DT;
+        assert_eq!(applied.commands[0], Vec2::new(hi, -4.0));
+        let d = c.diagnostics(STEP, &applied.commands, &applied.answered);
+        assert_eq!(level(&d, 0).1, Some("true"));
+        assert_eq!(c.stats("lockstep", 2, 1.0).clamped_commands, 1);
+        assert_eq!(
+            c.rejects
+                .count("/a/cmd_accel", crate::validate::Reason::Clamped),
+            1
+        );
+    }
+
+    #[test]
+    fn a_held_acceleration_is_clamped_into_the_box_of_the_step_it_is_applied_at() {
+        let mut c = di_core();
+        let t0 = Instant::now();
+        c.set_boxes(&obs(Vec2::zeros()));
+        c.begin_step(0);
+        c.handle(accel(0, 0, Vec2::new(4.0, 0.0), t0));
+        // By the next tick the agent is at 0.8 m/s: 4 m/s^2 for 0.1 s would exceed 1 m/s.
+        c.set_boxes(&obs(Vec2::new(0.8, 0.0)));
+        c.begin_step(STEP);
+        let applied = c.apply_realtime(STEP, t0, t0, Duration::from_secs(1));
+        assert_eq!(applied.answered[0], Some(0));
+        assert!((applied.commands[0].x - 2.0).abs() < 1e-12, "{applied:?}");
+        let d = c.diagnostics(STEP, &applied.commands, &applied.answered);
+        assert_eq!(level(&d, 0).1, Some("true"), "reported as clamped");
+    }
+
+    #[test]
+    fn a_command_of_the_wrong_kind_for_the_agents_dynamics_is_refused() {
+        let mut c = di_core();
+        let t = Instant::now();
+        c.begin_step(0);
+        c.handle(cmd(0, 0, Vec2::new(0.5, 0.0), t));
+        c.handle(accel(1, 0, Vec2::new(0.5, 0.0), t));
+        assert!(
+            c.received.is_empty(),
+            "a command of the wrong kind is not recorded"
+        );
+        let applied = c.apply_lockstep(0, t);
+        assert_eq!(applied.answered, vec![None, None]);
+        assert_eq!(
+            c.rejects
+                .count("/a/cmd_accel", crate::validate::Reason::Malformed),
+            1
+        );
+        assert_eq!(
+            c.rejects
+                .count("/b/cmd_vel", crate::validate::Reason::Malformed),
+            1
+        );
+        let e = {
+            let mut bad = c;
+            bad.begin_step(STEP);
+            bad.handle(Event::Accel(
+                0,
+                convert::accel_command(STEP, Vec2::new(f64::NAN, 0.0)),
+                t,
+            ));
+            bad.rejects
+                .count("/a/cmd_accel", crate::validate::Reason::NonFinite)
+        };
+        assert_eq!(e, 1, "a non-finite acceleration is refused");
     }
 }

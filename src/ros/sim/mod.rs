@@ -16,11 +16,12 @@
 //! At the end it prints the `RunSummary` JSON (as `riskshare run`) on stdout.
 //!
 //! Besides odometry and `/clock` it publishes its own view of every step:
-//! `/<agent>/cmd_vel_applied` (the command integrated) and `/diagnostics` (answered,
-//! held, missed, clamped, risk scored). With `--out` it records a live bag: those, and
-//! every message the agents published as it arrived (specs, commands, `RiskState`s,
-//! `/parameter_events`), so that `riskshare report` recomputes the summary and every
-//! decision from the bag alone.
+//! `/<agent>/cmd_vel_applied` (the command integrated; `cmd_accel_applied`, an
+//! `AccelStamped`, for a double integrator, whose commands it reads on `cmd_accel`) and
+//! `/diagnostics` (answered, held, missed, clamped, risk scored). With `--out` it
+//! records a live bag: those, and every message the agents published as it arrived
+//! (specs, commands, `RiskState`s, `/parameter_events`), so that `riskshare report`
+//! recomputes the summary and every decision from the bag alone.
 //! The code is in three parts: [`settings`] (the command line and its checks),
 //! [`core`] (everything the simulator decides, without DDS: testable on its own) and
 //! [`node`] (the DDS endpoints and the step loop's timing).

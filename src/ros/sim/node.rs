@@ -8,8 +8,8 @@ use crate::episode::Episode;
 use crate::metrics::RunSummary;
 use crate::model::{Decision, Vec2};
 use crate::msgs::{
-    AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg, Time,
-    TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg,
+    Time, TwistStamped,
 };
 use crate::ros::agent::{load_scenario, shutdown_signal};
 use crate::ros::convert;
@@ -27,7 +27,7 @@ use tokio::sync::mpsc;
 struct Dds {
     odom: Vec<Publisher<Odometry>>,
     clock: Publisher<Clock>,
-    applied: Vec<Publisher<TwistStamped>>,
+    applied: Vec<ros::CommandPublisher>,
     diagnostics: Publisher<DiagnosticArray>,
     node: Node,
     context: ros2_client::Context,
@@ -100,9 +100,9 @@ impl Sim {
     /// a failure is logged, never fatal: nobody needs these to carry on.
     fn publish_view(&self, k: u64, commands: &[Vec2], diagnostics: &DiagnosticArray) {
         for (j, p) in self.dds.applied.iter().enumerate() {
-            if let Err(e) = p.publish(convert::command(k, commands[j])) {
+            if let Err(e) = p.publish(k, commands[j]) {
                 tracing::warn!(
-                    "cannot publish the applied command of {}: {e:?}",
+                    "cannot publish the applied command of {}: {e}",
                     self.core.names[j]
                 );
             }
@@ -116,11 +116,13 @@ impl Sim {
 use crate::ros::rustdds::DISCOVERY_POLL;
 
 /// The simulator's participant, node and endpoints: odometry, `/clock` and its own view
-/// out; every agent's `cmd_vel`, `risk` and `spec`, and every node's
-/// `/parameter_events`, in (forwarded as [`Event`]s).
+/// out; every agent's `cmd_vel` (`cmd_accel` for the double integrators, `accel[j]`),
+/// `risk` and `spec`, and every node's `/parameter_events`, in (forwarded as
+/// [`Event`]s).
 async fn open_dds(
     args: &SimArgs,
     names: &[String],
+    accel: &[bool],
 ) -> anyhow::Result<(
     Dds,
     tokio::task::JoinHandle<()>,
@@ -165,18 +167,33 @@ async fn open_dds(
             n,
             MessageKind::Odom,
         )?);
-        let sub = ros::subscribe::<TwistStamped>(
-            &mut node,
-            n,
-            MessageKind::CmdVel,
-            answer_qos(MessageKind::CmdVel),
-        )?;
-        tasks.push(ros::forward(
-            sub,
-            tx.clone(),
-            move |m, _| Event::Cmd(j, m, Instant::now()),
-            Event::Bad,
-        ));
+        if accel[j] {
+            let sub = ros::subscribe::<AccelStamped>(
+                &mut node,
+                n,
+                MessageKind::CmdAccel,
+                answer_qos(MessageKind::CmdAccel),
+            )?;
+            tasks.push(ros::forward(
+                sub,
+                tx.clone(),
+                move |m, _| Event::Accel(j, m, Instant::now()),
+                Event::Bad,
+            ));
+        } else {
+            let sub = ros::subscribe::<TwistStamped>(
+                &mut node,
+                n,
+                MessageKind::CmdVel,
+                answer_qos(MessageKind::CmdVel),
+            )?;
+            tasks.push(ros::forward(
+                sub,
+                tx.clone(),
+                move |m, _| Event::Cmd(j, m, Instant::now()),
+                Event::Bad,
+            ));
+        }
         let sub = ros::subscribe::<RiskStateMsg>(
             &mut node,
             n,
@@ -226,7 +243,8 @@ async fn open_dds(
     let clock = ros::create_publisher::<Clock>(&mut node, "", MessageKind::Clock)?;
     let applied_pubs = names
         .iter()
-        .map(|n| ros::create_publisher::<TwistStamped>(&mut node, n, MessageKind::AppliedCmd))
+        .zip(accel)
+        .map(|(n, &a)| ros::CommandPublisher::create(&mut node, n, a, true))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let diagnostics_pub =
         ros::create_publisher::<DiagnosticArray>(&mut node, "", MessageKind::Diagnostics)?;
@@ -267,7 +285,12 @@ impl Sim {
                 .collect();
             let writers_missing: Vec<String> = waited
                 .iter()
-                .flat_map(|&j| [(j, MessageKind::CmdVel), (j, MessageKind::Risk)])
+                .flat_map(|&j| {
+                    [
+                        (j, MessageKind::commands(self.core.is_accel(j)).0),
+                        (j, MessageKind::Risk),
+                    ]
+                })
                 .filter(|&(j, kind)| {
                     self.dds
                         .node
@@ -331,14 +354,11 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         None => None,
     };
 
-    let (dds, spinner, rx, tasks) = open_dds(&args, &names).await?;
+    let specs: Vec<crate::model::AgentSpec> = scn.agents.iter().map(|a| a.spec.clone()).collect();
+    let accel: Vec<bool> = specs.iter().map(|s| s.dynamics.is_double()).collect();
+    let (dds, spinner, rx, tasks) = open_dds(&args, &names, &accel).await?;
     let mut sim = Sim {
-        core: SimCore::new(
-            names.clone(),
-            scn.agents.iter().map(|a| a.spec.u_max).collect(),
-            scn.dt,
-            bag.is_some(),
-        ),
+        core: SimCore::new(names.clone(), &specs, scn.dt, bag.is_some()),
         rx,
         dds,
     };
@@ -360,7 +380,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
             waited.iter().all(|&j| s.core.discovered(j))
                 && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait)
                 && waited.iter().all(|&j| {
-                    s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::CmdVel)) >= 1
+                    s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::commands(s.core.is_accel(j)).0)) >= 1
                         && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::Risk)) >= 1
                 })
         }) => r?,
@@ -385,6 +405,9 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let mut max_step_interval = Duration::ZERO;
     while !episode.is_over() {
         let k = episode.world().stamp_nanos();
+        // Each command is clamped into the box of the step it answers (a double
+        // integrator's depends on its velocity), the box the agent's own decision used.
+        sim.core.set_boxes(&episode.observe());
         sim.core.begin_step(k);
         sim.publish_state(episode.world())?;
         let t_pub = Instant::now();
