@@ -16,8 +16,13 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> anyhow::Result<()> {
 
 fn main() -> anyhow::Result<()> {
     let root = Path::new("fuzz/seeds");
-    for (target, _, bytes) in fuzz_checks::cdr_samples() {
-        write(&root.join(target), "valid", &bytes)?;
+    // A sample named `target:variant` is a second valid encoding for `target`.
+    for (name, _, bytes) in fuzz_checks::cdr_samples() {
+        let (target, file) = match name.split_once(':') {
+            Some((target, variant)) => (target, format!("valid_{variant}")),
+            None => (name, "valid".to_string()),
+        };
+        write(&root.join(target), &file, &bytes)?;
     }
     for scenario in ["swap6", "ramp_merge"] {
         let src = format!("scenarios/{scenario}.toml");

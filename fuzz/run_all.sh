@@ -10,7 +10,7 @@ secs="${1:-60}"
 shift || true
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-    targets=(cdr_odometry cdr_twist_stamped cdr_agent_spec cdr_risk_state cdr_clock
+    targets=(cdr_odometry cdr_twist_stamped cdr_accel_stamped cdr_agent_spec cdr_risk_state cdr_clock
         scenario_toml snapshot_json)
 fi
 export RUSTC_BOOTSTRAP=1

@@ -122,7 +122,7 @@ fn every_decoder_accepts_its_own_valid_encoding() {
                         .expect("valid acceleration");
                 assert!(!c.clamped, "the sample lies inside the box");
             }
-            "cdr_agent_spec" | "cdr_agent_spec_double_integrator" => {
+            "cdr_agent_spec" | "cdr_agent_spec:double_integrator" => {
                 let m = cdr::decode(&bytes).expect("decodes");
                 riskshare::validate::agent_spec(&m).expect("valid spec");
             }

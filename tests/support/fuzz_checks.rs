@@ -324,7 +324,7 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
             enc(cdr::encode(&convert::spec_msg("agent_0", 0, &spec))),
         ),
         (
-            "cdr_agent_spec_double_integrator",
+            "cdr_agent_spec:double_integrator",
             cdr_agent_spec,
             enc(cdr::encode(&convert::spec_msg(
                 "V1",
