@@ -280,3 +280,110 @@ fn missing_garbage_or_unknown_topic_bags_fail_before_any_dds() {
     let err = replay_fails(&[b, "--rate", "0"]);
     assert!(err.contains("--rate"), "{err}");
 }
+
+#[test]
+fn replay_delivers_a_double_integrators_accel_stamped_commands_with_the_recorded_payload() {
+    if !inside() {
+        rerun_in_netns(
+            "replay_delivers_a_double_integrators_accel_stamped_commands_with_the_recorded_payload",
+        );
+        return;
+    }
+    use riskshare::msgs::AccelStamped;
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("ramp_merge.mcap");
+    let out = Command::new(bin_dir().join("riskshare"))
+        .arg("run")
+        .arg(root().join("scenarios/ramp_merge.toml"))
+        .arg("--out")
+        .arg(&bag)
+        .output()
+        .expect("riskshare run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let topic = "/V1/cmd_accel";
+    let mut reader = BagReader::open(&bag)
+        .expect("bag")
+        .with_topics([topic.to_string()]);
+    let mut want = Vec::new();
+    while let Some(raw) = reader.next_raw() {
+        let raw = raw.expect("raw message");
+        let bytes = raw.data.clone();
+        match reader.decode(raw).expect("decodes").message {
+            BagMessage::AccelStamped(m) => want.push((m, bytes)),
+            other => panic!("{topic} holds {other:?}"),
+        }
+    }
+    assert!(want.len() > 100, "a whole run: {} messages", want.len());
+    let got = runtime().block_on(async {
+        let cfg = RosContextConfig {
+            domain_id: 0,
+            discovery: DiscoveryRange::Loopback,
+            enclave: None,
+            multicast_fan_out: false,
+        };
+        let context = ros::make_context(&cfg, 2).expect("context");
+        let mut node = context
+            .new_node(
+                ros::node_name("replay_accel_test").expect("name"),
+                NodeOptions::new(),
+            )
+            .expect("node");
+        let spinner = node.spinner().expect("spinner");
+        tokio::spawn(async move {
+            let _ = spinner.spin().await;
+        });
+        let kind = MessageKind::CmdAccel;
+        let t = node
+            .create_topic(
+                &Name::parse(topic).expect("topic name"),
+                kind.type_name(),
+                &kind.dds_qos(),
+            )
+            .expect("topic");
+        let sub = node
+            .create_subscription::<AccelStamped>(&t, Some(deep(kind.dds_qos())))
+            .expect("subscription");
+        let collector = collect(sub);
+        let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
+        player.arg("replay").arg(&bag).args([
+            "--rate",
+            "100",
+            "--topics",
+            topic,
+            "--wait-for",
+            topic,
+        ]);
+        let out = tokio::time::timeout(Duration::from_secs(60), player.output())
+            .await
+            .expect("replay finishes")
+            .expect("replay runs");
+        assert!(
+            out.status.success(),
+            "replay failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let until = Instant::now() + Duration::from_secs(10);
+        while collector.snapshot().len() < want.len() && Instant::now() < until {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let got = collector.snapshot();
+        collector.task.abort();
+        let _ = collector.task.await;
+        drop(node);
+        drop(context);
+        got
+    });
+    assert_eq!(got.len(), want.len(), "every {topic} message arrives");
+    for (k, (g, (w, bytes))) in got.iter().zip(&want).enumerate() {
+        assert_eq!(g, w, "message {k} differs");
+        assert_eq!(
+            &cdr::encode(g).expect("encode"),
+            bytes,
+            "message {k}: received payload is not the recorded CDR"
+        );
+    }
+}
