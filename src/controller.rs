@@ -30,6 +30,7 @@ pub struct Workspace {
     visible: Vec<usize>,
     risks: Vec<f64>,
     bounds: Vec<f64>,
+    bounds2: Vec<f64>,
     losses: Vec<f64>,
     rows: Vec<HalfPlane>,
     row_bounds: Vec<f64>,
@@ -67,6 +68,8 @@ struct Flat {
     syy: Vec<f64>,
     rho: Vec<f64>,
     gamma: Vec<f64>,
+    /// `gamma2` of a double integrator, 0 for a single integrator.
+    gamma2: Vec<f64>,
 }
 
 impl Flat {
@@ -86,6 +89,24 @@ impl Flat {
         fill(&mut self.syy, agents, visible, |a| a.spec.noise_cov[(1, 1)]);
         fill(&mut self.rho, agents, visible, |a| a.spec.radius);
         fill(&mut self.gamma, agents, visible, |a| a.spec.gamma);
+        fill(&mut self.gamma2, agents, visible, |a| {
+            match a.spec.dynamics {
+                Dynamics::Single => 0.0,
+                Dynamics::Double { gamma2, .. } => gamma2,
+            }
+        });
+    }
+
+    /// `b2_{me,k}` ([`risk::second_order_bound`]) when `me` and `k` are both double
+    /// integrators, else the first-order `bound` given.
+    #[inline(always)]
+    fn bound_of(&self, p: PairInputs, me: usize, k: usize, k_alpha: f64, bound: f64) -> f64 {
+        let g2 = self.gamma2[me].min(self.gamma2[k]);
+        if g2 > 0.0 {
+            risk::second_order_bound(p, g2, k_alpha)
+        } else {
+            bound
+        }
     }
 
     /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b` closer than the
@@ -93,13 +114,14 @@ impl Flat {
     /// quadratic part of a decision, written so that the compiler can keep it
     /// branch-free.
     ///
-    /// Also sets `bounds[k]` to `b_{me,k}` and `losses[k]` to `L_{me,k}` for every
-    /// `k != me`.
+    /// Also sets `bounds[k]` to `b_{me,k}`, `bounds2[k]` to the bound of the pair's
+    /// condition (`b2_{me,k}` for two double integrators, else `b_{me,k}`) and
+    /// `losses[k]` to `L_{me,k}` for every `k != me`.
     fn accumulate_losses(
         &self,
         (k_alpha, c, reach2): (f64, f64, f64),
         me: usize,
-        (risks, bounds, losses): (&mut [f64], &mut [f64], &mut [f64]),
+        (risks, bounds, bounds2, losses): (&mut [f64], &mut [f64], &mut [f64], &mut [f64]),
         row: &mut Vec<f64>,
     ) {
         let n = self.px.len();
@@ -114,9 +136,11 @@ impl Flat {
                     risks[b] += loss;
                     if a == me {
                         bounds[b] = bound;
+                        bounds2[b] = self.bound_of(p, a, b, k_alpha, bound);
                         losses[b] = loss;
                     } else if b == me {
                         bounds[a] = bound;
+                        bounds2[a] = self.bound_of(p, b, a, k_alpha, bound);
                         losses[a] = loss;
                     }
                 }
@@ -180,6 +204,7 @@ impl Flat {
                 let p = self.pair(me, k);
                 let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
                 bounds[k] = bound;
+                bounds2[k] = self.bound_of(p, me, k, k_alpha, bound);
                 losses[k] = within(&p, reach2, loss);
             }
         }
@@ -402,7 +427,12 @@ pub fn constraints(
     }
     let n = ws.visible.len();
     let me_v = ws.visible.iter().position(|&k| k == me).unwrap_or_default();
-    for v in [&mut ws.risks, &mut ws.bounds, &mut ws.losses] {
+    for v in [
+        &mut ws.risks,
+        &mut ws.bounds,
+        &mut ws.bounds2,
+        &mut ws.losses,
+    ] {
         v.clear();
         v.resize(n, 0.0);
     }
@@ -414,7 +444,12 @@ pub fn constraints(
     ws.flat.accumulate_losses(
         (params.k_alpha(), params.c, reach2),
         me_v,
-        (&mut ws.risks, &mut ws.bounds, &mut ws.losses),
+        (
+            &mut ws.risks,
+            &mut ws.bounds,
+            &mut ws.bounds2,
+            &mut ws.losses,
+        ),
         &mut ws.row,
     );
     let risk_me = ws.risks[me_v];
@@ -439,13 +474,7 @@ pub fn constraints(
             params.allocation,
             params.share_gate,
         );
-        let gain2 = risk::second_order_gain(&this.spec, &other.spec);
-        let b = match gain2 {
-            None => ws.bounds[k],
-            Some(g2) => {
-                risk::second_order_bound(risk::pair_inputs(this, other), g2, params.k_alpha())
-            }
-        };
+        let b = ws.bounds2[k];
         let both_single = !this.spec.dynamics.is_double() && !other.spec.dynamics.is_double();
         let split = if both_single {
             params.split
