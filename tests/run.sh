@@ -12,6 +12,8 @@ fi
 
 cargo fmt --check
 cargo clippy --release --all-targets --locked -- -D warnings
+# Every public item's rustdoc, with its links, resolves.
+RUSTDOCFLAGS="-D warnings" cargo doc --release --locked --no-deps
 cargo build --release --locked --bins
 cargo test --release --locked
 # DDS Security (tests/security.rs) needs the nodes built with the `security` feature.

@@ -1,11 +1,11 @@
 //! The simulator node (`riskshare-sim`): steps [`crate::world::World`], publishes every
 //! agent's odometry and `/clock`, applies the agents' `cmd_vel`, and scores the run with
-//! the same [`MetricsAccumulator`] as the in-process runner.
+//! the same [`MetricsAccumulator`](crate::metrics::MetricsAccumulator) as the in-process runner.
 //!
 //! - **lockstep**: publish the state of step `k` (stamp `k dt`), wait for the `cmd_vel`
 //!   and `risk` stamped `k` from every live agent (timeout: zero command, a counted
 //!   miss; an agent that misses 3 steps in a row is not waited for until it answers
-//!   again), integrate, repeat until [`World::done`]. The states equal the in-process
+//!   again), integrate, repeat until [`World::done`](crate::world::World::done). The states equal the in-process
 //!   run's at every step, because every agent decides from the same observation with the
 //!   same function, and f64 survive CDR unchanged.
 //! - **realtime**: one step per `1/rate` s of wall time; the newest command of each
