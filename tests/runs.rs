@@ -117,3 +117,78 @@ fn a_run_stops_at_the_step_limit_without_completion() {
     assert_eq!(t.steps, 10);
     assert_eq!(t.completion_time_s, None);
 }
+
+/// Four agents crossing through the centre, two single and two double integrators (the
+/// scenario's default overridden per agent): every controller keeps every pair apart and
+/// completes, and the world moves each agent in its own model.
+#[test]
+fn a_mixed_crowd_of_single_and_double_integrators_crosses_without_violation() {
+    let text = r#"
+name = "mixed"
+dt = 0.1
+duration_s = 120.0
+[method]
+alpha = 0.95
+c = 0.1
+[defaults]
+dynamics = "double_integrator"
+a_max = 1.0
+gamma2 = 2.0
+[[agents]]
+name = "si_east"
+dynamics = "single_integrator"
+start = [-4.0, 0.0]
+goal = [4.0, 0.0]
+[[agents]]
+name = "si_west"
+dynamics = "single_integrator"
+start = [4.0, 0.3]
+goal = [-4.0, 0.3]
+[[agents]]
+name = "di_north"
+start = [0.2, -4.0]
+goal = [0.2, 4.0]
+[[agents]]
+name = "di_south"
+start = [-0.2, 4.0]
+goal = [-0.2, -4.0]
+"#;
+    let s = Scenario::from_toml_str(text, "inline").expect("scenario");
+    let kinds: Vec<bool> = s
+        .agents
+        .iter()
+        .map(|a| a.spec.dynamics.is_double())
+        .collect();
+    assert_eq!(kinds, [false, false, true, true]);
+    for kind in [
+        ControllerKind::Risk,
+        ControllerKind::Equal,
+        ControllerKind::Centralized,
+    ] {
+        for seed in 1..=3 {
+            let t = run(&s, kind, seed);
+            assert_eq!(t.violations, 0, "{kind:?} seed {seed}: {t:?}");
+            assert!(t.completion_time_s.is_some(), "{kind:?} seed {seed}: {t:?}");
+        }
+    }
+    // One step from rest with the same command 0.5 along x: a single integrator moves by
+    // about 0.5 dt, a double integrator by 0.5 dt^2 (velocity noise aside).
+    let mut world = World::new(&s, 7);
+    world.integrate(&[Vec2::new(0.5, 0.0); 4]);
+    let moved: Vec<f64> = world
+        .states()
+        .iter()
+        .zip(&s.agents)
+        .map(|(st, a)| st.position.x - a.start.x)
+        .collect();
+    assert!((moved[0] - 0.05).abs() < 0.01, "{moved:?}");
+    assert!(
+        (moved[2] - 0.005).abs() < 0.01 && moved[2] < 0.03,
+        "{moved:?}"
+    );
+    assert!(
+        (world.states()[2].velocity.x - 0.05).abs() < 1e-12,
+        "{:?}",
+        world.states()[2]
+    );
+}

@@ -163,3 +163,37 @@ fn lanes_project_points_onto_their_centreline() {
         (arc - 390.0).abs() < 1e-9 && closest.y.abs() < 1e-12 && (tangent.x - 1.0).abs() < 1e-12
     );
 }
+
+#[test]
+fn double_integrator_fields_are_checked_and_named() {
+    let base = "name = \"d\"\ndt = 0.1\nduration_s = 10\n[[agents]]\nname = \"a\"\nstart = [0, 0]\ngoal = [1, 0]\n";
+    let err = |extra: &str| {
+        Scenario::from_toml_str(&format!("{base}{extra}"), "inline")
+            .expect_err("must be refused")
+            .to_string()
+    };
+    // A double integrator needs its acceleration bound.
+    assert!(err("dynamics = \"double_integrator\"\n").contains("agents[0].a_max"));
+    // Acceleration bounds and second-order gains are for double integrators only.
+    assert!(err("a_max = 2.0\n").contains("agents[0].a_max"));
+    assert!(err("gamma2 = 1.0\n").contains("agents[0].gamma2"));
+    assert!(err("dynamics = \"double_integrator\"\na_max = -1.0\n").contains("a_max"));
+    assert!(err("dynamics = \"triple_integrator\"\n").contains("dynamics"));
+    let s = Scenario::from_toml_str(
+        &format!(
+            "{base}dynamics = \"double_integrator\"\na_max = 2.0\ngamma1 = 0.5\nv_max = 3.0\n"
+        ),
+        "inline",
+    )
+    .expect("scenario");
+    let spec = &s.agents[0].spec;
+    assert_eq!((spec.gamma, spec.u_max), (0.5, 3.0));
+    assert_eq!(
+        spec.dynamics,
+        riskshare::model::Dynamics::Double {
+            a_max: 2.0,
+            gamma2: 1.0,
+            dt: 0.1
+        }
+    );
+}
