@@ -12,7 +12,7 @@ use crate::model::{
     AgentObs, Decision, Dynamics, MethodParams, Mission, NeighbourShare, QpStatus, Relaxation,
     Split, Task, Vec2,
 };
-use crate::qp::{self, Bounds, ClarabelOutcome, HalfPlane, QpProblem};
+use crate::qp::{self, Bounds, ClarabelOutcome, HalfPlane, QpProblem, command_box};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
 
 /// Which solver decides the per-agent QP.
@@ -251,37 +251,6 @@ pub fn decide(agents: &[AgentObs], me: usize, nominal: Vec2, params: &MethodPara
         Solver::Exact,
         &mut Workspace::default(),
     )
-}
-
-/// The box of `agent`'s command: `|u_k| <= u_max` for a single integrator; for a double
-/// integrator `|u_k| <= a_max` intersected with the next step's velocity bound
-/// `|v_k + u_k dt| <= u_max` (method.md, second edition, section 5). When the velocity
-/// is already so far out of its bound that one step cannot bring it back, the box is
-/// the single acceleration that comes closest (full braking on that axis).
-pub fn command_box(agent: &AgentObs) -> Bounds {
-    match agent.spec.dynamics {
-        Dynamics::Single => Bounds::symmetric(agent.spec.u_max),
-        Dynamics::Double { a_max, dt, .. } => {
-            let (v, v_max) = (agent.velocity, agent.spec.u_max);
-            let mut bx = Bounds::symmetric(a_max);
-            for k in 0..2 {
-                let lo = bx.lo[k].max((-v_max - v[k]) / dt);
-                let hi = bx.hi[k].min((v_max - v[k]) / dt);
-                if lo <= hi {
-                    (bx.lo[k], bx.hi[k]) = (lo, hi);
-                } else {
-                    let closest = if hi < bx.lo[k] { bx.lo[k] } else { bx.hi[k] };
-                    (bx.lo[k], bx.hi[k]) = (closest, closest);
-                }
-            }
-            if bx.is_valid() {
-                bx
-            } else {
-                // Non-finite input (never from validated specs): the acceleration box.
-                Bounds::symmetric(a_max)
-            }
-        }
-    }
 }
 
 /// The road-edge rows of a lane agent whose lane has a `lateral_limit` `e_max`: with `n`

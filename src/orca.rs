@@ -6,7 +6,7 @@
 //! A double integrator is compared through its velocity: its preferred velocity is the
 //! velocity its nominal acceleration reaches in one step (`v + dt ubar`), and ORCA's new
 //! velocity `v*` becomes the acceleration that reaches it in one step,
-//! `(v* - v) / dt`, clipped to its acceleration box ([`crate::controller::command_box`]).
+//! `(v* - v) / dt`, clipped to its acceleration box ([`crate::qp::command_box`]).
 //! ORCA knows no road edges.
 //!
 //! `dodgy_2d::Agent::compute_avoiding_velocity` is called directly with the neighbours
@@ -78,7 +78,7 @@ pub fn orca_decide(agents: &[AgentObs], me: usize, nominal: Vec2, p: &OrcaParams
         Dynamics::Single => command,
         Dynamics::Double { dt, .. } => (command - this.velocity) / dt,
     };
-    let bx = crate::controller::command_box(this);
+    let bx = crate::qp::command_box(this);
     let command = if command.x.is_finite() && command.y.is_finite() {
         bx.clamp(command)
     } else {

@@ -9,7 +9,7 @@
 //!   for the centralized baseline, for the relaxation of infeasible problems, and as the
 //!   independent cross-check of the exact solver in the tests.
 
-use crate::model::Vec2;
+use crate::model::{AgentObs, Dynamics, Vec2};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
@@ -71,6 +71,37 @@ impl Bounds {
     /// Whether `u` lies in the box, to within `tol`.
     pub fn contains(&self, u: Vec2, tol: f64) -> bool {
         (0..2).all(|k| u[k] >= self.lo[k] - tol && u[k] <= self.hi[k] + tol)
+    }
+}
+
+/// The box of `agent`'s command: `|u_k| <= u_max` for a single integrator; for a double
+/// integrator `|u_k| <= a_max` intersected with the next step's velocity bound
+/// `|v_k + u_k dt| <= u_max` (method.md, second edition, section 5). When the velocity
+/// is already so far out of its bound that one step cannot bring it back, the box is
+/// the single acceleration that comes closest (full braking on that axis).
+pub fn command_box(agent: &AgentObs) -> Bounds {
+    match agent.spec.dynamics {
+        Dynamics::Single => Bounds::symmetric(agent.spec.u_max),
+        Dynamics::Double { a_max, dt, .. } => {
+            let (v, v_max) = (agent.velocity, agent.spec.u_max);
+            let mut bx = Bounds::symmetric(a_max);
+            for k in 0..2 {
+                let lo = bx.lo[k].max((-v_max - v[k]) / dt);
+                let hi = bx.hi[k].min((v_max - v[k]) / dt);
+                if lo <= hi {
+                    (bx.lo[k], bx.hi[k]) = (lo, hi);
+                } else {
+                    let closest = if hi < bx.lo[k] { bx.lo[k] } else { bx.hi[k] };
+                    (bx.lo[k], bx.hi[k]) = (closest, closest);
+                }
+            }
+            if bx.is_valid() {
+                bx
+            } else {
+                // Non-finite input (never from validated specs): the acceleration box.
+                Bounds::symmetric(a_max)
+            }
+        }
     }
 }
 

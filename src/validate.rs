@@ -428,7 +428,7 @@ pub struct CheckedAccel {
 
 /// The planar acceleration of a `cmd_accel` message, as the simulator may apply it to a
 /// double-integrator agent whose command box at this step is `bx`
-/// ([`crate::controller::command_box`]: `|u_k| <= a_max` intersected with the next
+/// ([`crate::qp::command_box`]: `|u_k| <= a_max` intersected with the next
 /// step's velocity bound, so not symmetric in general).
 ///
 /// A non-finite `accel.linear.x` or `.y` is refused; a finite command outside the box
@@ -752,7 +752,7 @@ mod tests {
             velocity: Vec2::new(29.9, -1.0),
             spec: good_di_spec(),
         };
-        let bx = controller::command_box(&obs);
+        let bx = crate::qp::command_box(&obs);
         assert!((bx.hi.x - 2.0).abs() < 1e-9 && bx.lo.x == -4.0, "{bx:?}");
         let acc = |x, y| convert::accel_command(0, Vec2::new(x, y));
         let inside = accel_command(&acc(1.0, -3.0), &bx).expect("finite");

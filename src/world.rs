@@ -1,7 +1,8 @@
 //! The world: the agents' true states, each agent's dynamics (single or double
-//! integrator) with Gaussian velocity noise from a seeded generator, and the sim clock. The in-process runner and
-//! the simulator node both step this same type, so a lockstep run over DDS and an
-//! in-process run of the same scenario and seed visit the same states.
+//! integrator) with Gaussian velocity noise from a seeded generator, and the sim clock.
+//! The in-process runner and the simulator node both step this same type, so a lockstep
+//! run over DDS and an in-process run of the same scenario and seed visit the same
+//! states.
 
 use crate::model::{AgentObs, AgentSpec, Decision, Dynamics, Lane, Mat2, Mission, Task, Vec2};
 use rand::SeedableRng;

@@ -249,7 +249,7 @@ pub struct SimCore {
     accel: Vec<bool>,
     /// Each agent's command box at the current step: commands are applied clamped into
     /// it. Fixed (`|u_k| <= u_max`) for a single integrator; for a double integrator
-    /// [`crate::controller::command_box`] of its state, set by [`SimCore::set_boxes`].
+    /// [`crate::qp::command_box`] of its state, set by [`SimCore::set_boxes`].
     boxes: Vec<Bounds>,
     /// Refused and clamped commands, with rate-limited warnings.
     pub(crate) rejects: crate::validate::RejectCounter,
@@ -321,13 +321,13 @@ impl SimCore {
     }
 
     /// The command box of every agent at the step about to be published, from what the
-    /// agents observe of themselves at it ([`crate::controller::command_box`], the box
+    /// agents observe of themselves at it ([`crate::qp::command_box`], the box
     /// the agents' own decisions are clamped into): a double integrator's depends on its
     /// velocity. Call before [`SimCore::begin_step`].
     pub fn set_boxes(&mut self, obs: &[AgentObs]) {
         for (j, o) in obs.iter().enumerate() {
             if let Some(b) = self.boxes.get_mut(j) {
-                *b = crate::controller::command_box(o);
+                *b = crate::qp::command_box(o);
             }
         }
     }
