@@ -498,6 +498,36 @@ fn finite_or_zero(u: Vec2, bx: Bounds) -> Vec2 {
     }
 }
 
+/// What `agents[me]` senses with a sensing range `range`: the agents within it
+/// (`|x_k - x_me|^2 <= range^2`, the decision's own test), itself included, in the same
+/// order; `agents` itself without a range. Returns them and `me`'s index among them.
+/// The nominal controller (its right-hand rule looks for a blocker) and the decision
+/// then see the same agents, in-process ([`crate::neighbours::Grid`] finds the same
+/// set) and in the agent node.
+pub fn sensed(agents: Vec<AgentObs>, me: usize, range: Option<f64>) -> (Vec<AgentObs>, usize) {
+    let Some(range) = range else {
+        return (agents, me);
+    };
+    let Some(centre) = agents.get(me).map(|a| a.position) else {
+        return (agents, me);
+    };
+    let r2 = range * range;
+    let mut new_me = 0;
+    let kept: Vec<AgentObs> = agents
+        .into_iter()
+        .enumerate()
+        .filter(|(k, a)| *k == me || (a.position - centre).norm_squared() <= r2)
+        .enumerate()
+        .map(|(at, (k, a))| {
+            if k == me {
+                new_me = at;
+            }
+            a
+        })
+        .collect();
+    (kept, new_me)
+}
+
 /// The per-agent policy: the scenario's nominal controller for `agents[me]`, filtered by
 /// [`decide`]. Every decentralized decision in the product goes through here.
 pub fn act(

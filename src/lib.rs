@@ -14,6 +14,7 @@ pub mod experiment;
 pub mod metrics;
 pub mod model;
 pub mod msgs;
+pub mod neighbours;
 pub mod nominal;
 pub mod orca;
 pub mod qp;

@@ -6,6 +6,7 @@ use crate::controller::{self, Workspace};
 use crate::episode::Episode;
 use crate::metrics::TrialSummary;
 use crate::model::{AgentObs, Allocation, Decision, Vec2};
+use crate::neighbours::Grid;
 use crate::orca::{OrcaParams, orca_decide};
 use crate::scenario::Scenario;
 use rand::rngs::StdRng;
@@ -95,6 +96,7 @@ pub fn run_trial_with(
     let mut episode = Episode::new(&scn, seed);
     let params = kind.params(&scn);
     let mut ws = Workspace::default();
+    let mut near = Neighbourhoods::default();
     while !episode.is_over() {
         let obs = episode.observe();
         let now = episode.world().stamp_nanos();
@@ -119,22 +121,26 @@ pub fn run_trial_with(
         }
         let decisions: Vec<Decision> = match kind {
             ControllerKind::Centralized => controller::centralized(&scn, &params, &obs),
+            ControllerKind::Orca | ControllerKind::Risk | ControllerKind::Equal
+                if options.observation_loss == 0.0 && params.sensing_range.is_some() =>
+            {
+                // Every view is the world's state: each agent decides over the agents
+                // its sensing range holds, found on one grid per step.
+                near.decide_all(&scn, kind, &params, &obs, &mut ws)
+            }
             ControllerKind::Orca => {
-                let orca = OrcaParams {
-                    time_horizon_s: scn.orca_time_horizon_s,
-                    dt: scn.dt,
-                    sensing_range: params.sensing_range,
-                };
+                let orca = orca_params(&scn, &params);
                 (0..obs.len())
                     .map(|i| {
-                        let v = &views[i];
-                        orca_decide(v, i, crate::nominal::nominal(&scn, v, i), &orca)
+                        let (v, me) = sensed_view(&views[i], i, &params);
+                        orca_decide(&v, me, crate::nominal::nominal(&scn, &v, me), &orca)
                     })
                     .collect()
             }
             ControllerKind::Risk | ControllerKind::Equal => (0..obs.len())
                 .map(|i| {
-                    let mut d = controller::act_with(&scn, &params, &views[i], i, &mut ws);
+                    let (v, me) = sensed_view(&views[i], i, &params);
+                    let mut d = controller::act_with(&scn, &params, &v, me, &mut ws);
                     if options.observation_loss > 0.0 {
                         // What a recording must name to recompute it: the samples it
                         // decided from that are older than this step.
@@ -151,6 +157,144 @@ pub fn run_trial_with(
         episode.apply(&decisions, &commands, sink)?;
     }
     episode.finish(sink)
+}
+
+/// What agent `i` senses of its view (the view itself, borrowed, without a sensing
+/// range), and its index there.
+fn sensed_view<'a>(
+    view: &'a [AgentObs],
+    i: usize,
+    params: &crate::model::MethodParams,
+) -> (std::borrow::Cow<'a, [AgentObs]>, usize) {
+    match params.sensing_range {
+        None => (std::borrow::Cow::Borrowed(view), i),
+        Some(_) => {
+            let (v, me) = controller::sensed(view.to_vec(), i, params.sensing_range);
+            (std::borrow::Cow::Owned(v), me)
+        }
+    }
+}
+
+/// ORCA's parameters for `scn` run with `params`.
+fn orca_params(scn: &Scenario, params: &crate::model::MethodParams) -> OrcaParams {
+    OrcaParams {
+        time_horizon_s: scn.orca_time_horizon_s,
+        dt: scn.dt,
+        sensing_range: params.sensing_range,
+    }
+}
+
+/// Every agent's neighbourhood at one step, from one [`Grid`] over the positions: what
+/// the in-process runner (and `benches/world_step.rs`) hands each agent's decision when
+/// the scenario has a sensing range, so that a step costs the neighbourhoods, not N^2.
+#[derive(Debug, Default)]
+pub struct Neighbourhoods {
+    grid: Grid,
+    positions: Vec<Vec2>,
+    found: Vec<usize>,
+    local: Vec<AgentObs>,
+}
+
+impl Neighbourhoods {
+    /// Every agent's decision with `kind` (risk, equal or ORCA; the centralized QP is
+    /// not per agent) from the world's observation `obs`, each over the agents within
+    /// its sensing range (all of them without a range). The decisions equal the ones
+    /// made from the whole observation (the same agents in the same order).
+    pub fn decide_all(
+        &mut self,
+        scn: &Scenario,
+        kind: ControllerKind,
+        params: &crate::model::MethodParams,
+        obs: &[AgentObs],
+        ws: &mut Workspace,
+    ) -> Vec<Decision> {
+        let range = self.rebuild(params, obs);
+        let orca = orca_params(scn, params);
+        let (grid, positions) = (&self.grid, &self.positions);
+        (0..obs.len())
+            .map(|i| {
+                let me = gather(
+                    grid,
+                    positions,
+                    obs,
+                    i,
+                    range,
+                    &mut self.found,
+                    &mut self.local,
+                );
+                decide_one(scn, kind, params, &orca, &self.local, me, ws)
+            })
+            .collect()
+    }
+
+    /// [`Self::decide_all`] on every core (rayon): the same decisions, in agent order.
+    pub fn decide_all_parallel(
+        &mut self,
+        scn: &Scenario,
+        kind: ControllerKind,
+        params: &crate::model::MethodParams,
+        obs: &[AgentObs],
+    ) -> Vec<Decision> {
+        use rayon::prelude::*;
+        let range = self.rebuild(params, obs);
+        let orca = orca_params(scn, params);
+        let (grid, positions) = (&self.grid, &self.positions);
+        (0..obs.len())
+            .into_par_iter()
+            .map_init(
+                || (Vec::new(), Vec::new(), Workspace::default()),
+                |(found, local, ws), i| {
+                    let me = gather(grid, positions, obs, i, range, found, local);
+                    decide_one(scn, kind, params, &orca, local, me, ws)
+                },
+            )
+            .collect()
+    }
+
+    /// The grid over `obs`'s positions; returns the query radius.
+    fn rebuild(&mut self, params: &crate::model::MethodParams, obs: &[AgentObs]) -> f64 {
+        let range = params.sensing_range.unwrap_or(f64::INFINITY);
+        self.positions.clear();
+        self.positions.extend(obs.iter().map(|a| a.position));
+        self.grid.rebuild(&self.positions, range);
+        range
+    }
+}
+
+/// Agent `i`'s neighbourhood (the agents within `range`, ascending) into `local`;
+/// returns `i`'s index there.
+fn gather(
+    grid: &Grid,
+    positions: &[Vec2],
+    obs: &[AgentObs],
+    i: usize,
+    range: f64,
+    found: &mut Vec<usize>,
+    local: &mut Vec<AgentObs>,
+) -> usize {
+    grid.within(positions, positions[i], range, found);
+    local.clear();
+    local.extend(found.iter().map(|&k| obs[k].clone()));
+    found.iter().position(|&k| k == i).unwrap_or_default()
+}
+
+/// One per-agent decision of `kind` over `local`.
+fn decide_one(
+    scn: &Scenario,
+    kind: ControllerKind,
+    params: &crate::model::MethodParams,
+    orca: &OrcaParams,
+    local: &[AgentObs],
+    me: usize,
+    ws: &mut Workspace,
+) -> Decision {
+    match kind {
+        ControllerKind::Orca => {
+            let nominal = crate::nominal::nominal(scn, local, me);
+            orca_decide(local, me, nominal, orca)
+        }
+        _ => controller::act_with(scn, params, local, me, ws),
+    }
 }
 
 /// A sink that writes one JSON object per record (step, time, every agent's position,

@@ -192,3 +192,75 @@ goal = [-0.2, -4.0]
         world.states()[2]
     );
 }
+
+/// The grid's neighbourhoods feed each agent exactly what it senses: every decision of
+/// `Neighbourhoods::decide_all` (risk-aware and ORCA) equals the one made from the whole
+/// observation cut to the sensing range, along a crowd's run.
+#[test]
+fn grid_neighbourhoods_give_the_same_decisions_as_the_whole_observation() {
+    use riskshare::controller::{Workspace, act_with, sensed};
+    use riskshare::orca::{OrcaParams, orca_decide};
+    use riskshare::runner::Neighbourhoods;
+    let scn = load("crowd.toml").with_agents(150).expect("crowd");
+    let mut world = World::new(&scn, 3);
+    let (mut near, mut ws) = (Neighbourhoods::default(), Workspace::default());
+    let params = ControllerKind::Risk.params(&scn);
+    let orca = OrcaParams {
+        time_horizon_s: scn.orca_time_horizon_s,
+        dt: scn.dt,
+        sensing_range: params.sensing_range,
+    };
+    let mut interacting = 0;
+    for step in 0..120 {
+        let obs = world.observation();
+        let fast = near.decide_all(&scn, ControllerKind::Risk, &params, &obs, &mut ws);
+        let fast_orca = near.decide_all(&scn, ControllerKind::Orca, &params, &obs, &mut ws);
+        for i in (0..obs.len()).step_by(7) {
+            let (local, me) = sensed(obs.clone(), i, params.sensing_range);
+            assert_eq!(
+                fast[i],
+                act_with(&scn, &params, &local, me, &mut ws),
+                "step {step} agent {i}"
+            );
+            let nominal = riskshare::nominal::nominal(&scn, &local, me);
+            assert_eq!(
+                fast_orca[i],
+                orca_decide(&local, me, nominal, &orca),
+                "step {step} agent {i}"
+            );
+            interacting += usize::from(!fast[i].neighbours.is_empty());
+        }
+        world.integrate(&fast.iter().map(|d| d.command).collect::<Vec<Vec2>>());
+    }
+    assert!(
+        interacting > 100,
+        "too few decisions with neighbours ({interacting}) to say anything"
+    );
+}
+
+#[test]
+fn a_crowd_scenario_draws_spaced_starts_and_goals_and_refuses_an_impossible_density() {
+    let s = load("crowd.toml").with_agents(300).expect("crowd");
+    assert_eq!(s.agents.len(), 300);
+    for (a, b) in s
+        .agents
+        .iter()
+        .enumerate()
+        .flat_map(|(k, a)| s.agents[k + 1..].iter().map(move |b| (a, b)))
+    {
+        assert!(
+            (a.start - b.start).norm() >= 1.0,
+            "{} and {} start too close",
+            a.name,
+            b.name
+        );
+    }
+    let dense =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/crowd.toml"))
+            .expect("read")
+            .replace("density = 0.05", "density = 5.0");
+    let e = Scenario::from_toml_str(&dense, "inline")
+        .expect_err("too dense")
+        .to_string();
+    assert!(e.contains("crowd") && e.contains("density"), "{e}");
+}

@@ -291,6 +291,9 @@ impl AgentCore {
     pub fn try_answer(&mut self, now: Instant) -> Option<Answer> {
         let k = self.ready(now)?;
         let (obs, me, observed) = self.observation(k);
+        // With a sensing range the agent decides over what it senses (it reads every
+        // odometry topic; the in-process runner finds the same agents with its grid).
+        let (obs, me) = controller::sensed(obs, me, self.params.sensing_range);
         let t0 = Instant::now();
         let mut decision = controller::act_with(&self.scn, &self.params, &obs, me, &mut self.ws);
         decision.observed = observed;
