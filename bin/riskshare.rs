@@ -58,7 +58,7 @@ enum Command {
         /// Number of trials.
         #[arg(long, default_value_t = 1)]
         trials: u64,
-        /// Number of agents (generated swap scenarios only).
+        /// Number of agents (generated scenarios only: a [swap] or [crowd] section).
         #[arg(long)]
         agents: Option<usize>,
         /// Write every step of the first trial as JSON lines to this file.
