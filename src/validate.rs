@@ -305,20 +305,6 @@ pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), Input
     }
     too_large("gamma", spec.gamma, limits.max_gamma)?;
     too_large("u_max", spec.u_max, limits.max_speed_mps)?;
-    if let crate::model::Dynamics::Double { a_max, gamma2, dt } = spec.dynamics {
-        // An acceleration that changes the speed by more than the speed limit in one
-        // millisecond, a gain beyond the first-order one's, a control period of
-        // more than an hour: none of them is a vehicle, and all of them overflow.
-        too_large("a_max", a_max, limits.max_speed_mps * 1e3)?;
-        too_large("gamma2", gamma2, limits.max_gamma)?;
-        too_large("dt", dt, 3600.0)?;
-        if dt < 1e-6 {
-            return Err(InputError::InvalidSpec {
-                field: "dt",
-                reason: format!("dt must be at least 1e-6 s, got {dt}"),
-            });
-        }
-    }
     too_large("noise_mean", spec.noise_mean.norm(), limits.max_speed_mps)?;
     let max_var = limits.max_speed_mps * limits.max_speed_mps;
     // For a PSD matrix the diagonal bounds every entry: |s_xy| <= sqrt(s_xx s_yy).
@@ -328,6 +314,13 @@ pub fn spec_within_limits(spec: &AgentSpec, limits: &Limits) -> Result<(), Input
         too_large("a_max", a_max, limits.max_accel_mps2)?;
         too_large("gamma2", gamma2, limits.max_gamma)?;
         too_large("dt", dt, limits.max_period_s)?;
+        // dt divides the velocity bound in the acceleration box: a tiny one overflows it.
+        if dt < 1e-6 {
+            return Err(InputError::InvalidSpec {
+                field: "dt",
+                reason: format!("dt must be at least 1e-6 s, got {dt}"),
+            });
+        }
     }
     Ok(())
 }
