@@ -97,13 +97,19 @@ pub fn run_trial_with(
     let params = kind.params(&scn);
     let mut ws = Workspace::default();
     let mut near = Neighbourhoods::default();
+    // Without loss and with a sensing range every agent decides over its neighbourhood
+    // of the world's state, found on the grid: no per-agent views to keep (N^2 copies).
+    let on_grid = options.observation_loss == 0.0
+        && params.sensing_range.is_some()
+        && kind != ControllerKind::Centralized;
     while !episode.is_over() {
         let obs = episode.observe();
         let now = episode.world().stamp_nanos();
-        if views.is_empty() {
+        let keep_views = !on_grid && kind != ControllerKind::Centralized;
+        if keep_views && views.is_empty() {
             views = vec![obs.clone(); obs.len()];
             view_stamps = vec![vec![now; obs.len()]; obs.len()];
-        } else if options.observation_loss > 0.0 {
+        } else if keep_views && options.observation_loss > 0.0 {
             for (view, stamps) in views.iter_mut().zip(view_stamps.iter_mut()) {
                 for ((seen, stamp), fresh) in view.iter_mut().zip(stamps.iter_mut()).zip(&obs) {
                     if loss_rng.random::<f64>() >= options.observation_loss {
@@ -112,7 +118,7 @@ pub fn run_trial_with(
                     }
                 }
             }
-        } else {
+        } else if keep_views {
             // Without loss every view is the world's state at this step: no stamps to
             // keep (and none to record).
             for view in views.iter_mut() {
@@ -121,9 +127,7 @@ pub fn run_trial_with(
         }
         let decisions: Vec<Decision> = match kind {
             ControllerKind::Centralized => controller::centralized(&scn, &params, &obs),
-            ControllerKind::Orca | ControllerKind::Risk | ControllerKind::Equal
-                if options.observation_loss == 0.0 && params.sensing_range.is_some() =>
-            {
+            ControllerKind::Orca | ControllerKind::Risk | ControllerKind::Equal if on_grid => {
                 // Every view is the world's state: each agent decides over the agents
                 // its sensing range holds, found on one grid per step.
                 near.decide_all(&scn, kind, &params, &obs, &mut ws)

@@ -81,6 +81,7 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
         "loss.md",
         "rules.md",
         "scale_decision_time.png",
+        "scale_step_cost.png",
         "calibration.png",
         "sensitivity_c.png",
         "rules_completion.png",
@@ -97,6 +98,19 @@ fn every_study_runs_in_quick_mode_and_writes_its_tables() {
             .iter()
             .any(|r| r["sensing_range_m"].is_number())
     );
+    // The crowd rows: riskshare and ORCA over the same neighbour lists.
+    for controller in ["risk", "orca"] {
+        assert!(
+            scale
+                .as_array()
+                .expect("rows")
+                .iter()
+                .any(|r| r["scenario"] == "crowd"
+                    && r["controller"] == controller
+                    && r["wall_ms_per_step"].is_number()),
+            "no crowd row for {controller}: {scale}"
+        );
+    }
 }
 
 /// The second edition's claims on the quick rules study: the defaults keep every swap and

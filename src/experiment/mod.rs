@@ -42,7 +42,7 @@ use std::path::{Path, PathBuf};
 pub enum Study {
     /// The paper's experiments (ramp merge, six-agent swap) beside the paper's numbers.
     Paper,
-    /// N = 6 ... 100 agents, every controller, with and without a sensing range.
+    /// N = 6 ... 200 agents of the swap, every controller, with and without a sensing range, and the crowd of 200 and 1,000 (riskshare and ORCA).
     Scale,
     /// Empirical failure rate of tight barrier conditions against alpha.
     Calibration,
@@ -311,7 +311,7 @@ fn write_index(ctx: &Ctx, study: Study, elapsed_s: f64) -> Result<()> {
         ),
         (
             "scale.md",
-            "N = 6 ... 100 agents, every controller, sensing range",
+            "N = 6 ... 200 agents, every controller, sensing range; the 1,000-agent crowd",
         ),
         (
             "calibration.md",

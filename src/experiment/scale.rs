@@ -1,6 +1,7 @@
 //! The swap with N = 6 ... 100 agents for every controller, with and without a sensing
-//! range: completion, violations, deadlocks (no completion within the step limit) and
-//! wall time per step.
+//! range, and 200 with the range; the crowd (`crowd.toml`) with 200 and 1,000 agents for
+//! riskshare and ORCA over the same neighbour lists: completion, violations, deadlocks
+//! (no completion within the step limit) and wall time per step, against N.
 
 use super::charts::{Axes, Series, line_chart};
 use super::{Ctx, Job, fmt_opt, mean, run_jobs};
@@ -14,6 +15,8 @@ pub const SENSING_RANGE_M: f64 = 3.0;
 /// One row of the scale table.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScaleRow {
+    /// `swap` or `crowd`.
+    pub scenario: String,
     /// Number of agents.
     pub agents: usize,
     /// Controller.
@@ -48,8 +51,12 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     let sizes: &[usize] = if ctx.quick {
         &[6, 12]
     } else {
-        &[6, 12, 24, 50, 100]
+        &[6, 12, 24, 50, 100, 200]
     };
+    // Beyond this only the rows with a sensing range run (the others are quadratic).
+    let full_max = 100;
+    let crowd = ctx.scenario("crowd.toml")?;
+    let crowd_sizes: &[usize] = if ctx.quick { &[100] } else { &[200, 1000] };
     let seeds: u64 = if ctx.quick { 1 } else { 3 };
     let centralized_max = if ctx.quick { 12 } else { 50 };
     let variants: Vec<(ControllerKind, Option<f64>)> = vec![
@@ -67,7 +74,9 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         let radius = scn.agents[0].start.norm().max(5.0);
         scn.max_steps = ((120.0 * radius / 5.0) / scn.dt).ceil() as u64;
         for &(kind, range) in &variants {
-            if kind == ControllerKind::Centralized && n > centralized_max {
+            if (kind == ControllerKind::Centralized && n > centralized_max)
+                || (range.is_none() && n > full_max)
+            {
                 continue;
             }
             let mut s = scn.clone();
@@ -87,10 +96,24 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             }
         }
     }
+    let crowd_variants = [ControllerKind::Risk, ControllerKind::Orca];
+    for &n in crowd_sizes {
+        let scn = crowd.with_agents(n).map_err(|e| anyhow::anyhow!("{e}"))?;
+        for kind in crowd_variants {
+            jobs.push(Job {
+                label: format!("crowd|{n}|{}", kind.name()),
+                scenario: scn.clone(),
+                kind,
+                seed: 1,
+                options: Default::default(),
+            });
+        }
+    }
     // Largest jobs first, so that the two cores finish together.
     jobs.sort_by_key(|j| std::cmp::Reverse(j.scenario.agents.len()));
     let results = run_jobs(jobs, "scale")?;
     let mut rows = Vec::new();
+    let mut cases: Vec<(String, usize, ControllerKind, Option<f64>, String)> = Vec::new();
     for &n in sizes {
         for &(kind, range) in &variants {
             let label = format!(
@@ -98,6 +121,17 @@ pub fn run(ctx: &Ctx) -> Result<()> {
                 kind.name(),
                 range.map(|r| r.to_string()).unwrap_or_default()
             );
+            cases.push(("swap".into(), n, kind, range, label));
+        }
+    }
+    for &n in crowd_sizes {
+        for kind in crowd_variants {
+            let label = format!("crowd|{n}|{}", kind.name());
+            cases.push(("crowd".into(), n, kind, crowd.method.sensing_range, label));
+        }
+    }
+    for (scenario, n, kind, range, label) in cases {
+        {
             let mine: Vec<_> = results.iter().filter(|r| r.label == label).collect();
             if mine.is_empty() {
                 continue;
@@ -106,6 +140,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
             let wall: f64 = mine.iter().map(|r| r.wall_s).sum();
             let per_step = (steps > 0).then(|| 1e3 * wall / steps as f64);
             rows.push(ScaleRow {
+                scenario,
                 agents: n,
                 controller: kind.name().into(),
                 sensing_range_m: range,
@@ -132,15 +167,16 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         }
     }
     ctx.write_json("scale.json", &rows)?;
-    let mut md = String::from("# Scale: the swap with N agents\n\n");
+    let mut md = String::from("# Scale: the swap and the crowd with N agents\n\n");
     md.push_str(&format!(
-        "{} N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode; {seeds} seed(s) per row; step limit 120 s per 5 m of radius; a deadlock is a run that did not complete within it. \"range\" rows observe only agents within {SENSING_RANGE_M} m. The centralized QP is run up to N = {centralized_max} (one Clarabel QP over 2N variables and N(N-1)/2 rows per step). Wall time is one thread deciding for every agent in turn. With a range, agents interact (count risk, keep a row) only within half of it (method.md, second edition, section 3).\n\n",
+        "{} N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode; {seeds} seed(s) per row; step limit 120 s per 5 m of radius; a deadlock is a run that did not complete within it. \"range\" rows observe only agents within {SENSING_RANGE_M} m. The centralized QP is run up to N = {centralized_max} (one Clarabel QP over 2N variables and N(N-1)/2 rows per step). Wall time is one thread deciding for every agent in turn. With a range, agents interact (count risk, keep a row) only within half of it (method.md, second edition, section 3), and the in-process runner finds each agent's neighbours on one uniform grid per step (the same lists for ORCA); at N = 200 only the rows with a range run. The crowd (`scenarios/crowd.toml`, `--agents N`): random starts and goals in a square sized for 0.05 agents per m^2, 3 m range, one seed.\n\n",
         ctx.preamble("scale")
     ));
-    md.push_str("| N | controller | range (m) | completed | deadlocks | violations | relaxed steps | min margin (m) | mean completion (s) | mean intervention (s) | ms / step | us / decision |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("| scenario | N | controller | range (m) | completed | deadlocks | violations | relaxed steps | min margin (m) | mean completion (s) | mean intervention (s) | ms / step | us / decision |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in &rows {
         md.push_str(&format!(
-            "| {} | {} | {} | {}/{} | {} | {} | {} | {:.3} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {}/{} | {} | {} | {} | {:.3} | {} | {} | {} | {} |\n",
+            r.scenario,
             r.agents,
             r.controller,
             r.sensing_range_m
@@ -169,7 +205,11 @@ pub fn run(ctx: &Ctx) -> Result<()> {
                 );
                 let pts = rows
                     .iter()
-                    .filter(|r| r.controller == kind.name() && r.sensing_range_m == range)
+                    .filter(|r| {
+                        r.scenario == "swap"
+                            && r.controller == kind.name()
+                            && r.sensing_range_m == range
+                    })
                     .filter_map(|r| f(r).map(|y| (r.agents as f64, y)))
                     .collect();
                 (name, pts)
@@ -198,8 +238,46 @@ pub fn run(ctx: &Ctx) -> Result<()> {
         },
         &series(&|r| r.us_per_decision),
     )?;
+    // The cost of a world step against N, with lines through the first point of the
+    // ranged swap for N and N^2 (linear and quadratic growth).
+    let mut cost: Vec<Series> = series(&|r| r.wall_ms_per_step);
+    for kind in crowd_variants {
+        cost.push((
+            format!("{} (crowd)", kind.name()),
+            rows.iter()
+                .filter(|r| r.scenario == "crowd" && r.controller == kind.name())
+                .filter_map(|r| r.wall_ms_per_step.map(|y| (r.agents as f64, y)))
+                .collect(),
+        ));
+    }
+    let anchor = rows
+        .iter()
+        .find(|r| r.scenario == "swap" && r.controller == "risk" && r.sensing_range_m.is_some())
+        .and_then(|r| r.wall_ms_per_step.map(|y| (r.agents as f64, y)));
+    if let Some((n0, y0)) = anchor {
+        let ns: Vec<f64> = rows.iter().map(|r| r.agents as f64).collect();
+        let top = ns.iter().copied().fold(n0, f64::max);
+        for (name, power) in [("~ N", 1), ("~ N^2", 2)] {
+            let line = [n0, top]
+                .iter()
+                .map(|&n| (n, y0 * (n / n0).powi(power)))
+                .collect();
+            cost.push((name.into(), line));
+        }
+    }
+    line_chart(
+        &ctx.path("scale_step_cost.png")?,
+        &Axes {
+            title: "Wall time per world step (every agent's decision, one thread)".into(),
+            x_label: "agents N".into(),
+            y_label: "ms per step".into(),
+            log_x: true,
+            log_y: true,
+        },
+        &cost,
+    )?;
     md.push_str(
-        "\n![completion](scale_completion.png)\n\n![decision time](scale_decision_time.png)\n",
+        "\n![completion](scale_completion.png)\n\n![decision time](scale_decision_time.png)\n\n![cost of a world step against N](scale_step_cost.png)\n",
     );
     ctx.write("scale.md", &md)
 }
