@@ -285,9 +285,10 @@ pub fn lane_rows(
     let n = Vec2::new(-tangent.y, tangent.x);
     let e = n.dot(&(agent.position - closest));
     let spread = n.dot(&(agent.spec.noise_cov * n)).max(0.0).sqrt();
-    let (g1, dt) = match agent.spec.dynamics {
-        Dynamics::Single => (agent.spec.gamma, mission.dt()),
-        Dynamics::Double { dt, .. } => (agent.spec.gamma, dt),
+    let g1 = agent.spec.gamma;
+    let dt = match agent.spec.dynamics {
+        Dynamics::Single => mission.dt(),
+        Dynamics::Double { dt, .. } => dt,
     };
     let e_max = (e_max - params.k_alpha() * spread * dt).max(0.0);
     let (upper, lower) = match agent.spec.dynamics {

@@ -29,11 +29,6 @@ const FEAS_TOL: f64 = 1e-9;
 /// Below this, a direction component or a normal is treated as zero.
 const TINY: f64 = 1e-14;
 
-/// Clamps each axis of `v` to `[-u_max, u_max]`.
-pub fn clamp_box(v: Vec2, u_max: f64) -> Vec2 {
-    Bounds::symmetric(u_max).clamp(v)
-}
-
 /// The box of a command, `lo_k <= u_k <= hi_k` per axis: `|u_k| <= u_max` for a single
 /// integrator ([`Bounds::symmetric`], also what an `f64` converts into), the
 /// acceleration box intersected with the next step's velocity bound for a double

@@ -102,27 +102,31 @@ pub fn run_trial_with(
     let on_grid = options.observation_loss == 0.0
         && params.sensing_range.is_some()
         && kind != ControllerKind::Centralized;
+    // The centralized QP sees the world's state directly.
+    let keep_views = !on_grid && kind != ControllerKind::Centralized;
+    let orca = orca_params(&scn, &params);
     while !episode.is_over() {
         let obs = episode.observe();
         let now = episode.world().stamp_nanos();
-        let keep_views = !on_grid && kind != ControllerKind::Centralized;
-        if keep_views && views.is_empty() {
-            views = vec![obs.clone(); obs.len()];
-            view_stamps = vec![vec![now; obs.len()]; obs.len()];
-        } else if keep_views && options.observation_loss > 0.0 {
-            for (view, stamps) in views.iter_mut().zip(view_stamps.iter_mut()) {
-                for ((seen, stamp), fresh) in view.iter_mut().zip(stamps.iter_mut()).zip(&obs) {
-                    if loss_rng.random::<f64>() >= options.observation_loss {
-                        seen.clone_from(fresh);
-                        *stamp = now;
+        if keep_views {
+            if views.is_empty() {
+                views = vec![obs.clone(); obs.len()];
+                view_stamps = vec![vec![now; obs.len()]; obs.len()];
+            } else if options.observation_loss > 0.0 {
+                for (view, stamps) in views.iter_mut().zip(view_stamps.iter_mut()) {
+                    for ((seen, stamp), fresh) in view.iter_mut().zip(stamps.iter_mut()).zip(&obs) {
+                        if loss_rng.random::<f64>() >= options.observation_loss {
+                            seen.clone_from(fresh);
+                            *stamp = now;
+                        }
                     }
                 }
-            }
-        } else if keep_views {
-            // Without loss every view is the world's state at this step: no stamps to
-            // keep (and none to record).
-            for view in views.iter_mut() {
-                view.clone_from(&obs);
+            } else {
+                // Without loss every view is the world's state at this step: no stamps to
+                // keep (and none to record).
+                for view in views.iter_mut() {
+                    view.clone_from(&obs);
+                }
             }
         }
         let decisions: Vec<Decision> = match kind {
@@ -132,20 +136,11 @@ pub fn run_trial_with(
                 // its sensing range holds, found on one grid per step.
                 near.decide_all(&scn, kind, &params, &obs, &mut ws)
             }
-            ControllerKind::Orca => {
-                let orca = orca_params(&scn, &params);
-                (0..obs.len())
-                    .map(|i| {
-                        let (v, me) = sensed_view(&views[i], i, &params);
-                        orca_decide(&v, me, crate::nominal::nominal(&scn, &v, me), &orca)
-                    })
-                    .collect()
-            }
-            ControllerKind::Risk | ControllerKind::Equal => (0..obs.len())
+            ControllerKind::Orca | ControllerKind::Risk | ControllerKind::Equal => (0..obs.len())
                 .map(|i| {
                     let (v, me) = sensed_view(&views[i], i, &params);
-                    let mut d = controller::act_with(&scn, &params, &v, me, &mut ws);
-                    if options.observation_loss > 0.0 {
+                    let mut d = decide_one(&scn, kind, &params, &orca, &v, me, &mut ws);
+                    if options.observation_loss > 0.0 && kind != ControllerKind::Orca {
                         // What a recording must name to recompute it: the samples it
                         // decided from that are older than this step.
                         d.observed.other_stamps = (0..obs.len())

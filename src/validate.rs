@@ -397,16 +397,28 @@ pub fn command(msg: &TwistStamped, u_max: f64) -> Result<CheckedCommand, InputEr
         return Err(InputError::InvalidBound(u_max));
     }
     let l = &msg.twist.linear;
-    for (field, value) in [("twist.linear.x", l.x), ("twist.linear.y", l.y)] {
+    let (velocity, clamped) = clamped_planar(
+        [("twist.linear.x", l.x), ("twist.linear.y", l.y)],
+        &Bounds::symmetric(u_max),
+    )?;
+    Ok(CheckedCommand { velocity, clamped })
+}
+
+/// The planar command `(x, y)` (each named by its field) clamped per axis into `bx`, and
+/// whether that changed it; a non-finite component is refused. What [`command`] and
+/// [`accel_command`] share.
+fn clamped_planar(
+    fields: [(&'static str, f64); 2],
+    bx: &Bounds,
+) -> Result<(Vec2, bool), InputError> {
+    for (field, value) in fields {
         if !value.is_finite() {
             return Err(InputError::NonFinite { field, value });
         }
     }
-    let velocity = Vec2::new(l.x.clamp(-u_max, u_max), l.y.clamp(-u_max, u_max));
-    Ok(CheckedCommand {
-        velocity,
-        clamped: velocity.x != l.x || velocity.y != l.y,
-    })
+    let given = Vec2::new(fields[0].1, fields[1].1);
+    let inside = bx.clamp(given);
+    Ok((inside, inside != given))
 }
 
 /// An acceleration command as the simulator may apply it.
@@ -431,15 +443,11 @@ pub fn accel_command(msg: &AccelStamped, bx: &Bounds) -> Result<CheckedAccel, In
         return Err(InputError::InvalidBox(*bx));
     }
     let l = &msg.accel.linear;
-    for (field, value) in [("accel.linear.x", l.x), ("accel.linear.y", l.y)] {
-        if !value.is_finite() {
-            return Err(InputError::NonFinite { field, value });
-        }
-    }
-    let acceleration = bx.clamp(Vec2::new(l.x, l.y));
+    let (acceleration, clamped) =
+        clamped_planar([("accel.linear.x", l.x), ("accel.linear.y", l.y)], bx)?;
     Ok(CheckedAccel {
         acceleration,
-        clamped: acceleration.x != l.x || acceleration.y != l.y,
+        clamped,
     })
 }
 
