@@ -67,6 +67,11 @@ pub struct TrialSummary {
     /// edges.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub off_road: Option<u64>,
+    /// Agents that had completed their task (within their goal tolerance, or past the
+    /// end of their lane) at the last recorded state: for crowds, how many arrived when
+    /// not all did.
+    #[serde(default)]
+    pub arrived_at_end: u64,
 }
 
 /// A share change above this from one step to the next counts as a jump.
@@ -107,6 +112,7 @@ pub struct MetricsAccumulator {
     shares: ShareTracker,
     max_lateral: Option<f64>,
     off_road: Option<u64>,
+    arrived: u64,
 }
 
 /// The share metrics: jumps from step to step, and agreement within each pair.
@@ -217,6 +223,7 @@ impl MetricsAccumulator {
                 .iter()
                 .any(|l| l.off_road_beyond().is_some())
                 .then_some(0),
+            arrived: 0,
         }
     }
 
@@ -250,13 +257,15 @@ impl MetricsAccumulator {
         if let Some(count) = self.off_road.as_mut() {
             *count += u64::from(off);
         }
-        if self.completion.is_none()
-            && s.len() == self.n
-            && s.iter()
+        if s.len() == self.n {
+            self.arrived = s
+                .iter()
                 .enumerate()
-                .all(|(i, st)| self.scenario.arrived(i, st.position))
-        {
-            self.completion = Some(rec.time_s);
+                .filter(|(i, st)| self.scenario.arrived(*i, st.position))
+                .count() as u64;
+            if self.completion.is_none() && self.arrived == self.n as u64 {
+                self.completion = Some(rec.time_s);
+            }
         }
         if rec.decisions.is_empty() {
             return;
@@ -312,6 +321,7 @@ impl MetricsAccumulator {
                 .fold(0.0, f64::max),
             max_lateral_deviation_m: self.max_lateral,
             off_road: self.off_road,
+            arrived_at_end: self.arrived,
         }
     }
 }

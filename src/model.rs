@@ -735,6 +735,11 @@ pub enum RightHand {
     Always,
     /// Only when blocked: a neighbour within `blocked_distance` ahead.
     Blocked,
+    /// The goal direction turned clockwise to the first heading clear of every
+    /// neighbour's contact cone (neighbours within `blocked_distance`, surface to
+    /// surface, and nearer than the goal): a deterministic, memoryless detour that
+    /// slides around parked agents and wedges instead of pressing into them.
+    Detour,
 }
 
 /// Parameters of the nominal controllers.

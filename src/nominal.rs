@@ -58,6 +58,99 @@ pub fn nominal(mission: &dyn Mission, agents: &[AgentObs], me: usize) -> Vec2 {
     clip_norm(accel, a_max)
 }
 
+/// The detour heading of `agents[me]` (the [`RightHand::Detour`] rule): `heading` (the
+/// unit goal direction) turned clockwise by the least angle that takes it out of every
+/// blocking neighbour's contact cone, the cone of directions from `me` that meet the
+/// neighbour's disc grown by `me`'s radius. A neighbour blocks when its surface is within
+/// `blocked_distance` of `me`'s and nearer than the goal (`goal_distance`). `None` when the
+/// goal direction is clear, or when every direction is blocked (then the goal direction
+/// stays, and the safety filter holds the agent).
+pub fn detour(
+    agents: &[AgentObs],
+    me: usize,
+    heading: Vec2,
+    goal_distance: f64,
+    blocked_distance: f64,
+) -> Option<Vec2> {
+    use std::f64::consts::{PI, TAU};
+    const MAX_BLOCKERS: usize = 12;
+    let this = &agents[me];
+    // Blocked directions as intervals of angle relative to `heading` (counter-clockwise
+    // positive): (centre in (-pi, pi], half-width). Each blocker's contact cone, and the
+    // arc between two blockers whose gap is too narrow for this agent to pass.
+    let mut blockers = [(Vec2::zeros(), 0.0f64, 0.0f64, 0.0f64); MAX_BLOCKERS];
+    let mut nb = 0;
+    let mut cones = [(0.0f64, 0.0f64); MAX_BLOCKERS * (MAX_BLOCKERS + 1) / 2];
+    let mut count = 0;
+    for (k, o) in agents.iter().enumerate() {
+        if k == me || nb == MAX_BLOCKERS {
+            continue;
+        }
+        let rel = o.position - this.position;
+        let dist = rel.norm();
+        let reach = this.spec.radius + o.spec.radius;
+        let surface = dist - reach;
+        if dist.is_nan() || dist <= 0.0 || surface >= blocked_distance || surface >= goal_distance {
+            continue;
+        }
+        let centre = (heading.x * rel.y - heading.y * rel.x).atan2(heading.dot(&rel));
+        // Full width up to half the blocked distance, narrowing to nothing at it, so the
+        // heading moves continuously with the agents (no flip at the cut-off).
+        let weight = (2.0 * (1.0 - surface.max(0.0) / blocked_distance)).min(1.0);
+        cones[count] = (centre, (reach / dist).min(1.0).asin() * weight);
+        count += 1;
+        blockers[nb] = (o.position, o.spec.radius, centre, weight);
+        nb += 1;
+    }
+    for a in 0..nb {
+        for b in a + 1..nb {
+            let (pa, ra, ca, wa) = blockers[a];
+            let (pb, rb, cb, wb) = blockers[b];
+            if (pa - pb).norm() >= ra + rb + 2.0 * this.spec.radius {
+                continue;
+            }
+            // The shorter arc from a's bearing to b's.
+            let span = (cb - ca + PI).rem_euclid(TAU) - PI;
+            let mid = ((ca + span / 2.0) + PI).rem_euclid(TAU) - PI;
+            cones[count] = (mid, span.abs() / 2.0 * wa.min(wb));
+            count += 1;
+        }
+    }
+    let cones = &cones[..count];
+    let inside = |psi: f64, (c, h): (f64, f64)| {
+        let d = (psi - c + PI).rem_euclid(TAU) - PI;
+        d.abs() < h
+    };
+    // The least clockwise turn out of the blocked intervals: step past the clockwise edge
+    // of any interval that holds the heading until none does (each interval can push it
+    // once per turn, so 2 count + 1 rounds settle it); a full turn means no way out.
+    let sweep = || {
+        let mut psi = 0.0f64;
+        for _ in 0..=2 * count {
+            let Some(&(c, h)) = cones.iter().find(|&&cone| inside(psi, cone)) else {
+                return psi.abs();
+            };
+            let d = (psi - c + PI).rem_euclid(TAU) - PI;
+            psi -= h + d + 1e-9;
+            if psi.abs() >= TAU {
+                break;
+            }
+        }
+        TAU
+    };
+    let clockwise = sweep();
+    if clockwise == 0.0 || clockwise >= TAU {
+        // The goal direction is clear, or every direction is blocked.
+        return None;
+    }
+    let psi = -clockwise;
+    let (s, c) = psi.sin_cos();
+    Some(Vec2::new(
+        c * heading.x - s * heading.y,
+        s * heading.x + c * heading.y,
+    ))
+}
+
 /// The nominal velocity of `agents[me]`: the single integrator's nominal command, and
 /// what a double integrator's move-to-goal nominal tracks.
 pub fn nominal_velocity(mission: &dyn Mission, agents: &[AgentObs], me: usize) -> Vec2 {
@@ -77,6 +170,10 @@ pub fn nominal_velocity(mission: &dyn Mission, agents: &[AgentObs], me: usize) -
             }
             let heading = base / speed;
             let biased = match p.right_hand {
+                RightHand::Detour => {
+                    return detour(agents, me, heading, to_goal.norm(), p.blocked_distance)
+                        .map_or(base, |h| h * speed);
+                }
                 RightHand::Off => false,
                 RightHand::Always => true,
                 RightHand::Blocked => agents.iter().enumerate().any(|(k, o)| {

@@ -523,6 +523,19 @@ impl Scenario {
     pub fn for_trial(&self, seed: u64) -> Scenario {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_7121_a1a1_0001);
         let mut out = self.clone();
+        // A crowd is drawn anew for each trial (the scenario's own seed gives the layout it
+        // was built with). The density check of `build` makes a failure here practically
+        // impossible; should one happen, the built layout stays.
+        if let Some(crowd) = &self.raw.crowd
+            && let Ok(layout) = crowd_layout(crowd, seed, &self.origin)
+        {
+            for (agent, (start, goal)) in out.agents.iter_mut().zip(layout) {
+                agent.start = start;
+                if let Task::Goal { goal: g, .. } = &mut agent.task {
+                    *g = goal;
+                }
+            }
+        }
         for agent in out.agents.iter_mut() {
             let (Some(draws), Task::Lane { lane, speed }) = (agent.draws, &mut agent.task) else {
                 continue;
@@ -845,18 +858,11 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
         if crowd.agents == 0 || crowd.agents > 100_000 {
             return Err(err("crowd.agents", "must be between 1 and 100000"));
         }
-        let density = positive(crowd.density, "crowd.density")?;
-        let spacing = positive(crowd.min_spacing, "crowd.min_spacing")?;
         let (spec, tol) = make_spec(&RawSpec::default(), "defaults")?;
-        let side = (crowd.agents as f64 / density).sqrt();
-        let centre = Vec2::new(crowd.center[0], crowd.center[1]);
-        let mut rng = StdRng::seed_from_u64(raw.seed ^ 0xc70d_5eed_0000_0001);
-        let starts = scatter(&mut rng, crowd.agents, side, spacing)
-            .ok_or_else(|| err("crowd", &crowd_too_dense(crowd, side)))?;
-        let goals = scatter(&mut rng, crowd.agents, side, spacing)
-            .ok_or_else(|| err("crowd", &crowd_too_dense(crowd, side)))?;
-        for (k, (s0, g0)) in starts.into_iter().zip(goals).enumerate() {
-            let (start, goal) = (centre + s0, centre + g0);
+        for (k, (start, goal)) in crowd_layout(crowd, raw.seed, origin)?
+            .into_iter()
+            .enumerate()
+        {
             for (q, what) in [(start, "start"), (goal, "goal")] {
                 bounded(
                     q,
@@ -1037,6 +1043,59 @@ fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
 /// `n` points uniformly in the square `[-side/2, side/2]^2`, pairwise at least `spacing`
 /// apart (rejection sampling on a grid of cells of side `spacing`); `None` when the square
 /// cannot hold them (after 200 attempts per point).
+/// The most area (as a fraction of the square) that a crowd's starts, or its goals, may
+/// cover with discs of diameter `min_spacing`: well below random sequential packing's
+/// jamming limit (about 0.547), so that the rejection sampler places every agent for any
+/// seed, not only the scenario's.
+const MAX_CROWD_COVERAGE: f64 = 0.35;
+
+/// A crowd's starts and goals drawn from `seed` (the scenario's seed when it is built, the
+/// trial's seed in [`Scenario::for_trial`]).
+fn crowd_layout(
+    crowd: &RawCrowd,
+    seed: u64,
+    origin: &str,
+) -> Result<Vec<(Vec2, Vec2)>, ScenarioError> {
+    let err = |field: &str, reason: &str| ScenarioError {
+        origin: origin.into(),
+        field: field.into(),
+        reason: reason.into(),
+    };
+    let positive = |v: f64, field: &str| {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(err(field, &format!("must be finite and > 0, got {v}")))
+        }
+    };
+    let density = positive(crowd.density, "crowd.density")?;
+    let spacing = positive(crowd.min_spacing, "crowd.min_spacing")?;
+    let coverage = std::f64::consts::FRAC_PI_4 * density * spacing * spacing;
+    if coverage > MAX_CROWD_COVERAGE {
+        return Err(err(
+            "crowd",
+            &format!(
+                "density {density} per m^2 with min_spacing {spacing} m covers {:.2} of the \
+                 square with spacing discs; at most {MAX_CROWD_COVERAGE} can be drawn \
+                 reliably (lower the density or the spacing)",
+                coverage
+            ),
+        ));
+    }
+    let side = (crowd.agents as f64 / density).sqrt();
+    let centre = Vec2::new(crowd.center[0], crowd.center[1]);
+    let mut rng = StdRng::seed_from_u64(seed ^ 0xc70d_5eed_0000_0001);
+    let starts = scatter(&mut rng, crowd.agents, side, spacing)
+        .ok_or_else(|| err("crowd", &crowd_too_dense(crowd, side)))?;
+    let goals = scatter(&mut rng, crowd.agents, side, spacing)
+        .ok_or_else(|| err("crowd", &crowd_too_dense(crowd, side)))?;
+    Ok(starts
+        .into_iter()
+        .zip(goals)
+        .map(|(s0, g0)| (centre + s0, centre + g0))
+        .collect())
+}
+
 fn scatter(rng: &mut StdRng, n: usize, side: f64, spacing: f64) -> Option<Vec<Vec2>> {
     let half = 0.5 * side;
     let u = Uniform::new(-half, half.max(-half + f64::EPSILON)).ok()?;

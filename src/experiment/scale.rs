@@ -100,13 +100,16 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     for &n in crowd_sizes {
         let scn = crowd.with_agents(n).map_err(|e| anyhow::anyhow!("{e}"))?;
         for kind in crowd_variants {
-            jobs.push(Job {
-                label: format!("crowd|{n}|{}", kind.name()),
-                scenario: scn.clone(),
-                kind,
-                seed: 1,
-                options: Default::default(),
-            });
+            // Each seed is a different crowd (its starts and goals are drawn per trial).
+            for seed in 1..=seeds {
+                jobs.push(Job {
+                    label: format!("crowd|{n}|{}", kind.name()),
+                    scenario: scn.clone(),
+                    kind,
+                    seed,
+                    options: Default::default(),
+                });
+            }
         }
     }
     // Largest jobs first, so that the two cores finish together.
@@ -169,7 +172,7 @@ pub fn run(ctx: &Ctx) -> Result<()> {
     ctx.write_json("scale.json", &rows)?;
     let mut md = String::from("# Scale: the swap and the crowd with N agents\n\n");
     md.push_str(&format!(
-        "{} N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode; {seeds} seed(s) per row; step limit 120 s per 5 m of radius; a deadlock is a run that did not complete within it. \"range\" rows observe only agents within {SENSING_RANGE_M} m. The centralized QP is run up to N = {centralized_max} (one Clarabel QP over 2N variables and N(N-1)/2 rows per step). Wall time is one thread deciding for every agent in turn. With a range, agents interact (count risk, keep a row) only within half of it (method.md, second edition, section 3), and the in-process runner finds each agent's neighbours on one uniform grid per step (the same lists for ORCA); at N = 200 only the rows with a range run. The crowd (`scenarios/crowd.toml`, `--agents N`): random starts and goals in a square sized for 0.05 agents per m^2, 3 m range, one seed.\n\n",
+        "{} N agents on a circle (2 m of arc apart, at least 5 m radius), each to its antipode; {seeds} seed(s) per row; step limit 120 s per 5 m of radius; a deadlock is a run that did not complete within it. \"range\" rows observe only agents within {SENSING_RANGE_M} m. The centralized QP is run up to N = {centralized_max} (one Clarabel QP over 2N variables and N(N-1)/2 rows per step). Wall time is one thread deciding for every agent in turn. With a range, agents interact (count risk, keep a row) only within half of it (method.md, second edition, section 3), and the in-process runner finds each agent's neighbours on one uniform grid per step (the same lists for ORCA); at N = 200 only the rows with a range run. The crowd (`scenarios/crowd.toml`, `--agents N`): random starts and goals (2 m apart) in a square sized for 0.05 agents per m^2, drawn anew for each seed, 3 m range, the detour rule in the nominal (method.md section 7), {seeds} seed(s).\n\n",
         ctx.preamble("scale")
     ));
     md.push_str("| scenario | N | controller | range (m) | completed | deadlocks | violations | relaxed steps | min margin (m) | mean completion (s) | mean intervention (s) | ms / step | us / decision |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
