@@ -44,8 +44,11 @@
 //! preference off when `lo` carries the `MULTICAST` flag: its writers then send one
 //! datagram per sample to the readers' advertised multicast locator (239.255.0.1) out
 //! of `lo`, which the kernel delivers to every participant of the domain on this host
-//! and to nothing beyond it. Readers that advertise no multicast locator (e.g. Cyclone
-//! DDS with `AllowMulticast false`) still get unicast. Without the flag, or with
+//! and to nothing beyond it. Readers that advertise no multicast locator, only a
+//! loopback one (Fast DDS under `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, as rclpy
+//! runs; Cyclone DDS with `AllowMulticast false`), get a unicast copy on loopback (the
+//! third change of the vendored RustDDS, vendor/README.md: without it they got nothing
+//! at all). Without the flag, or with
 //! `--discovery subnet`, nothing changes.
 
 use anyhow::{Context as _, bail};
