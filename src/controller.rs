@@ -36,6 +36,10 @@ pub struct Workspace {
     row_bounds: Vec<f64>,
     row: Vec<f64>,
     flat: Flat,
+    /// The visible agents of the small all-pairs loop (up to [`SMALL`]).
+    small: Small,
+    /// The normalized rows of the exact solver.
+    unit: Vec<HalfPlane>,
 }
 
 impl Workspace {
@@ -53,6 +57,148 @@ impl Workspace {
 
 /// Up to this many visible agents, the all-pairs loop is the plain double loop.
 const SMALL: usize = 12;
+
+/// Room of [`Small`]'s arrays (at least [`SMALL`]).
+const SMALL_ROOM: usize = 16;
+
+/// Up to [`SMALL`] visible agents as fixed arrays, kept in the [`Workspace`] (filled
+/// slot by slot, never allocated or cleared on the hot path), for the small all-pairs
+/// loop.
+#[derive(Clone, Debug)]
+struct Small {
+    px: [f64; SMALL_ROOM],
+    py: [f64; SMALL_ROOM],
+    vx: [f64; SMALL_ROOM],
+    vy: [f64; SMALL_ROOM],
+    mx: [f64; SMALL_ROOM],
+    my: [f64; SMALL_ROOM],
+    sxx: [f64; SMALL_ROOM],
+    sxy: [f64; SMALL_ROOM],
+    syy: [f64; SMALL_ROOM],
+    rho: [f64; SMALL_ROOM],
+    gamma: [f64; SMALL_ROOM],
+    /// `gamma2` of a double integrator, 0 for a single integrator.
+    gamma2: [f64; SMALL_ROOM],
+}
+
+impl Default for Small {
+    fn default() -> Self {
+        let z = [0.0; SMALL_ROOM];
+        Self {
+            px: z,
+            py: z,
+            vx: z,
+            vy: z,
+            mx: z,
+            my: z,
+            sxx: z,
+            sxy: z,
+            syy: z,
+            rho: z,
+            gamma: z,
+            gamma2: z,
+        }
+    }
+}
+
+impl Small {
+    /// Puts `a` in slot `k` (`k < SMALL_ROOM`).
+    #[inline(always)]
+    fn set(&mut self, k: usize, a: &AgentObs) {
+        let k = k.min(SMALL_ROOM - 1);
+        self.px[k] = a.position.x;
+        self.py[k] = a.position.y;
+        self.vx[k] = a.velocity.x;
+        self.vy[k] = a.velocity.y;
+        self.mx[k] = a.spec.noise_mean.x;
+        self.my[k] = a.spec.noise_mean.y;
+        self.sxx[k] = a.spec.noise_cov[(0, 0)];
+        self.sxy[k] = a.spec.noise_cov[(0, 1)];
+        self.syy[k] = a.spec.noise_cov[(1, 1)];
+        self.rho[k] = a.spec.radius;
+        self.gamma[k] = a.spec.gamma;
+        self.gamma2[k] = match a.spec.dynamics {
+            Dynamics::Single => 0.0,
+            Dynamics::Double { gamma2, .. } => gamma2,
+        };
+    }
+
+    /// The inputs of the pair `(a, b)`, as [`Flat::pair`] computes them.
+    #[inline(always)]
+    fn pair(&self, a: usize, b: usize) -> PairInputs {
+        PairInputs {
+            dx: self.px[a] - self.px[b],
+            dy: self.py[a] - self.py[b],
+            dvx: self.vx[a] - self.vx[b],
+            dvy: self.vy[a] - self.vy[b],
+            dmx: self.mx[a] - self.mx[b],
+            dmy: self.my[a] - self.my[b],
+            sxx: self.sxx[a] + self.sxx[b],
+            sxy: self.sxy[a] + self.sxy[b],
+            syy: self.syy[a] + self.syy[b],
+            margin: self.rho[a] + self.rho[b],
+            gain: self.gamma[a].min(self.gamma[b]),
+        }
+    }
+}
+
+/// What the all-pairs loop leaves per visible agent `k`: `risks[k] = R_k`, and for
+/// `k != me` the pair's `bounds[k] = b_{me,k}`, `bounds2[k]` (the bound of the pair's
+/// condition: `b2_{me,k}` for two double integrators, else `b_{me,k}`) and
+/// `losses[k] = L_{me,k}`.
+struct PerAgent<'a> {
+    risks: &'a mut [f64],
+    bounds: &'a mut [f64],
+    bounds2: &'a mut [f64],
+    losses: &'a mut [f64],
+}
+
+/// The small all-pairs loop over the first `n <= SMALL` slots of `s`: adds `L_ab` to
+/// `R_a` and `R_b` for every pair `a < b` within the interaction range (`reach2` = its
+/// square), each pair evaluated once, and fills the pairs with `me` (see [`PerAgent`]).
+/// The same sums, in the same order, as [`Flat::accumulate_losses`].
+fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
+    let n = n.min(SMALL);
+    let (k_alpha, c, reach2) = consts;
+    let PerAgent {
+        risks,
+        bounds,
+        bounds2,
+        losses,
+    } = out;
+    let (risks, bounds, bounds2, losses) = (
+        &mut risks[..n],
+        &mut bounds[..n],
+        &mut bounds2[..n],
+        &mut losses[..n],
+    );
+    let second = |me: usize, k: usize, p: PairInputs, bound: f64| {
+        let g2 = s.gamma2[me].min(s.gamma2[k]);
+        if g2 > 0.0 {
+            risk::second_order_bound(p, g2, k_alpha)
+        } else {
+            bound
+        }
+    };
+    for a in 0..n {
+        for b in a + 1..n {
+            let p = s.pair(a, b);
+            let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
+            let loss = within(&p, reach2, loss);
+            risks[a] += loss;
+            risks[b] += loss;
+            if a == me {
+                bounds[b] = bound;
+                bounds2[b] = second(a, b, p, bound);
+                losses[b] = loss;
+            } else if b == me {
+                bounds[a] = bound;
+                bounds2[a] = second(b, a, p, bound);
+                losses[a] = loss;
+            }
+        }
+    }
+}
 
 /// The visible agents as flat arrays, so that the all-pairs loop streams through memory.
 #[derive(Clone, Debug, Default)]
@@ -111,8 +257,8 @@ impl Flat {
 
     /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b` closer than the
     /// interaction range (`reach2` = its square; infinite with full observation): the
-    /// quadratic part of a decision, written so that the compiler can keep it
-    /// branch-free.
+    /// quadratic part of a decision with more than [`SMALL`] visible agents, written so
+    /// that the compiler can keep it branch-free ([`small_losses`] below that).
     ///
     /// Also sets `bounds[k]` to `b_{me,k}`, `bounds2[k]` to the bound of the pair's
     /// condition (`b2_{me,k}` for two double integrators, else `b_{me,k}`) and
@@ -125,28 +271,6 @@ impl Flat {
         row: &mut Vec<f64>,
     ) {
         let n = self.px.len();
-        if n <= SMALL {
-            // Few pairs: the plain double loop beats setting up the streaming one.
-            for a in 0..n {
-                for b in a + 1..n {
-                    let p = self.pair(a, b);
-                    let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
-                    let loss = within(&p, reach2, loss);
-                    risks[a] += loss;
-                    risks[b] += loss;
-                    if a == me {
-                        bounds[b] = bound;
-                        bounds2[b] = self.bound_of(p, a, b, k_alpha, bound);
-                        losses[b] = loss;
-                    } else if b == me {
-                        bounds[a] = bound;
-                        bounds2[a] = self.bound_of(p, b, a, k_alpha, bound);
-                        losses[a] = loss;
-                    }
-                }
-            }
-            return;
-        }
         row.clear();
         row.resize(n, 0.0);
         for a in 0..n {
@@ -331,7 +455,7 @@ pub fn decide_with(
     }
     let bx = command_box(&agents[me]);
     let exact = match solver {
-        Solver::Exact => qp::solve_exact(nominal, &ws.rows, bx),
+        Solver::Exact => qp::solve_exact_with(nominal, &ws.rows, bx, &mut ws.unit),
         Solver::Clarabel => {
             let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, bx));
             (outcome == ClarabelOutcome::Solved).then(|| bx.clamp(Vec2::new(x[0], x[1])))
@@ -397,6 +521,37 @@ pub fn constraints(
     }
     let n = ws.visible.len();
     let me_v = ws.visible.iter().position(|&k| k == me).unwrap_or_default();
+    let reach = params.interaction_range();
+    let reach2 = reach * reach;
+    let consts = (params.k_alpha(), params.c, reach2);
+    ws.rows.clear();
+    ws.row_bounds.clear();
+    if n <= SMALL {
+        // Few agents: fixed arrays, two pairs at a time.
+        let mut risks = [0.0; SMALL];
+        let (mut bounds, mut bounds2, mut losses) = ([0.0; SMALL], [0.0; SMALL], [0.0; SMALL]);
+        for (slot, &k) in ws.visible.iter().enumerate() {
+            ws.small.set(slot, &agents[k]);
+        }
+        small_losses(
+            &ws.small,
+            n,
+            me_v,
+            consts,
+            PerAgent {
+                risks: &mut risks,
+                bounds: &mut bounds,
+                bounds2: &mut bounds2,
+                losses: &mut losses,
+            },
+        );
+        let per = (&risks[..n], &bounds[..n], &bounds2[..n], &losses[..n]);
+        return neighbour_rows(
+            (agents, me, params, reach2),
+            (&ws.visible, me_v, per),
+            (&mut ws.rows, &mut ws.row_bounds),
+        );
+    }
     for v in [
         &mut ws.risks,
         &mut ws.bounds,
@@ -407,12 +562,10 @@ pub fn constraints(
         v.resize(n, 0.0);
     }
     ws.flat.load(agents, &ws.visible);
-    let reach = params.interaction_range();
-    let reach2 = reach * reach;
     // Every unordered pair once (L_ab = L_ba), and the bounds and losses of the pairs
     // with `me`.
     ws.flat.accumulate_losses(
-        (params.k_alpha(), params.c, reach2),
+        consts,
         me_v,
         (
             &mut ws.risks,
@@ -422,15 +575,40 @@ pub fn constraints(
         ),
         &mut ws.row,
     );
-    let risk_me = ws.risks[me_v];
+    let per = (
+        &ws.risks[..],
+        &ws.bounds[..],
+        &ws.bounds2[..],
+        &ws.losses[..],
+    );
+    neighbour_rows(
+        (agents, me, params, reach2),
+        (&ws.visible, me_v, per),
+        (&mut ws.rows, &mut ws.row_bounds),
+    )
+}
+
+/// Per visible agent `k`: `(R_k, b_{me,k}, B_{me,k}, L_{me,k})`, as slices ([`PerAgent`]).
+type PerAgentView<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
+
+/// The second half of [`constraints`]: from the risks and the pairs with `me` of the
+/// visible agents (`visible[k]` is agent `k`'s index in `agents`, `me_v` is `me`'s
+/// place among them), the share, allowance and row of every neighbour within the
+/// interaction range (`reach2` = its square), pushed onto `rows` and `row_bounds`.
+fn neighbour_rows(
+    (agents, me, params, reach2): (&[AgentObs], usize, &MethodParams, f64),
+    (visible, me_v, (risks, bounds, bounds2, losses)): (&[usize], usize, PerAgentView),
+    (rows, row_bounds): (&mut Vec<HalfPlane>, &mut Vec<f64>),
+) -> (f64, Vec<NeighbourShare>) {
+    let this = &agents[me];
+    let n = visible.len();
+    let risk_me = risks[me_v];
     let mut neighbours = Vec::with_capacity(n.saturating_sub(1));
-    ws.rows.clear();
-    ws.row_bounds.clear();
     for k in 0..n {
         if k == me_v {
             continue;
         }
-        let other = &agents[ws.visible[k]];
+        let other = &agents[visible[k]];
         let d = this.position - other.position;
         // The same expression as the loss gate, so that both agents of a pair agree on
         // whether it interacts (`d` only flips sign).
@@ -439,12 +617,12 @@ pub fn constraints(
         }
         let w = risk::share(
             risk_me,
-            ws.risks[k],
-            ws.losses[k],
+            risks[k],
+            losses[k],
             params.allocation,
             params.share_gate,
         );
-        let b = ws.bounds2[k];
+        let b = bounds2[k];
         let both_single = !this.spec.dynamics.is_double() && !other.spec.dynamics.is_double();
         let split = if both_single {
             params.split
@@ -469,7 +647,7 @@ pub fn constraints(
         };
         // -2 d^T (scale u_i + offset) <= allowance, in the agent's own command.
         let (scale, offset) = risk::control_map(this, &other.spec);
-        ws.rows.push(HalfPlane {
+        rows.push(HalfPlane {
             a: -2.0 * scale * d,
             b: allowance + 2.0 * d.dot(&offset),
         });
@@ -477,10 +655,10 @@ pub fn constraints(
         // buffer: `b_ij < 0` for the first-order bound. For a second-order row that is
         // still the first-order `b_ij` (`b2_ij` turns negative far apart, from the
         // closing speed alone).
-        ws.row_bounds.push(ws.bounds[k]);
+        row_bounds.push(bounds[k]);
         neighbours.push(NeighbourShare {
             id: other.id,
-            risk: ws.risks[k],
+            risk: risks[k],
             share: w,
             bound: b,
             allowance,

@@ -113,26 +113,54 @@ impl From<f64> for Bounds {
 /// 1e-9 in the normalized rows). The answer is the unique optimum; it satisfies every
 /// row to within that tolerance and lies inside the box.
 pub fn solve_exact(target: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>) -> Option<Vec2> {
+    // The normalized rows on the stack for the usual sizes.
+    const STACK: usize = 64;
     let bx: Bounds = bounds.into();
+    if rows.len() <= STACK {
+        let mut stack = [ZERO_ROW; STACK];
+        solve_exact_into(target, rows, bx, &mut stack[..rows.len()])
+    } else {
+        let mut heap = vec![ZERO_ROW; rows.len()];
+        solve_exact_into(target, rows, bx, &mut heap)
+    }
+}
+
+/// [`solve_exact`] with a reusable buffer for the normalized rows (the decision's hot
+/// path: nothing is allocated once `unit` has grown to the largest row count). The
+/// answer is the same as [`solve_exact`]'s, to the last bit.
+pub fn solve_exact_with(
+    target: Vec2,
+    rows: &[HalfPlane],
+    bounds: impl Into<Bounds>,
+    unit: &mut Vec<HalfPlane>,
+) -> Option<Vec2> {
+    unit.clear();
+    unit.resize(rows.len(), ZERO_ROW);
+    solve_exact_into(target, rows, bounds.into(), unit)
+}
+
+/// The zero row `0 . u <= 0`.
+const ZERO_ROW: HalfPlane = HalfPlane {
+    a: Vec2::new(0.0, 0.0),
+    b: 0.0,
+};
+
+/// [`solve_exact`] with `unit` (as long as `rows`) to hold the normalized rows: the
+/// incremental method (start from the box-clamped target; whenever a row is violated,
+/// the new optimum lies on that row's line, a one-dimensional problem over the rows
+/// before it and the box).
+fn solve_exact_into(
+    target: Vec2,
+    rows: &[HalfPlane],
+    bx: Bounds,
+    unit: &mut [HalfPlane],
+) -> Option<Vec2> {
     let finite = |v: &Vec2| v.x.is_finite() && v.y.is_finite();
     if !(finite(&target) && bx.is_valid()) || rows.iter().any(|r| !finite(&r.a) || !r.b.is_finite())
     {
         return None;
     }
-    // Normalize every row once (on the stack for the usual sizes); a zero row keeps a = 0.
-    const STACK: usize = 64;
-    let zero = HalfPlane {
-        a: Vec2::zeros(),
-        b: 0.0,
-    };
-    let mut stack = [zero; STACK];
-    let mut heap = Vec::new();
-    let unit: &mut [HalfPlane] = if rows.len() <= STACK {
-        &mut stack[..rows.len()]
-    } else {
-        heap.resize(rows.len(), zero);
-        &mut heap
-    };
+    // Normalize every row once; a zero row keeps a = 0.
     for (dst, r) in unit.iter_mut().zip(rows) {
         let norm = r.a.norm();
         *dst = if norm < TINY {

@@ -188,6 +188,9 @@ pub fn share(risk_i: f64, risk_j: f64, loss_ij: f64, allocation: Allocation, gat
             let total = risk_i + risk_j;
             if total > 0.0 { risk_j / total } else { 0.5 }
         }
+        // No loss, no gate to open: 1/2 without dividing (the same as below, where
+        // `lambda = 0`).
+        Allocation::Gated if loss_ij <= 0.0 => 0.5,
         Allocation::Gated => {
             let lambda = (loss_ij / gate).min(1.0);
             let total = risk_i + risk_j;
