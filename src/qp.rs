@@ -189,45 +189,86 @@ fn solve_exact_into(
         if n.dot(&u) <= beta + FEAS_TOL {
             continue;
         }
-        // The new optimum lies on the line n . u = beta: u = p + t dir.
-        let p = n * beta;
-        let dir = Vec2::new(-n.y, n.x);
-        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for k in 0..2 {
-            if dir[k].abs() < TINY {
-                if p[k] < bx.lo[k] - FEAS_TOL || p[k] > bx.hi[k] + FEAS_TOL {
-                    return None;
-                }
-            } else {
-                let t1 = (bx.lo[k] - p[k]) / dir[k];
-                let t2 = (bx.hi[k] - p[k]) / dir[k];
-                lo = lo.max(t1.min(t2));
-                hi = hi.min(t1.max(t2));
-            }
-        }
-        for prev in &unit[..i] {
-            if prev.a == Vec2::zeros() {
-                continue;
-            }
-            let slack = prev.b - prev.a.dot(&p);
-            let rate = prev.a.dot(&dir);
-            if rate.abs() < TINY {
-                if slack < -FEAS_TOL {
-                    return None;
-                }
-            } else if rate > 0.0 {
-                hi = hi.min(slack / rate);
-            } else {
-                lo = lo.max(slack / rate);
-            }
-        }
-        if lo > hi + FEAS_TOL {
-            return None;
-        }
-        let t = dir.dot(&(target - p)).clamp(lo, hi.max(lo));
-        u = bx.clamp(p + dir * t);
+        u = on_line(target, &unit[..i], bx, n, beta)?;
     }
     Some(u)
+}
+
+/// Relative margin of [`in_box`]: far above the few ulps by which its product-based
+/// test can differ from the quotients it stands in for.
+const QUICK_MARGIN: f64 = 1e-12;
+
+/// Whether `p + t dir` lies in the box on every axis the line crosses (`|dir_k| >= TINY`)
+/// by a margin ([`QUICK_MARGIN`]) wide enough that the box's quotient-based interval of
+/// `t` (in [`on_line`]) certainly contains `t`.
+#[inline(always)]
+fn in_box(bx: &Bounds, p: Vec2, dir: Vec2, t: f64) -> bool {
+    (0..2).all(|k| {
+        if dir[k].abs() < TINY {
+            return true;
+        }
+        let q = p[k] + dir[k] * t;
+        let margin = QUICK_MARGIN * (1.0 + bx.lo[k].abs() + bx.hi[k].abs() + p[k].abs() + t.abs());
+        q >= bx.lo[k] + margin && q <= bx.hi[k] - margin
+    })
+}
+
+/// The optimum on the line `n . u = beta` (`n` a unit normal) of `|u - target|^2` under
+/// the normalized rows `prev` and the box, or `None` when they leave no point of it.
+///
+/// `u = p + t dir` with `p = n beta`, `dir` along the line, and `t` the free optimum
+/// `dir . (target - p)` clamped to the interval of `t` that the rows and the box allow.
+/// The rows' bounds are taken first; the box's quotients are computed only when the
+/// point so clamped is not clearly inside the box ([`in_box`]): when it is, the box's
+/// bounds cannot change the clamp (nor empty the interval), so the answer is the same,
+/// to the last bit, as clamping to the whole interval at once.
+#[inline(always)]
+fn on_line(target: Vec2, prev: &[HalfPlane], bx: Bounds, n: Vec2, beta: f64) -> Option<Vec2> {
+    let p = n * beta;
+    let dir = Vec2::new(-n.y, n.x);
+    for k in 0..2 {
+        if dir[k].abs() < TINY && (p[k] < bx.lo[k] - FEAS_TOL || p[k] > bx.hi[k] + FEAS_TOL) {
+            return None;
+        }
+    }
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for prev in prev {
+        if prev.a == Vec2::zeros() {
+            continue;
+        }
+        let slack = prev.b - prev.a.dot(&p);
+        let rate = prev.a.dot(&dir);
+        if rate.abs() < TINY {
+            if slack < -FEAS_TOL {
+                return None;
+            }
+        } else if rate > 0.0 {
+            hi = hi.min(slack / rate);
+        } else {
+            lo = lo.max(slack / rate);
+        }
+    }
+    if lo > hi + FEAS_TOL {
+        return None;
+    }
+    let free = dir.dot(&(target - p));
+    let t = free.clamp(lo, hi.max(lo));
+    if in_box(&bx, p, dir, t) {
+        return Some(bx.clamp(p + dir * t));
+    }
+    for k in 0..2 {
+        if dir[k].abs() >= TINY {
+            let t1 = (bx.lo[k] - p[k]) / dir[k];
+            let t2 = (bx.hi[k] - p[k]) / dir[k];
+            lo = lo.max(t1.min(t2));
+            hi = hi.min(t1.max(t2));
+        }
+    }
+    if lo > hi + FEAS_TOL {
+        return None;
+    }
+    let t = free.clamp(lo, hi.max(lo));
+    Some(bx.clamp(p + dir * t))
 }
 
 /// Whether `u` satisfies every row and the box to within `tol` (in the normalized rows).
