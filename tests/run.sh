@@ -8,6 +8,10 @@ cd "$(dirname "$0")/.."
 launch_scripts/setup.sh --python
 if [ -x target/pyenv/bin/python ]; then
   export RISKSHARE_PYTHON="$PWD/target/pyenv/bin/python"
+  # riskshare_msgs for real rclpy (tests/rclpy_interop.rs echoes spec and risk with it).
+  launch_scripts/build_msgs_python.sh --venv target/pyenv >&2
+  # The interop tests fail instead of skipping when something they need is missing.
+  export RISKSHARE_REQUIRE_INTEROP=1
 fi
 
 cargo fmt --check

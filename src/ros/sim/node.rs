@@ -367,7 +367,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     tokio::pin!(shutdown);
 
     // Discovery: every waited-for agent's spec, and its odometry readers matched with
-    // our writers (else step 0 could be published before anyone listens).
+    // our writers (else step 0 could be published before anyone listens), and as many
+    // other subscribers on every odometry topic as `--wait-subscribers` asks for.
     let n_wait = waited.len();
     let deadline = Instant::now() + Duration::from_secs_f64(args.discovery_timeout);
     tracing::info!(
@@ -378,7 +379,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let discovered = tokio::select! {
         r = sim.pump_until(deadline, Some(DISCOVERY_POLL), |s| {
             waited.iter().all(|&j| s.core.discovered(j))
-                && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait)
+                && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait + args.wait_subscribers)
                 && waited.iter().all(|&j| {
                     s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::commands(s.core.is_accel(j)).0)) >= 1
                         && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::Risk)) >= 1

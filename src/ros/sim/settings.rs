@@ -87,6 +87,12 @@ pub struct SimArgs {
     /// Agents to wait for before step 0: `all`, `none`, or a comma-separated list.
     #[arg(long, default_value = "all")]
     pub wait_agents: String,
+    /// Subscribers beyond the agents to wait for on every odometry topic before step 0:
+    /// start `ros2 bag record`, Foxglove or an rclpy tool first and give their number,
+    /// so that a lockstep run (which can be over in a fraction of a second) does not
+    /// begin before they listen.
+    #[arg(long, default_value_t = 0)]
+    pub wait_subscribers: usize,
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,

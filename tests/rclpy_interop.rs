@@ -1,0 +1,172 @@
+//! Interop with real ROS 2 rclpy (rmw_fastrtps_cpp, Fast DDS 3.2): every riskshare topic
+//! echoed by rclpy with the types it is announced with, rclpy's graph complete (every
+//! node by name, one type per topic, `/clock` included), parameters listed, set and
+//! refused, in lockstep and realtime, with `lo`'s MULTICAST flag on and off; and rclpy
+//! launched together with the riskshare processes, 20 times, with no incomplete graph
+//! (rclpy started *before* them is still racy: docs/ros.md, "Using riskshare from
+//! rclpy"). Each configuration runs `tests/interop/run_rclpy_check.sh`, which puts every
+//! process in a private network namespace with only loopback.
+//!
+//! Needs root, a Python with rclpy in `RISKSHARE_PYTHON` (`launch_scripts/setup.sh
+//! --python`) and, for `spec` and `risk`, riskshare_msgs for Python
+//! (`launch_scripts/build_msgs_python.sh`); tests/run.sh provides all three. Without them
+//! the tests are skipped loudly, or fail when `RISKSHARE_REQUIRE_INTEROP=1` (as in
+//! tests/run.sh).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+
+/// One configuration at a time: they would share the two cores and slow each other's
+/// discovery down.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn python_with_rclpy() -> Option<String> {
+    let require = std::env::var("RISKSHARE_REQUIRE_INTEROP").is_ok_and(|v| v == "1");
+    let skip = |why: String| {
+        assert!(!require, "RISKSHARE_REQUIRE_INTEROP=1 but {why}");
+        eprintln!("\n*** SKIPPED: {why} ***\n");
+        None
+    };
+    let Ok(python) = std::env::var("RISKSHARE_PYTHON") else {
+        return skip("RISKSHARE_PYTHON is not set (a Python with rclpy)".into());
+    };
+    let has = |module: &str| {
+        Command::new(&python)
+            .args(["-c", &format!("import {module}")])
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if !has("rclpy") || !has("nav_msgs") {
+        return skip(format!("no rclpy / nav_msgs in {python}"));
+    }
+    let netns = Command::new("unshare")
+        .args(["-n", "true"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !netns {
+        return skip("`unshare -n` is not permitted (needs root)".into());
+    }
+    Some(python)
+}
+
+/// Runs the check script; returns its per-run reports and its totals line.
+fn run_check(args: &[&str]) -> (Vec<serde_json::Value>, serde_json::Value) {
+    let Some(python) = python_with_rclpy() else {
+        return (Vec::new(), serde_json::Value::Null);
+    };
+    let _one_at_a_time = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let bin_dir = Path::new(env!("CARGO_BIN_EXE_riskshare-sim"))
+        .parent()
+        .expect("binary directory")
+        .to_path_buf();
+    let out = Command::new("bash")
+        .arg(root.join("tests/interop/run_rclpy_check.sh"))
+        .args(args)
+        .env("RISKSHARE_BIN", &bin_dir)
+        .env("RISKSHARE_PYTHON", &python)
+        .output()
+        .expect("run the rclpy check script");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let total = lines
+        .iter()
+        .find(|l| l.get("total").is_some())
+        .cloned()
+        .unwrap_or(serde_json::Value::Null);
+    assert!(
+        out.status.success(),
+        "rclpy check {args:?} failed\n{stdout}\n{stderr}"
+    );
+    (lines, total)
+}
+
+/// The checks every configuration must pass, on one run's report.
+fn assert_full_echo(run: &serde_json::Value) {
+    let check = &run["check"];
+    assert_eq!(check["ok"], serde_json::Value::Bool(true), "{run}");
+    assert_eq!(
+        check["have_msgs"],
+        serde_json::Value::Bool(true),
+        "riskshare_msgs for Python missing: spec and risk were not echoed ({run})"
+    );
+    for k in 0..6 {
+        for topic in ["odom", "cmd_vel", "spec", "risk"] {
+            let n = check["counts"][format!("{topic}:agent_{k}")]
+                .as_u64()
+                .unwrap_or(0);
+            assert!(n >= 1, "nothing on /agent_{k}/{topic}: {run}");
+        }
+    }
+    assert!(check["counts"]["clock"].as_u64().unwrap_or(0) >= 1, "{run}");
+    assert!(check["graph_complete_after_s"].is_number(), "{run}");
+}
+
+#[test]
+fn rclpy_echoes_every_topic_and_sets_parameters_in_realtime_without_loopback_multicast() {
+    let (runs, _) = run_check(&[
+        "--mode",
+        "realtime",
+        "--multicast",
+        "off",
+        "--runs",
+        "1",
+        "--params",
+    ]);
+    let Some(run) = runs.first() else { return };
+    assert_full_echo(run);
+    let params = &run["check"]["params"];
+    assert_eq!(params["alpha"].as_f64(), Some(0.95), "{run}");
+    assert!(
+        params["refused_reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("alpha")),
+        "a refused value names the parameter: {run}"
+    );
+}
+
+#[test]
+fn rclpy_receives_the_realtime_fan_out_with_loopback_multicast() {
+    let (runs, _) = run_check(&["--mode", "realtime", "--multicast", "on", "--runs", "1"]);
+    if let Some(run) = runs.first() {
+        assert_full_echo(run);
+    }
+}
+
+#[test]
+fn rclpy_echoes_a_lockstep_run_with_and_without_loopback_multicast() {
+    for mc in ["off", "on"] {
+        let (runs, _) = run_check(&["--mode", "lockstep", "--multicast", mc, "--runs", "1"]);
+        if let Some(run) = runs.first() {
+            assert_full_echo(run);
+        }
+    }
+}
+
+#[test]
+fn rclpy_launched_with_the_riskshare_processes_sees_the_whole_graph_20_times_in_20() {
+    let (_, total) = run_check(&[
+        "--mode",
+        "realtime",
+        "--multicast",
+        "off",
+        "--runs",
+        "20",
+        "--start",
+        "together",
+    ]);
+    if total.is_null() {
+        return;
+    }
+    assert_eq!(
+        total["total"]["incomplete_graphs"].as_u64(),
+        Some(0),
+        "{total}"
+    );
+    assert_eq!(total["total"]["failed"].as_u64(), Some(0), "{total}");
+}
