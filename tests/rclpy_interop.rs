@@ -170,3 +170,46 @@ fn rclpy_launched_with_the_riskshare_processes_sees_the_whole_graph_20_times_in_
     );
     assert_eq!(total["total"]["failed"].as_u64(), Some(0), "{total}");
 }
+
+/// examples/python against real nodes: a lockstep swap with five riskshare agents and
+/// `rclpy_agent.py` as the sixth completes without a violation and is recorded (the
+/// bag holds every one of the rclpy agent's commands); `watch_risk.py` sees agent_0's
+/// rule change when `set_allocation.py` switches it, and a refused value is reported
+/// with the agent's reason.
+#[test]
+fn the_python_examples_join_watch_and_steer_a_run() {
+    let Some(python) = python_with_rclpy() else {
+        return;
+    };
+    let _one_at_a_time = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let bin_dir = Path::new(env!("CARGO_BIN_EXE_riskshare-sim"))
+        .parent()
+        .expect("binary directory")
+        .to_path_buf();
+    let out = Command::new("bash")
+        .arg(root.join("tests/interop/run_rclpy_examples.sh"))
+        .env("RISKSHARE_BIN", &bin_dir)
+        .env("RISKSHARE_PYTHON", &python)
+        .output()
+        .expect("run the examples script");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "examples failed\n{stdout}\n{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(stdout.trim().lines().last().unwrap_or(""))
+            .unwrap_or_else(|e| panic!("no JSON report ({e}): {stdout}"));
+    assert_eq!(report["ok"], serde_json::Value::Bool(true), "{report}");
+    let steps = report["lockstep"]["steps"].as_u64().unwrap_or(0);
+    assert!(steps > 0, "{report}");
+    assert_eq!(
+        report["bag"]["/agent_5/cmd_vel"].as_u64(),
+        Some(steps),
+        "{report}"
+    );
+    assert_eq!(
+        report["lockstep"]["violations"].as_u64(),
+        Some(0),
+        "{report}"
+    );
+}
