@@ -131,10 +131,22 @@ fn rclpy_echoes_every_topic_and_sets_parameters_in_realtime_without_loopback_mul
 }
 
 #[test]
-fn rclpy_receives_the_realtime_fan_out_with_loopback_multicast() {
-    let (runs, _) = run_check(&["--mode", "realtime", "--multicast", "on", "--runs", "1"]);
+fn rclpy_receives_the_realtime_fan_out_and_sets_parameters_with_loopback_multicast() {
+    let (runs, _) = run_check(&[
+        "--mode",
+        "realtime",
+        "--multicast",
+        "on",
+        "--runs",
+        "1",
+        "--params",
+    ]);
     if let Some(run) = runs.first() {
         assert_full_echo(run);
+        assert!(
+            run["check"]["params"]["refused_reason"].is_string(),
+            "parameters with lo multicast on: {run}"
+        );
     }
 }
 
