@@ -2,10 +2,11 @@
 //! with the exact solver and with Clarabel on the same inputs; ORCA's per-agent step
 //! (dodgy_2d) on the same inputs beside it; and both with a sensing range. `exact_di`:
 //! the same scene with every agent a double integrator (second-order rows, the
-//! acceleration box).
+//! acceleration box). `exact_into`: `exact` into a reused `Decision` (`decide_into`, no
+//! allocation per decision).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use riskshare::controller::{Solver, Workspace, decide_with};
+use riskshare::controller::{Solver, Workspace, decide_into, decide_with};
 use riskshare::model::{AgentObs, AgentSpec, Allocation, Dynamics, Mat2, MethodParams, Vec2};
 use riskshare::orca::{OrcaParams, orca_decide};
 use std::hint::black_box;
@@ -61,6 +62,21 @@ fn bench_decide(c: &mut Criterion) {
                     Solver::Exact,
                     &mut ws,
                 )
+            })
+        });
+        // The same decision into a reused `Decision` (no allocation per decision).
+        let mut out = decide_with(&agents, me, (nominal, &[]), &params, Solver::Exact, &mut ws);
+        group.bench_with_input(BenchmarkId::new("exact_into", n), &n, |b, _| {
+            b.iter(|| {
+                decide_into(
+                    black_box(&agents),
+                    me,
+                    (nominal, &[]),
+                    &params,
+                    (Solver::Exact, &mut ws),
+                    &mut out,
+                );
+                black_box(out.command)
             })
         });
         // The first edition (paper shares, world split), for the cost of the second.

@@ -181,11 +181,14 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
         }
     };
     for a in 0..n {
+        // R_a's sum in a register, not through memory: the same additions in the same
+        // order (the pairs (j, a), j < a, were added before).
+        let mut acc = risks[a];
         for b in a + 1..n {
             let p = s.pair(a, b);
             let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
             let loss = within(&p, reach2, loss);
-            risks[a] += loss;
+            acc += loss;
             risks[b] += loss;
             if a == me {
                 bounds[b] = bound;
@@ -197,6 +200,7 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
                 losses[a] = loss;
             }
         }
+        risks[a] = acc;
     }
 }
 
@@ -446,7 +450,39 @@ pub fn decide_with(
     solver: Solver,
     ws: &mut Workspace,
 ) -> Decision {
-    let (risk_me, neighbours) = constraints(agents, me, params, ws);
+    let mut out = Decision {
+        command: Vec2::zeros(),
+        nominal,
+        risk: 0.0,
+        neighbours: Vec::new(),
+        status: QpStatus::Optimal,
+        method: None,
+        observed: Default::default(),
+    };
+    decide_into(
+        agents,
+        me,
+        (nominal, own_rows),
+        params,
+        (solver, ws),
+        &mut out,
+    );
+    out
+}
+
+/// [`decide_with`] into a caller's [`Decision`]: `out` is overwritten with the decision
+/// [`decide_with`] returns (equal to it field by field), and its neighbour list keeps
+/// its allocation, so that a caller deciding again and again with the same `out`
+/// allocates nothing once the list has grown to its largest size.
+pub fn decide_into(
+    agents: &[AgentObs],
+    me: usize,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    (solver, ws): (Solver, &mut Workspace),
+    out: &mut Decision,
+) {
+    let risk_me = constraints_into(agents, me, params, ws, &mut out.neighbours);
     // The agent's own rows count as inside the buffer (bound -inf): the staged
     // relaxation keeps them hard in stage 1 and, in stage 2, they cost the most.
     for row in own_rows {
@@ -478,15 +514,12 @@ pub fn decide_with(
             )
         }
     };
-    Decision {
-        command: finite_or_zero(command, bx),
-        nominal,
-        risk: risk_me,
-        neighbours,
-        status,
-        method: Some(*params),
-        observed: Default::default(),
-    }
+    out.command = finite_or_zero(command, bx);
+    out.nominal = nominal;
+    out.risk = risk_me;
+    out.status = status;
+    out.method = Some(*params);
+    out.observed = Default::default();
 }
 
 /// Agent `agents[me]`'s risk evaluation and split constraints: returns its aggregated
@@ -506,6 +539,20 @@ pub fn constraints(
     params: &MethodParams,
     ws: &mut Workspace,
 ) -> (f64, Vec<NeighbourShare>) {
+    let mut neighbours = Vec::new();
+    let risk = constraints_into(agents, me, params, ws, &mut neighbours);
+    (risk, neighbours)
+}
+
+/// [`constraints`] with the neighbours written into `neighbours` (cleared first);
+/// returns the agent's aggregated risk.
+fn constraints_into(
+    agents: &[AgentObs],
+    me: usize,
+    params: &MethodParams,
+    ws: &mut Workspace,
+    neighbours: &mut Vec<NeighbourShare>,
+) -> f64 {
     let this = &agents[me];
     ws.visible.clear();
     match params.sensing_range {
@@ -549,7 +596,7 @@ pub fn constraints(
         return neighbour_rows(
             (agents, me, params, reach2),
             (&ws.visible, me_v, per),
-            (&mut ws.rows, &mut ws.row_bounds),
+            (&mut ws.rows, &mut ws.row_bounds, neighbours),
         );
     }
     for v in [
@@ -584,7 +631,7 @@ pub fn constraints(
     neighbour_rows(
         (agents, me, params, reach2),
         (&ws.visible, me_v, per),
-        (&mut ws.rows, &mut ws.row_bounds),
+        (&mut ws.rows, &mut ws.row_bounds, neighbours),
     )
 }
 
@@ -594,16 +641,20 @@ type PerAgentView<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
 /// The second half of [`constraints`]: from the risks and the pairs with `me` of the
 /// visible agents (`visible[k]` is agent `k`'s index in `agents`, `me_v` is `me`'s
 /// place among them), the share, allowance and row of every neighbour within the
-/// interaction range (`reach2` = its square), pushed onto `rows` and `row_bounds`.
+/// interaction range (`reach2` = its square), pushed onto `rows` and `row_bounds`, and
+/// its [`NeighbourShare`] onto `neighbours` (cleared first); returns `R_me`.
 fn neighbour_rows(
     (agents, me, params, reach2): (&[AgentObs], usize, &MethodParams, f64),
     (visible, me_v, (risks, bounds, bounds2, losses)): (&[usize], usize, PerAgentView),
-    (rows, row_bounds): (&mut Vec<HalfPlane>, &mut Vec<f64>),
-) -> (f64, Vec<NeighbourShare>) {
+    (rows, row_bounds, neighbours): (&mut Vec<HalfPlane>, &mut Vec<f64>, &mut Vec<NeighbourShare>),
+) -> f64 {
     let this = &agents[me];
     let n = visible.len();
     let risk_me = risks[me_v];
-    let mut neighbours = Vec::with_capacity(n.saturating_sub(1));
+    neighbours.clear();
+    neighbours.reserve(n.saturating_sub(1));
+    rows.reserve(n.saturating_sub(1));
+    row_bounds.reserve(n.saturating_sub(1));
     for k in 0..n {
         if k == me_v {
             continue;
@@ -664,7 +715,7 @@ fn neighbour_rows(
             allowance,
         });
     }
-    (risk_me, neighbours)
+    risk_me
 }
 
 /// The last line of defence: a non-finite command becomes zero (clamped into the box),
