@@ -57,7 +57,7 @@ def main() -> int:
                     help="seconds the graph may take to become complete")
     ap.add_argument("--params", default="", help="agent whose parameters to exercise")
     ap.add_argument("--ready-file", default="",
-                    help="write this file once rclpy's node (its DDS participant) exists")
+                    help="write this file once rclpy's node and all its readers exist")
     ap.add_argument("--require-msgs", action="store_true",
                     help="fail when riskshare_msgs for Python is not importable")
     args = ap.parse_args()
@@ -67,9 +67,6 @@ def main() -> int:
 
     rclpy.init()
     node = rclpy.create_node("rclpy_check")
-    if args.ready_file:
-        with open(args.ready_file, "w") as f:
-            f.write("ready\n")
     agents = [f"agent_{k}" for k in range(args.agents)]
     counts = {}
     problems = []
@@ -114,6 +111,10 @@ def main() -> int:
                 RiskState, f"/{a}/risk", counter(f"risk:{a}"), reliable))
     subs.append(node.create_subscription(
         Clock, "/clock", counter("clock"), qos_profile_sensor_data))
+    if args.ready_file:
+        # Once rclpy's participant and every reader exist (a tool already listening).
+        with open(args.ready_file, "w") as f:
+            f.write("ready\n")
 
     expected_types = {"/clock": ["rosgraph_msgs/msg/Clock"]}
     for a in agents:
