@@ -2,9 +2,8 @@
 //! echoed by rclpy with the types it is announced with, rclpy's graph complete (every
 //! node by name, one type per topic, `/clock` included), parameters listed, set and
 //! refused, in lockstep and realtime, with `lo`'s MULTICAST flag on and off; and rclpy
-//! launched together with the riskshare processes, 20 times, with no incomplete graph
-//! (rclpy started *before* them is still racy: docs/ros.md, "Using riskshare from
-//! rclpy"). Each configuration runs `tests/interop/run_rclpy_check.sh`, which puts every
+//! launched together with the riskshare processes, and already running when they
+//! start, 20 times each, with no incomplete graph. Each configuration runs `tests/interop/run_rclpy_check.sh`, which puts every
 //! process in a private network namespace with only loopback.
 //!
 //! Needs root, a Python with rclpy in `RISKSHARE_PYTHON` (`launch_scripts/setup.sh
@@ -224,4 +223,27 @@ fn the_python_examples_join_watch_and_steer_a_run() {
         Some(0),
         "{report}"
     );
+}
+
+#[test]
+fn rclpy_already_running_when_the_riskshare_processes_start_sees_the_whole_graph_20_times_in_20() {
+    let (_, total) = run_check(&[
+        "--mode",
+        "realtime",
+        "--multicast",
+        "off",
+        "--runs",
+        "20",
+        "--start",
+        "rclpy-first",
+    ]);
+    if total.is_null() {
+        return;
+    }
+    assert_eq!(
+        total["total"]["incomplete_graphs"].as_u64(),
+        Some(0),
+        "{total}"
+    );
+    assert_eq!(total["total"]["failed"].as_u64(), Some(0), "{total}");
 }

@@ -8,8 +8,8 @@
 #
 # realtime: rclpy is launched together with the riskshare processes (the discovery race
 # of issue 14), N times; with `--start rclpy-first` the riskshare processes start the
-# moment rclpy's participant exists instead (a tool already running when a run starts:
-# still racy, see docs/ros.md); lockstep: rclpy starts first and the simulator waits for it
+# moment rclpy's participant and readers exist instead (a tool already running when a
+# run starts); lockstep: rclpy starts first and the simulator waits for it
 # (`--wait-subscribers 1`), so that it sees every step. `--multicast` sets lo's MULTICAST
 # flag (the realtime simulator then fans odometry out by loopback multicast). When
 # riskshare_msgs for Python is built (launch_scripts/build_msgs_python.sh), spec and risk
