@@ -117,10 +117,7 @@ impl Small {
         self.syy[k] = a.spec.noise_cov[(1, 1)];
         self.rho[k] = a.spec.radius;
         self.gamma[k] = a.spec.gamma;
-        self.gamma2[k] = match a.spec.dynamics {
-            Dynamics::Single => 0.0,
-            Dynamics::Double { gamma2, .. } => gamma2,
-        };
+        self.gamma2[k] = gamma2_or_zero(a.spec.dynamics);
     }
 
     /// The inputs of the pair `(a, b)`, as [`Flat::pair`] computes them.
@@ -139,6 +136,28 @@ impl Small {
             margin: self.rho[a] + self.rho[b],
             gain: self.gamma[a].min(self.gamma[b]),
         }
+    }
+}
+
+/// A double integrator's `gamma2`; 0 for a single integrator (what [`condition_bound`]
+/// takes the smaller of for a pair).
+#[inline(always)]
+fn gamma2_or_zero(d: Dynamics) -> f64 {
+    match d {
+        Dynamics::Single => 0.0,
+        Dynamics::Double { gamma2, .. } => gamma2,
+    }
+}
+
+/// The bound of a pair's condition: `b2` ([`risk::second_order_bound`]) when both agents
+/// are double integrators (`g2`, the smaller `gamma2`, is then > 0; a single
+/// integrator's is 0), else the first-order `bound` given.
+#[inline(always)]
+fn condition_bound(p: PairInputs, g2: f64, k_alpha: f64, bound: f64) -> f64 {
+    if g2 > 0.0 {
+        risk::second_order_bound(p, g2, k_alpha)
+    } else {
+        bound
     }
 }
 
@@ -173,12 +192,7 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
         &mut losses[..n],
     );
     let second = |me: usize, k: usize, p: PairInputs, bound: f64| {
-        let g2 = s.gamma2[me].min(s.gamma2[k]);
-        if g2 > 0.0 {
-            risk::second_order_bound(p, g2, k_alpha)
-        } else {
-            bound
-        }
+        condition_bound(p, s.gamma2[me].min(s.gamma2[k]), k_alpha, bound)
     };
     for a in 0..n {
         // R_a's sum in a register, not through memory: the same additions in the same
@@ -240,23 +254,14 @@ impl Flat {
         fill(&mut self.rho, agents, visible, |a| a.spec.radius);
         fill(&mut self.gamma, agents, visible, |a| a.spec.gamma);
         fill(&mut self.gamma2, agents, visible, |a| {
-            match a.spec.dynamics {
-                Dynamics::Single => 0.0,
-                Dynamics::Double { gamma2, .. } => gamma2,
-            }
+            gamma2_or_zero(a.spec.dynamics)
         });
     }
 
-    /// `b2_{me,k}` ([`risk::second_order_bound`]) when `me` and `k` are both double
-    /// integrators, else the first-order `bound` given.
+    /// The bound of the pair `(me, k)`'s condition ([`condition_bound`]).
     #[inline(always)]
     fn bound_of(&self, p: PairInputs, me: usize, k: usize, k_alpha: f64, bound: f64) -> f64 {
-        let g2 = self.gamma2[me].min(self.gamma2[k]);
-        if g2 > 0.0 {
-            risk::second_order_bound(p, g2, k_alpha)
-        } else {
-            bound
-        }
+        condition_bound(p, self.gamma2[me].min(self.gamma2[k]), k_alpha, bound)
     }
 
     /// Adds `L_ab` to `risks[a]` and `risks[b]` for every pair `a < b` closer than the
@@ -574,7 +579,7 @@ fn constraints_into(
     ws.rows.clear();
     ws.row_bounds.clear();
     if n <= SMALL {
-        // Few agents: fixed arrays, two pairs at a time.
+        // Few agents: the plain double loop over fixed arrays (`Small`).
         let mut risks = [0.0; SMALL];
         let (mut bounds, mut bounds2, mut losses) = ([0.0; SMALL], [0.0; SMALL], [0.0; SMALL]);
         for (slot, &k) in ws.visible.iter().enumerate() {
