@@ -618,19 +618,31 @@ fn toml_location(text: &str, offset: usize) -> (usize, Option<String>) {
     (line_no, table)
 }
 
-fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
-    let err = |field: &str, reason: &str| ScenarioError {
+/// The error of `field` in the file `origin`.
+fn field_error(origin: &str, field: &str, reason: &str) -> ScenarioError {
+    ScenarioError {
         origin: origin.into(),
         field: field.into(),
         reason: reason.into(),
-    };
-    let positive = |v: f64, field: &str| {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(err(field, &format!("must be finite and > 0, got {v}")))
-        }
-    };
+    }
+}
+
+/// `v` if it is finite and > 0, else the error of `field` in `origin`.
+fn positive_field(origin: &str, v: f64, field: &str) -> Result<f64, ScenarioError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(field_error(
+            origin,
+            field,
+            &format!("must be finite and > 0, got {v}"),
+        ))
+    }
+}
+
+fn build(raw: RawScenario, origin: &str) -> Result<Scenario, ScenarioError> {
+    let err = |field: &str, reason: &str| field_error(origin, field, reason);
+    let positive = |v: f64, field: &str| positive_field(origin, v, field);
     if raw.name.trim().is_empty() {
         return Err(err("name", "must not be empty"));
     }
@@ -1056,18 +1068,8 @@ fn crowd_layout(
     seed: u64,
     origin: &str,
 ) -> Result<Vec<(Vec2, Vec2)>, ScenarioError> {
-    let err = |field: &str, reason: &str| ScenarioError {
-        origin: origin.into(),
-        field: field.into(),
-        reason: reason.into(),
-    };
-    let positive = |v: f64, field: &str| {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(err(field, &format!("must be finite and > 0, got {v}")))
-        }
-    };
+    let err = |field: &str, reason: &str| field_error(origin, field, reason);
+    let positive = |v: f64, field: &str| positive_field(origin, v, field);
     let density = positive(crowd.density, "crowd.density")?;
     let spacing = positive(crowd.min_spacing, "crowd.min_spacing")?;
     let coverage = std::f64::consts::FRAC_PI_4 * density * spacing * spacing;
