@@ -72,6 +72,9 @@ enum Command {
         /// directory holding one `<scenario>_<controller>_seed<S>.mcap` per trial.
         #[arg(long, value_name = "BAG")]
         out: Option<PathBuf>,
+        /// Record `/riskshare/markers` (RViz / Foxglove markers, frame `map`) in the bag.
+        #[arg(long, value_enum, default_value = "on")]
+        markers: riskshare::cli::Switch,
         #[command(flatten)]
         method: MethodOverrides,
     },
@@ -79,6 +82,8 @@ enum Command {
     Report(riskshare::report::ReportArgs),
     /// The CBF-inspired risk map of a snapshot or of a bag at a time (PNG).
     Riskmap(riskshare::report::RiskmapArgs),
+    /// A one-file HTML replay of a bag (no network): agents, shares, risk plots, a slider.
+    View(riskshare::report::ViewArgs),
     /// The paper's experiments and the studies past them: tables and figures in a directory.
     Experiment(riskshare::experiment::ExperimentArgs),
     /// Republish a bag onto ROS 2 (DDS) with its recorded timing and /clock.
@@ -150,6 +155,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             agents,
             trace,
             out,
+            markers,
             observation_loss,
             method,
         } => cmd_run(
@@ -161,12 +167,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 agents,
                 trace,
                 out,
+                markers: markers.is_on(),
                 method,
                 options: runner::RunOptions { observation_loss },
             },
         ),
         Command::Report(args) => riskshare::report::cli_report(&args),
         Command::Riskmap(args) => riskshare::report::cli_riskmap(&args),
+        Command::View(args) => riskshare::report::cli_view(&args),
         Command::Experiment(args) => riskshare::experiment::cli_experiment(&args),
         Command::Replay(args) => riskshare::ros::replay::cli_replay(&args),
     }
@@ -206,6 +214,7 @@ struct RunOutputs {
     agents: Option<usize>,
     trace: Option<PathBuf>,
     out: Option<PathBuf>,
+    markers: bool,
     method: MethodOverrides,
     options: runner::RunOptions,
 }
@@ -218,6 +227,7 @@ fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
         agents,
         trace,
         out,
+        markers,
         method,
         options,
     } = o;
@@ -269,9 +279,12 @@ fn cmd_run(path: &Path, o: RunOutputs) -> anyhow::Result<()> {
         let trial = match &out {
             Some(out) => {
                 let bag = bag::trial_bag_path(out, trials, &scn.name, kind, s);
-                let mut writer =
-                    bag::BagWriter::for_trial(&bag, &scn, kind, s, BagOptions::default())
-                        .with_context(|| format!("creating {}", bag.display()))?;
+                let opts = BagOptions {
+                    markers,
+                    ..BagOptions::default()
+                };
+                let mut writer = bag::BagWriter::for_trial(&bag, &scn, kind, s, opts)
+                    .with_context(|| format!("creating {}", bag.display()))?;
                 let mut both = Tee(&mut writer, sink);
                 let t = runner::run_trial_with(&scn, kind, s, options, &mut both);
                 writer

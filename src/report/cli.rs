@@ -17,7 +17,8 @@ pub struct ReportArgs {
     /// Bags (.mcap) to report on: one run, many trials, or several controllers.
     #[arg(required = true)]
     pub bags: Vec<PathBuf>,
-    /// Directory for summary.json, the PNG figures and report.md (created if missing).
+    /// Directory for summary.json, the PNG figures, one HTML replay per bag and report.md
+    /// (created if missing).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -54,8 +55,9 @@ pub struct RiskmapArgs {
 }
 
 /// Runs `riskshare report`: writes `summary.json`, `distance.png`, `shares.png` (if
-/// any bag has shares), `deviation.png`, `trajectories.png` and `report.md` to `--out`,
-/// and prints the summary JSON on stdout.
+/// any bag has shares), `deviation.png`, `trajectories.png`, one HTML replay per bag
+/// (`riskshare view`, named after the bag) and `report.md` to `--out`, and prints the
+/// summary JSON on stdout.
 pub fn cli_report(args: &ReportArgs) -> Result<()> {
     let report = Report::read(&args.bags)?;
     std::fs::create_dir_all(&args.out)
@@ -87,6 +89,14 @@ pub fn cli_report(args: &ReportArgs) -> Result<()> {
         let _ = writeln!(md, "- `{}`: {}", t.path.display(), c.summary());
         eprintln!("riskshare: {}: {}", t.path.display(), c.summary());
     }
+    let views = write_views(&report, &args.out)?;
+    let _ = writeln!(
+        md,
+        "\n## Replays\n\nOne self-contained HTML page per bag (`riskshare view`; open it in a browser, offline):\n"
+    );
+    for (t, v) in report.traces.iter().zip(&views) {
+        let _ = writeln!(md, "- [{v}]({v}): `{}`", t.path.display());
+    }
     let md_path = args.out.join("report.md");
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     for t in &report.traces {
@@ -96,6 +106,26 @@ pub fn cli_report(args: &ReportArgs) -> Result<()> {
     }
     println!("{json}");
     Ok(())
+}
+
+/// Writes one `riskshare view` page per bag into `dir`, named after the bag (`NAME.html`,
+/// or `NAME_K.html` when two bags share a name); returns the file names.
+fn write_views(report: &Report, dir: &Path) -> Result<Vec<String>> {
+    let mut names: Vec<String> = Vec::new();
+    for (k, t) in report.traces.iter().enumerate() {
+        let stem = t
+            .path
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_else(|| format!("bag{k}"));
+        let mut name = format!("{stem}.html");
+        if names.contains(&name) {
+            name = format!("{stem}_{k}.html");
+        }
+        super::view::write_view(t, &super::view::ViewOptions::default(), &dir.join(&name))?;
+        names.push(name);
+    }
+    Ok(names)
 }
 
 fn report_markdown(

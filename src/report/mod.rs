@@ -1,12 +1,14 @@
 //! Reports from bags: the metrics summary (the same JSON as `riskshare run`, recomputed
 //! from the bags alone), the paper's figures as PNG, and a short markdown page; and the
-//! CBF-inspired risk map ([`riskmap`]).
+//! CBF-inspired risk map ([`riskmap`]); the one-file HTML replay ([`view`]).
 
 pub mod cli;
 pub mod plots;
 pub mod riskmap;
+pub mod view;
 
 pub use cli::{ReportArgs, RiskmapArgs, cli_report, cli_riskmap};
+pub use view::{ViewArgs, cli_view};
 
 use crate::bag::{BagError, Trace, read_trace};
 use crate::metrics::RunSummary;

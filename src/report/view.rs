@@ -316,9 +316,11 @@ pub fn view_html(trace: &Trace, opts: &ViewOptions) -> Result<String> {
     }
     pair_off.extend_from_slice(&pairs_total.to_le_bytes());
 
-    let mut lut = Vec::with_capacity(256 * 3);
-    for k in 0..256 {
-        let c = viridis(k as f64 / 255.0);
+    // The risk map's colour scale: viridis is linear between its anchors at k / 8, which
+    // the page interpolates as `viridis` does.
+    let mut lut = Vec::with_capacity(9 * 3);
+    for k in 0..9 {
+        let c = viridis(k as f64 / 8.0);
         lut.extend_from_slice(&[c.0, c.1, c.2]);
     }
     let lanes: Vec<Vec<[f64; 2]>> = trace

@@ -60,12 +60,12 @@
     return [arr[i] * D.vel_q, arr[i + 1] * D.vel_q];
   };
   const posAt = (k, a) => [POS[2 * (k * N + a)], POS[2 * (k * N + a) + 1]];
-  // A share's colour: blue (takes none of the pair's constraint) through grey (half) to red.
+  // A share's colour: blue (takes none of the pair's constraint) through purple (half) to red.
   const SHARE_BINS = 11;
   const SHARE_COLOURS = [];
   for (let b = 0; b < SHARE_BINS; b++) {
     const w = b / (SHARE_BINS - 1);
-    const lo = [44, 123, 182], mid = [190, 190, 190], hi = [215, 25, 28];
+    const lo = [33, 102, 172], mid = [140, 60, 160], hi = [215, 25, 28];
     const [p, q, f] = w < 0.5 ? [lo, mid, w * 2] : [mid, hi, (w - 0.5) * 2];
     SHARE_COLOURS.push("rgb(" + [0, 1, 2].map((c) => Math.round(p[c] + (q[c] - p[c]) * f)).join(",") + ")");
   }
@@ -164,7 +164,7 @@
       bj.moveTo(px(mx), py(my)); bj.lineTo(px(xj), py(yj));
       drawnPairs.push({ i: i, j: j, w: w, l: PL[p] });
     }
-    ctx.lineWidth = 2.2;
+    ctx.lineWidth = 3;
     bins.forEach((path, b) => { ctx.strokeStyle = SHARE_COLOURS[b]; ctx.stroke(path); });
     // margin rings: another agent's centre inside the ring is inside the pair's margin
     if (ringsBox.checked) {
@@ -459,13 +459,16 @@
     setStep: (k) => setStep(k),
     select: (a) => { if (a >= 0 && a < N) { selected = a; draw(); } },
     tooltip: () => (tip.hidden ? null : tip.textContent),
-    // Times drawScene + drawPlots at every step (performance.now around each frame).
+    // Times drawScene + drawPlots at every step (performance.now around each frame, up to
+    // a one-pixel readback of both canvases, so that the frame is rasterized).
     benchmark: () => {
       const t = [];
       const keep = cur;
       for (let k = 0; k < K; k++) {
         const t0 = performance.now();
         cur = k; drawScene(k); drawPlots(k);
+        // Read a pixel back from each canvas: the frame is rasterized, not just recorded.
+        ctx.getImageData(0, 0, 1, 1); pctx.getImageData(0, 0, 1, 1);
         t.push(performance.now() - t0);
       }
       setStep(keep);
