@@ -329,6 +329,15 @@ pub fn view_html(trace: &Trace, opts: &ViewOptions) -> Result<String> {
         .iter()
         .map(|l| l.points.iter().map(|p| [p.x, p.y]).collect())
         .collect();
+    // The rule the agents used (a run's --allocation is in its RiskStates, not its scenario).
+    let allocation = trace
+        .steps
+        .iter()
+        .flat_map(|s| &s.decisions)
+        .find_map(|d| d.method)
+        .unwrap_or(trace.scenario.method)
+        .allocation;
+    let allocation = format!("{allocation:?}").to_lowercase();
     let title = format!(
         "{} / {} / seed {}",
         trace.run.scenario, trace.run.controller, trace.run.seed
@@ -350,7 +359,7 @@ pub fn view_html(trace: &Trace, opts: &ViewOptions) -> Result<String> {
         "risk_max": risk_max,
         "vel_q": vel_q,
         "c": trace.scenario.method.c,
-        "allocation": format!("{:?}", trace.scenario.method.allocation).to_lowercase(),
+        "allocation": allocation,
         "truncated": trace.truncated,
         "lut": base64(&lut),
         "pos": base64(&pos),

@@ -71,13 +71,22 @@ def stamp_ns(header):
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
-def read_bag(path):
-    """Odometry, RiskStates and specs per stamp, straight from the MCAP file."""
+def read_bag(path, stamps=None):
+    """Odometry, RiskStates and specs per stamp, straight from the MCAP file (only the
+    messages logged at `stamps`, and every spec, when `stamps` is given)."""
     odom, risk, specs = {}, {}, {}
+    factory, decoders = DecoderFactory(), {}
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _schema, channel, message, m in reader.iter_decoded_messages():
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
             topic = channel.topic
+            if not topic.endswith(("/odom", "/risk", "/spec")):
+                continue
+            if stamps is not None and not topic.endswith("/spec") and message.log_time not in stamps:
+                continue
+            if channel.id not in decoders:
+                decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+            m = decoders[channel.id](message.data)
             if topic.endswith("/odom"):
                 p, v = m.pose.pose.position, m.twist.twist.linear
                 odom.setdefault(stamp_ns(m.header), {})[m.child_frame_id] = (p.x, p.y, v.x, v.y)
@@ -200,10 +209,6 @@ def main():
     page_url = "file://" + page
     report = {"page": page, "size_bytes": os.path.getsize(page)}
 
-    t0 = time.time()
-    odom, risk, specs = read_bag(args.bag)
-    report["bag_read_s"] = round(time.time() - t0, 2)
-
     profile = tempfile.mkdtemp(prefix="riskshare-view-chromium-")
     proc, ws_url = start_chromium(args.chromium, profile, args.width, 1400)
     try:
@@ -224,23 +229,35 @@ def main():
         report.update(agents=n, steps=steps, recorded_steps=meta["recorded_steps"],
                       stride=meta["stride"])
 
-        # The kept steps are the bag's odometry stamps, every stride-th (and the last).
-        stamps = sorted(odom)
-        if meta["stride"] == 1 and meta["stamps_ns"] != stamps:
-            fail(f"page stamps {meta['stamps_ns'][:5]}... differ from the bag's {stamps[:5]}...")
-        if meta["recorded_steps"] != len(stamps):
-            fail(f"page says {meta['recorded_steps']} steps, the bag has {len(stamps)}")
-        missing = [s for s in meta["stamps_ns"] if s not in odom]
-        if missing:
-            fail(f"page steps at stamps the bag has no odometry for: {missing[:5]}")
-        risk_max = max((m.risk for per in risk.values() for m in per.values()), default=0.0)
-        if abs(meta["risk_max"] - risk_max) > 1e-12 * max(1.0, risk_max):
-            fail(f"page R_max {meta['risk_max']} != the bag's {risk_max}")
-
-        # Step the slider through the run (input events on the range element).
         ks = list(range(0, steps, args.sample))
         if ks[-1] != steps - 1:
             ks.append(steps - 1)
+        t0 = time.time()
+        sampled = args.sample > 1
+        odom, risk, specs = read_bag(
+            args.bag, {meta["stamps_ns"][k] for k in ks} if sampled else None)
+        report["bag_read_s"] = round(time.time() - t0, 2)
+
+        # The kept steps are the bag's odometry stamps, every stride-th (and the last).
+        if not sampled:
+            stamps = sorted(odom)
+            if meta["stride"] == 1 and meta["stamps_ns"] != stamps:
+                fail(f"page stamps {meta['stamps_ns'][:5]}... differ from the bag's {stamps[:5]}...")
+            if meta["recorded_steps"] != len(stamps):
+                fail(f"page says {meta['recorded_steps']} steps, the bag has {len(stamps)}")
+        missing = [meta["stamps_ns"][k] for k in ks if meta["stamps_ns"][k] not in odom]
+        if missing:
+            fail(f"page steps at stamps the bag has no odometry for: {missing[:5]}")
+        risk_max = max((m.risk for per in risk.values() for m in per.values()), default=0.0)
+        if sampled:
+            # Only some steps were read: the page's maximum is at least theirs.
+            if risk_max > meta["risk_max"]:
+                fail(f"page R_max {meta['risk_max']} < {risk_max} at a sampled step")
+            risk_max = meta["risk_max"]
+        elif abs(meta["risk_max"] - risk_max) > 1e-12 * max(1.0, risk_max):
+            fail(f"page R_max {meta['risk_max']} != the bag's {risk_max}")
+
+        # Step the slider through the run (input events on the range element).
         states = cdp.js(
             "(() => { const s = document.getElementById('slider'); const out = [];"
             f" for (const k of {json.dumps(ks)}) {{ s.value = String(k);"
