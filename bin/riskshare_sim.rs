@@ -45,7 +45,10 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
                 &base,
                 kind,
                 seed,
-                riskshare::bag::BagOptions::live(),
+                riskshare::bag::BagOptions {
+                    markers: args.markers.is_on(),
+                    ..riskshare::bag::BagOptions::live()
+                },
             )
             .map_err(|e| anyhow::anyhow!("cannot create bag {}: {e}", path.display()))?;
             Some(writer)

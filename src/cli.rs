@@ -5,6 +5,22 @@
 
 use std::process::ExitCode;
 
+/// An option that is `on` or `off` (`--markers on|off`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Switch {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
+}
+
+impl Switch {
+    /// Whether it is `on`.
+    pub fn is_on(self) -> bool {
+        self == Switch::On
+    }
+}
+
 /// Bad input: the run never started because of what the user gave. Exit status 2.
 #[derive(Debug)]
 pub struct BadInput(pub String);

@@ -11,6 +11,7 @@ pub mod cli;
 pub mod controller;
 pub mod episode;
 pub mod experiment;
+pub mod markers;
 pub mod metrics;
 pub mod model;
 pub mod msgs;

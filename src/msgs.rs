@@ -8,7 +8,9 @@
 //!
 //! Standard types: `builtin_interfaces/Time`, `std_msgs/Header`, `geometry_msgs/{Point,
 //! Quaternion, Pose, PoseWithCovariance, Vector3, Twist, TwistWithCovariance,
-//! TwistStamped, Accel, AccelStamped}`, `nav_msgs/Odometry`, `rosgraph_msgs/Clock`.
+//! TwistStamped, Accel, AccelStamped}`, `nav_msgs/Odometry`, `rosgraph_msgs/Clock`,
+//! `visualization_msgs/{Marker, MarkerArray}` (with `std_msgs/ColorRGBA`,
+//! `builtin_interfaces/Duration` and the unused texture and mesh fields' types).
 //! riskshare's own types are `riskshare_msgs/{AgentSpec, RiskState}`, defined in
 //! `msgs/msg/*.msg`.
 
@@ -467,4 +469,130 @@ pub struct DiagnosticArray {
     pub header: Header,
     /// One status per agent.
     pub status: Vec<DiagnosticStatus>,
+}
+
+/// `builtin_interfaces/msg/Duration`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Duration {
+    /// Whole seconds.
+    pub sec: i32,
+    /// Nanoseconds within the second, in `0..1_000_000_000`.
+    pub nanosec: u32,
+}
+
+/// `std_msgs/msg/ColorRGBA`: a colour with components in [0, 1].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ColorRGBA {
+    /// Red.
+    pub r: f32,
+    /// Green.
+    pub g: f32,
+    /// Blue.
+    pub b: f32,
+    /// Opacity (1 = opaque).
+    pub a: f32,
+}
+
+/// `sensor_msgs/msg/CompressedImage` (a marker's texture; riskshare leaves it empty).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Stamp and frame of the image.
+    pub header: Header,
+    /// `jpeg`, `png`, ...
+    pub format: String,
+    /// The compressed image.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/UVCoordinate` (a texture coordinate).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UVCoordinate {
+    /// u in [0, 1].
+    pub u: f32,
+    /// v in [0, 1].
+    pub v: f32,
+}
+
+/// `visualization_msgs/msg/MeshFile` (a mesh sent in the message; riskshare leaves it
+/// empty).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshFile {
+    /// File name (for its extension).
+    pub filename: String,
+    /// The file's bytes.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/Marker` (ROS 2 Jazzy and Kilted: the same fields; Kilted adds
+/// the constant `ARROW_STRIP`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Marker {
+    /// Stamp and frame of the pose.
+    pub header: Header,
+    /// Namespace: with `id`, the marker's identity.
+    pub ns: String,
+    /// Identity within the namespace.
+    pub id: i32,
+    /// One of the type constants ([`Marker::ARROW`], ...).
+    pub r#type: i32,
+    /// [`Marker::ADD`], [`Marker::DELETE`] or [`Marker::DELETEALL`].
+    pub action: i32,
+    /// Pose in `header.frame_id`; `points` are relative to it.
+    pub pose: Pose,
+    /// Size (its meaning depends on the type).
+    pub scale: Vector3,
+    /// Colour.
+    pub color: ColorRGBA,
+    /// How long the marker lasts (0: until replaced or deleted).
+    pub lifetime: Duration,
+    /// Whether the marker is re-transformed into its frame every frame.
+    pub frame_locked: bool,
+    /// Points of line, list and arrow-with-points types.
+    pub points: Vec<Point>,
+    /// Per-point colours (empty, or one per point).
+    pub colors: Vec<ColorRGBA>,
+    /// Texture URI (unused).
+    pub texture_resource: String,
+    /// Embedded texture (unused).
+    pub texture: CompressedImage,
+    /// Texture coordinates (unused).
+    pub uv_coordinates: Vec<UVCoordinate>,
+    /// Text of a `TEXT_VIEW_FACING` marker.
+    pub text: String,
+    /// Mesh URI (unused).
+    pub mesh_resource: String,
+    /// Embedded mesh (unused).
+    pub mesh_file: MeshFile,
+    /// Whether a mesh uses its own materials (unused).
+    pub mesh_use_embedded_materials: bool,
+}
+
+impl Marker {
+    /// An arrow (from `points[0]` to `points[1]` when two points are given).
+    pub const ARROW: i32 = 0;
+    /// A cube.
+    pub const CUBE: i32 = 1;
+    /// A sphere.
+    pub const SPHERE: i32 = 2;
+    /// A cylinder along z (`scale.x`, `scale.y`: diameters; `scale.z`: height).
+    pub const CYLINDER: i32 = 3;
+    /// A polyline through `points`.
+    pub const LINE_STRIP: i32 = 4;
+    /// A segment per pair of `points`.
+    pub const LINE_LIST: i32 = 5;
+    /// Text facing the viewer (`scale.z`: its height).
+    pub const TEXT_VIEW_FACING: i32 = 9;
+    /// Add or replace the marker `(ns, id)`.
+    pub const ADD: i32 = 0;
+    /// Delete the marker `(ns, id)`.
+    pub const DELETE: i32 = 2;
+    /// Delete every marker (of `ns` if it is given).
+    pub const DELETEALL: i32 = 3;
+}
+
+/// `visualization_msgs/msg/MarkerArray` (`/riskshare/markers`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MarkerArray {
+    /// The markers, applied in order.
+    pub markers: Vec<Marker>,
 }

@@ -34,6 +34,9 @@ pub enum MessageKind {
     /// `/diagnostics`, `diagnostic_msgs/msg/DiagnosticArray`: the simulator's account of
     /// each agent at each step (answered, missed, clamped).
     Diagnostics,
+    /// `/riskshare/markers`, `visualization_msgs/msg/MarkerArray`: the scene of each
+    /// step for RViz and Foxglove (frame `map`, [`crate::markers`]).
+    Markers,
 }
 
 /// The QoS a kind's publishers offer, independent of any middleware.
@@ -49,7 +52,7 @@ pub struct QosSpec {
 
 impl MessageKind {
     /// Every kind.
-    pub const ALL: [MessageKind; 10] = [
+    pub const ALL: [MessageKind; 11] = [
         MessageKind::Odom,
         MessageKind::CmdVel,
         MessageKind::CmdAccel,
@@ -60,6 +63,7 @@ impl MessageKind {
         MessageKind::AppliedAccel,
         MessageKind::ParameterEvents,
         MessageKind::Diagnostics,
+        MessageKind::Markers,
     ];
 
     /// The base name of the topic (`odom`, `cmd_vel`, ...).
@@ -75,15 +79,28 @@ impl MessageKind {
             MessageKind::AppliedAccel => "cmd_accel_applied",
             MessageKind::ParameterEvents => "parameter_events",
             MessageKind::Diagnostics => "diagnostics",
+            MessageKind::Markers => "markers",
+        }
+    }
+
+    /// The namespace of a global topic: `/riskshare` for the markers, `/` for the
+    /// others (`/clock`, `/parameter_events`, `/diagnostics` keep their ROS names).
+    pub fn global_namespace(self) -> &'static str {
+        match self {
+            MessageKind::Markers => "/riskshare",
+            _ => "/",
         }
     }
 
     /// Whether the topic is one for the whole run (`/clock`, `/parameter_events`,
-    /// `/diagnostics`) rather than one per agent.
+    /// `/diagnostics`, `/riskshare/markers`) rather than one per agent.
     pub fn is_global(self) -> bool {
         matches!(
             self,
-            MessageKind::Clock | MessageKind::ParameterEvents | MessageKind::Diagnostics
+            MessageKind::Clock
+                | MessageKind::ParameterEvents
+                | MessageKind::Diagnostics
+                | MessageKind::Markers
         )
     }
 
@@ -98,6 +115,7 @@ impl MessageKind {
             MessageKind::Clock => MsgType::Clock,
             MessageKind::ParameterEvents => MsgType::ParameterEvent,
             MessageKind::Diagnostics => MsgType::DiagnosticArray,
+            MessageKind::Markers => MsgType::MarkerArray,
         }
     }
 
@@ -113,7 +131,8 @@ impl MessageKind {
     /// The QoS its publishers offer: reliable keep-last-1 (a late sample is superseded
     /// by the next, but none may be lost in lockstep), transient local for the specs
     /// (an agent that starts late still gets them), best effort for `/clock` (as
-    /// rclcpp), rclcpp's keep-last-1000 for `/parameter_events`, 10 for `/diagnostics`.
+    /// rclcpp), rclcpp's keep-last-1000 for `/parameter_events`, 10 for `/diagnostics`
+    /// and the markers (a viewer that falls behind still gets the arrays that delete).
     pub fn qos(self) -> QosSpec {
         let reliable = QosSpec {
             reliable: true,
@@ -139,7 +158,7 @@ impl MessageKind {
                 depth: 1000,
                 ..reliable
             },
-            MessageKind::Diagnostics => QosSpec {
+            MessageKind::Diagnostics | MessageKind::Markers => QosSpec {
                 depth: 10,
                 ..reliable
             },
@@ -159,7 +178,10 @@ impl MessageKind {
     /// The topic of this kind for `agent` (`/agent_0/odom`; global kinds ignore it).
     pub fn topic(self, agent: &str) -> String {
         if self.is_global() {
-            format!("/{}", self.base_name())
+            match self.global_namespace() {
+                "/" => format!("/{}", self.base_name()),
+                ns => format!("{ns}/{}", self.base_name()),
+            }
         } else {
             format!("/{agent}/{}", self.base_name())
         }
@@ -190,7 +212,20 @@ mod tests {
         for k in MessageKind::ALL {
             assert_eq!(MessageKind::of_topic(&k.topic("agent_3")), Some(k), "{k:?}");
         }
-        for other in ["/agent_3/cmd", "/a/b/odom", "//odom", "/odom", "/clock/x"] {
+        assert_eq!(MessageKind::Markers.topic("agent_3"), "/riskshare/markers");
+        assert_eq!(
+            MessageKind::Markers.ros_type(),
+            ("visualization_msgs", "MarkerArray")
+        );
+        for other in [
+            "/agent_3/cmd",
+            "/a/b/odom",
+            "//odom",
+            "/odom",
+            "/clock/x",
+            "/markers",
+            "/riskshare/markers/x",
+        ] {
             assert_eq!(MessageKind::of_topic(other), None, "{other}");
         }
     }

@@ -91,7 +91,7 @@ pub enum BagError {
     #[error(
         "{path}: topic {topic} has schema {schema:?} (encoding {encoding:?}), which riskshare \
          does not know (known: Odometry, TwistStamped, AccelStamped, Clock, AgentSpec, \
-         RiskState, ParameterEvent, DiagnosticArray as ros2msg)"
+         RiskState, ParameterEvent, DiagnosticArray, MarkerArray as ros2msg)"
     )]
     UnknownSchema {
         /// The bag.

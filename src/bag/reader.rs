@@ -10,8 +10,8 @@ use super::schemas::MsgType;
 use super::writer::RunInfo;
 use super::{BagError, RISKSHARE_METADATA, cdr};
 use crate::msgs::{
-    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg,
-    TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, MarkerArray, Odometry, ParameterEvent,
+    RiskStateMsg, TwistStamped,
 };
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -38,6 +38,8 @@ pub enum BagMessage {
     ParameterEvent(Box<ParameterEvent>),
     /// `diagnostic_msgs/DiagnosticArray`.
     DiagnosticArray(Box<DiagnosticArray>),
+    /// `visualization_msgs/MarkerArray` (`/riskshare/markers`).
+    MarkerArray(Box<MarkerArray>),
 }
 
 /// One message of a bag, as raw CDR bytes with its channel's description.
@@ -363,6 +365,9 @@ impl BagReader {
             }
             MsgType::DiagnosticArray => {
                 BagMessage::DiagnosticArray(Box::new(cdr::decode(&raw.data).map_err(decode_err)?))
+            }
+            MsgType::MarkerArray => {
+                BagMessage::MarkerArray(Box::new(cdr::decode(&raw.data).map_err(decode_err)?))
             }
         };
         Ok(BagRecord {

@@ -39,6 +39,24 @@ const DIAGNOSTIC_ARRAY: &str = "std_msgs/Header header\nDiagnosticStatus[] statu
 const DIAGNOSTIC_STATUS: &str = "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n\
 byte level\nstring name\nstring message\nstring hardware_id\nKeyValue[] values\n";
 const KEY_VALUE: &str = "string key\nstring value\n";
+const DURATION: &str = "int32 sec\nuint32 nanosec\n";
+const COLOR_RGBA: &str = "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n";
+const COMPRESSED_IMAGE: &str = "std_msgs/Header header\nstring format\nuint8[] data\n";
+const UV_COORDINATE: &str = "float32 u\nfloat32 v\n";
+const MESH_FILE: &str = "string filename\nuint8[] data\n";
+const MARKER_ARRAY: &str = "Marker[] markers\n";
+// visualization_msgs/Marker as in ROS 2 Jazzy (Kilted adds the constant ARROW_STRIP=12;
+// the fields, and so the bytes, are the same).
+const MARKER: &str = "int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\n\
+int32 LINE_STRIP=4\nint32 LINE_LIST=5\nint32 CUBE_LIST=6\nint32 SPHERE_LIST=7\nint32 POINTS=8\n\
+int32 TEXT_VIEW_FACING=9\nint32 MESH_RESOURCE=10\nint32 TRIANGLE_LIST=11\n\
+int32 ADD=0\nint32 MODIFY=0\nint32 DELETE=2\nint32 DELETEALL=3\n\
+std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\n\
+geometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\n\
+builtin_interfaces/Duration lifetime\nbool frame_locked\ngeometry_msgs/Point[] points\n\
+std_msgs/ColorRGBA[] colors\nstring texture_resource\nsensor_msgs/CompressedImage texture\n\
+UVCoordinate[] uv_coordinates\nstring text\nstring mesh_resource\nMeshFile mesh_file\n\
+bool mesh_use_embedded_materials\n";
 const AGENT_SPEC: &str = include_str!("../../msgs/msg/AgentSpec.msg");
 const RISK_STATE: &str = include_str!("../../msgs/msg/RiskState.msg");
 
@@ -61,11 +79,13 @@ pub enum MsgType {
     ParameterEvent,
     /// `diagnostic_msgs/msg/DiagnosticArray` (`/diagnostics`).
     DiagnosticArray,
+    /// `visualization_msgs/msg/MarkerArray` (`/riskshare/markers`).
+    MarkerArray,
 }
 
 impl MsgType {
     /// Every type, in the order the writer registers their schemas.
-    pub const ALL: [MsgType; 8] = [
+    pub const ALL: [MsgType; 9] = [
         MsgType::Clock,
         MsgType::AgentSpec,
         MsgType::Odometry,
@@ -74,6 +94,7 @@ impl MsgType {
         MsgType::RiskState,
         MsgType::ParameterEvent,
         MsgType::DiagnosticArray,
+        MsgType::MarkerArray,
     ];
 
     /// The full ROS 2 type name, as rosbag2 writes it in the schema name.
@@ -87,6 +108,7 @@ impl MsgType {
             MsgType::RiskState => "riskshare_msgs/msg/RiskState",
             MsgType::ParameterEvent => "rcl_interfaces/msg/ParameterEvent",
             MsgType::DiagnosticArray => "diagnostic_msgs/msg/DiagnosticArray",
+            MsgType::MarkerArray => "visualization_msgs/msg/MarkerArray",
         }
     }
 
@@ -161,6 +183,23 @@ impl MsgType {
                     ("builtin_interfaces/Time", TIME),
                     ("diagnostic_msgs/DiagnosticStatus", DIAGNOSTIC_STATUS),
                     ("diagnostic_msgs/KeyValue", KEY_VALUE),
+                ],
+            ),
+            MsgType::MarkerArray => (
+                MARKER_ARRAY,
+                &[
+                    ("visualization_msgs/Marker", MARKER),
+                    ("std_msgs/Header", HEADER),
+                    ("builtin_interfaces/Time", TIME),
+                    ("geometry_msgs/Pose", POSE),
+                    ("geometry_msgs/Point", POINT),
+                    ("geometry_msgs/Quaternion", QUATERNION),
+                    ("geometry_msgs/Vector3", VECTOR3),
+                    ("std_msgs/ColorRGBA", COLOR_RGBA),
+                    ("builtin_interfaces/Duration", DURATION),
+                    ("sensor_msgs/CompressedImage", COMPRESSED_IMAGE),
+                    ("visualization_msgs/UVCoordinate", UV_COORDINATE),
+                    ("visualization_msgs/MeshFile", MESH_FILE),
                 ],
             ),
         };
@@ -310,6 +349,57 @@ mod tests {
         assert_eq!(
             accel.map(|s| s.1.clone()),
             Some(vec!["Vector3 linear".to_string(), "Vector3 angular".into()])
+        );
+    }
+
+    #[test]
+    fn marker_fields_are_the_canonical_jazzy_ones() {
+        let secs = sections(&MsgType::MarkerArray.schema_text());
+        assert_eq!(secs[0].1, vec!["Marker[] markers"]);
+        let marker = secs
+            .iter()
+            .find(|s| s.0 == "visualization_msgs/Marker")
+            .map(|s| s.1.clone())
+            .unwrap_or_default();
+        let fields: Vec<&str> = marker
+            .iter()
+            .filter(|f| !f.contains('='))
+            .map(String::as_str)
+            .collect();
+        // visualization_msgs/msg/Marker.msg of ros2/common_interfaces (Jazzy, Kilted).
+        assert_eq!(
+            fields,
+            vec![
+                "std_msgs/Header header",
+                "string ns",
+                "int32 id",
+                "int32 type",
+                "int32 action",
+                "geometry_msgs/Pose pose",
+                "geometry_msgs/Vector3 scale",
+                "std_msgs/ColorRGBA color",
+                "builtin_interfaces/Duration lifetime",
+                "bool frame_locked",
+                "geometry_msgs/Point[] points",
+                "std_msgs/ColorRGBA[] colors",
+                "string texture_resource",
+                "sensor_msgs/CompressedImage texture",
+                "UVCoordinate[] uv_coordinates",
+                "string text",
+                "string mesh_resource",
+                "MeshFile mesh_file",
+                "bool mesh_use_embedded_materials",
+            ]
+        );
+        for constant in ["int32 CYLINDER=3", "int32 LINE_LIST=5", "int32 DELETE=2"] {
+            assert!(marker.iter().any(|f| f == constant), "{constant}");
+        }
+        let uv = secs
+            .iter()
+            .find(|s| s.0 == "visualization_msgs/UVCoordinate");
+        assert_eq!(
+            uv.map(|s| s.1.clone()),
+            Some(vec!["float32 u".to_string(), "float32 v".into()])
         );
     }
 

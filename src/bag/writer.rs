@@ -3,10 +3,11 @@
 use super::convert;
 use super::schemas::MsgType;
 use super::{BagError, RISKSHARE_METADATA, ROSBAG2_METADATA, cdr};
+use crate::markers::MarkerScene;
 use crate::model::{AgentSpec, Decision, Vec2};
 use crate::msgs::{
-    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, ParameterEvent, RiskStateMsg, Time,
-    TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, MarkerArray, ParameterEvent, RiskStateMsg,
+    Time, TwistStamped,
 };
 use crate::runner::{ControllerKind, StepRecord, StepSink};
 use crate::scenario::Scenario;
@@ -144,6 +145,9 @@ pub struct BagOptions {
     /// added: `/<agent>/cmd_vel_applied` (`cmd_accel_applied` for a double integrator),
     /// `/diagnostics` and `/parameter_events`.
     pub live: bool,
+    /// Record `/riskshare/markers` (`visualization_msgs/MarkerArray`, [`crate::markers`]):
+    /// the scene of every step for RViz and Foxglove. On by default; `--markers off`.
+    pub markers: bool,
 }
 
 impl Default for BagOptions {
@@ -152,6 +156,7 @@ impl Default for BagOptions {
             chunk_bytes: 256 * 1024,
             zstd: true,
             live: false,
+            markers: true,
         }
     }
 }
@@ -215,6 +220,11 @@ pub struct BagWriter {
     /// Live recordings only: `/diagnostics` and `/parameter_events`.
     diagnostics: Option<u16>,
     parameter_events: Option<u16>,
+    /// `/riskshare/markers`, unless [`BagOptions::markers`] is off.
+    markers: Option<u16>,
+    /// The scene [`StepSink::on_step`] draws the markers of each step from, and the
+    /// array it reuses.
+    scene: Option<(MarkerScene, MarkerArray)>,
     channels: BTreeMap<u16, ChannelInfo>,
     options: BagOptions,
     bytes_since_flush: usize,
@@ -276,6 +286,8 @@ impl BagWriter {
             clock: 0,
             diagnostics: None,
             parameter_events: None,
+            markers: None,
+            scene: None,
             channels: BTreeMap::new(),
             options,
             bytes_since_flush: 0,
@@ -346,6 +358,9 @@ impl BagWriter {
                 "",
             )?);
         }
+        if options.markers {
+            writer.markers = Some(add(&mut writer, &mut mcap, MessageKind::Markers, "")?);
+        }
         mcap.write_metadata(&mcap::records::Metadata {
             name: RISKSHARE_METADATA.into(),
             metadata: run.to_metadata(&writer.names),
@@ -362,7 +377,9 @@ impl BagWriter {
     }
 
     /// Creates the bag of trial `seed` of `scn` (as loaded, `--agents` applied) run with
-    /// `kind`: the agents and their specs are those of the randomised trial.
+    /// `kind`: the agents and their specs are those of the randomised trial. With
+    /// [`BagOptions::markers`], every step recorded through [`StepSink::on_step`] also
+    /// gets its markers, drawn from the trial's scene ([`MarkerScene::for_mission`]).
     pub fn for_trial(
         path: &Path,
         scn: &Scenario,
@@ -376,7 +393,16 @@ impl BagWriter {
             .iter()
             .map(|a| (a.name.clone(), a.spec.clone()))
             .collect();
-        Self::create(path, &RunInfo::for_trial(scn, kind, seed), &agents, options)
+        let mut writer =
+            Self::create(path, &RunInfo::for_trial(scn, kind, seed), &agents, options)?;
+        if options.markers {
+            let names = agents.iter().map(|a| a.0.clone()).collect();
+            writer.scene = Some((
+                MarkerScene::for_mission(&trial, names, kind.params(&trial)),
+                MarkerArray::default(),
+            ));
+        }
+        Ok(writer)
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> BagError {
@@ -602,6 +628,17 @@ impl BagWriter {
         self.write_on(ch, stamp_nanos, msg)
     }
 
+    /// The markers of the step `stamp_nanos` (`/riskshare/markers`); a usage error when
+    /// the bag records none ([`BagOptions::markers`] off).
+    pub fn write_markers(&mut self, stamp_nanos: u64, msg: &MarkerArray) -> Result<(), BagError> {
+        let ch = self.markers.ok_or_else(|| {
+            BagError::Usage(
+                "the markers need BagOptions::markers (the bag has no marker topic)".into(),
+            )
+        })?;
+        self.write_on(ch, stamp_nanos, msg)
+    }
+
     /// Live recordings: a `/parameter_events` message, at log time `log_nanos`.
     pub fn write_parameter_event(
         &mut self,
@@ -616,6 +653,17 @@ impl BagWriter {
     /// `decisions` is empty, as on the final record) every agent's command and risk,
     /// all stamped `stamp_nanos`; then ends the step (see [`BagWriter::end_step`]).
     pub fn write_step(
+        &mut self,
+        stamp_nanos: u64,
+        states: impl IntoIterator<Item = (Vec2, Vec2)>,
+        decisions: &[Decision],
+    ) -> Result<(), BagError> {
+        self.write_step_messages(stamp_nanos, states, decisions)?;
+        self.end_step()
+    }
+
+    /// [`BagWriter::write_step`] without ending the step.
+    fn write_step_messages(
         &mut self,
         stamp_nanos: u64,
         states: impl IntoIterator<Item = (Vec2, Vec2)>,
@@ -645,7 +693,7 @@ impl BagWriter {
                 self.write_decision(k, stamp_nanos, d, 0.0)?;
             }
         }
-        self.end_step()
+        Ok(())
     }
 
     /// Marks a step boundary: once enough data has accumulated, closes the chunk and
@@ -718,13 +766,22 @@ impl BagWriter {
 }
 
 impl StepSink for BagWriter {
-    /// Records one step of the in-process runner (see [`BagWriter::write_step`]).
+    /// Records one step of the in-process runner (see [`BagWriter::write_step`]), its
+    /// markers last when the writer has a scene ([`BagWriter::for_trial`]).
     fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
-        self.write_step(
+        self.write_step_messages(
             rec.stamp_nanos,
             rec.states.iter().map(|s| (s.position, s.velocity)),
             rec.decisions,
         )?;
+        if let Some((scene, mut array)) = self.scene.take() {
+            let views = crate::markers::record_views(rec.states, rec.decisions);
+            scene.build_into(rec.stamp_nanos, &views, &mut array);
+            let written = self.write_markers(rec.stamp_nanos, &array);
+            self.scene = Some((scene, array));
+            written?;
+        }
+        self.end_step()?;
         Ok(())
     }
 }

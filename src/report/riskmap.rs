@@ -152,34 +152,11 @@ impl RiskGrid {
     }
 }
 
-/// Viridis-like colour of `v` in [0, 1]: dark blue (0) through teal and green to yellow (1).
+/// Viridis-like colour of `v` in [0, 1]: dark blue (0) through teal and green to yellow
+/// (1); the scale of [`crate::markers::viridis_rgb`], which the markers share.
 pub fn viridis(v: f64) -> RGBColor {
-    // Anchor colours of the viridis map at 0, 1/8, ..., 1.
-    const A: [(f64, f64, f64); 9] = [
-        (68.0, 1.0, 84.0),
-        (71.0, 44.0, 122.0),
-        (59.0, 81.0, 139.0),
-        (44.0, 113.0, 142.0),
-        (33.0, 144.0, 141.0),
-        (39.0, 173.0, 129.0),
-        (92.0, 200.0, 99.0),
-        (170.0, 220.0, 50.0),
-        (253.0, 231.0, 37.0),
-    ];
-    let v = if v.is_finite() {
-        v.clamp(0.0, 1.0)
-    } else {
-        1.0
-    };
-    let x = v * (A.len() - 1) as f64;
-    let k = (x.floor() as usize).min(A.len() - 2);
-    let f = x - k as f64;
-    let mix = |a: f64, b: f64| (a + (b - a) * f).round() as u8;
-    RGBColor(
-        mix(A[k].0, A[k + 1].0),
-        mix(A[k].1, A[k + 1].1),
-        mix(A[k].2, A[k + 1].2),
-    )
+    let [r, g, b] = crate::markers::viridis_rgb(v);
+    RGBColor(r, g, b)
 }
 
 /// How the map is drawn.

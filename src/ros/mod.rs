@@ -24,6 +24,7 @@ pub mod convert;
 pub mod replay;
 pub mod rustdds;
 pub mod sim;
+pub mod type_hash;
 
 use ros2_client::{
     MessageTypeName, Name,
@@ -104,7 +105,7 @@ pub fn topic_ros_name(agent: &str, kind: MessageKind) -> anyhow::Result<Name> {
         anyhow::bail!("an agent name must not be empty");
     }
     let name = if kind.is_global() {
-        Name::new("/", kind.base_name())
+        Name::new(kind.global_namespace(), kind.base_name())
     } else {
         Name::new(&format!("/{agent}"), kind.base_name())
     };

@@ -25,8 +25,8 @@
 
 use crate::bag::{BagError, BagMessage, BagReader, MsgType};
 use crate::msgs::{
-    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg,
-    Time, TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, MarkerArray, Odometry, ParameterEvent,
+    RiskStateMsg, Time, TwistStamped,
 };
 use crate::ros::agent::shutdown_signal;
 use crate::ros::{self, DdsKind, DiscoveryRange, MessageKind, RosContextConfig};
@@ -279,6 +279,7 @@ enum AnyPublisher {
     RiskState(Publisher<RiskStateMsg>),
     ParameterEvent(Publisher<ParameterEvent>),
     DiagnosticArray(Publisher<DiagnosticArray>),
+    MarkerArray(Publisher<MarkerArray>),
 }
 
 impl AnyPublisher {
@@ -312,6 +313,9 @@ impl AnyPublisher {
             MsgType::DiagnosticArray => {
                 AnyPublisher::DiagnosticArray(node.create_publisher(&t, q).map_err(err)?)
             }
+            MsgType::MarkerArray => {
+                AnyPublisher::MarkerArray(node.create_publisher(&t, q).map_err(err)?)
+            }
         })
     }
 
@@ -332,6 +336,7 @@ impl AnyPublisher {
             (AnyPublisher::DiagnosticArray(p), BagMessage::DiagnosticArray(m)) => {
                 p.publish(*m).map_err(e)
             }
+            (AnyPublisher::MarkerArray(p), BagMessage::MarkerArray(m)) => p.publish(*m).map_err(e),
             _ => Err("the message's type differs from the topic's first message".into()),
         }
     }
@@ -346,6 +351,7 @@ impl AnyPublisher {
             AnyPublisher::RiskState(p) => p.get_subscription_count(node),
             AnyPublisher::ParameterEvent(p) => p.get_subscription_count(node),
             AnyPublisher::DiagnosticArray(p) => p.get_subscription_count(node),
+            AnyPublisher::MarkerArray(p) => p.get_subscription_count(node),
         }
     }
 }

@@ -5,8 +5,8 @@
 use crate::bag::BagWriter;
 use crate::model::{AgentObs, AgentSpec, Decision, Vec2};
 use crate::msgs::{
-    AccelStamped, AgentSpecMsg, DiagnosticArray, DiagnosticStatus, KeyValue, ParameterEvent,
-    RiskStateMsg, Time, TwistStamped,
+    AccelStamped, AgentSpecMsg, DiagnosticArray, DiagnosticStatus, KeyValue, MarkerArray,
+    ParameterEvent, RiskStateMsg, Time, TwistStamped,
 };
 use crate::qp::Bounds;
 use crate::ros::convert;
@@ -213,13 +213,15 @@ pub(crate) struct SimSink<'a> {
     pub(crate) dump: Option<&'a mut std::io::BufWriter<std::fs::File>>,
     pub(crate) commands: &'a [Vec2],
     pub(crate) diagnostics: &'a DiagnosticArray,
+    /// The step's markers, if the bag records them.
+    pub(crate) markers: Option<&'a MarkerArray>,
 }
 
 impl StepSink for SimSink<'_> {
     fn on_step(&mut self, rec: &StepRecord<'_>) -> anyhow::Result<()> {
         if let Some(b) = self.bag.as_deref_mut() {
             self.sim
-                .write_step(b, rec, self.commands, self.diagnostics)?;
+                .write_step(b, rec, self.commands, self.diagnostics, self.markers)?;
         }
         if let Some(d) = self.dump.as_deref_mut() {
             serde_json::to_writer(&mut *d, &StateLine::of(rec))?;
@@ -723,13 +725,14 @@ impl SimCore {
     /// Writes one step into the live recording: `/clock` and the odometry published,
     /// every message received since the last step (at the stamp current when it
     /// arrived), then, unless it is the terminal record, the commands applied and the
-    /// diagnostics.
+    /// diagnostics; then the step's markers, if given.
     pub fn write_step(
         &mut self,
         bag: &mut BagWriter,
         rec: &StepRecord<'_>,
         commands: &[Vec2],
         diagnostics: &DiagnosticArray,
+        markers: Option<&MarkerArray>,
     ) -> anyhow::Result<()> {
         let k = rec.stamp_nanos;
         let e = |e: crate::bag::BagError| anyhow::anyhow!("cannot write the bag: {e}");
@@ -753,6 +756,9 @@ impl SimCore {
                 bag.write_applied(j, k, *u).map_err(e)?;
             }
             bag.write_diagnostics(k, diagnostics).map_err(e)?;
+        }
+        if let Some(m) = markers {
+            bag.write_markers(k, m).map_err(e)?;
         }
         bag.end_step().map_err(e)
     }

@@ -5,11 +5,12 @@ use super::settings::{SimArgs, SimMode, wait_set};
 use crate::bag::BagWriter;
 use crate::cli::bad;
 use crate::episode::Episode;
+use crate::markers::{MarkerScene, record_views};
 use crate::metrics::RunSummary;
 use crate::model::{Decision, Vec2};
 use crate::msgs::{
-    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, Odometry, ParameterEvent, RiskStateMsg,
-    Time, TwistStamped,
+    AccelStamped, AgentSpecMsg, Clock, DiagnosticArray, MarkerArray, Odometry, ParameterEvent,
+    RiskStateMsg, Time, TwistStamped,
 };
 use crate::ros::agent::{load_scenario, shutdown_signal};
 use crate::ros::convert;
@@ -29,6 +30,8 @@ struct Dds {
     clock: Publisher<Clock>,
     applied: Vec<ros::CommandPublisher>,
     diagnostics: Publisher<DiagnosticArray>,
+    /// `/riskshare/markers`, unless `--markers off`.
+    markers: Option<Publisher<MarkerArray>>,
     node: Node,
     context: ros2_client::Context,
 }
@@ -109,6 +112,15 @@ impl Sim {
         }
         if let Err(e) = self.dds.diagnostics.publish(diagnostics.clone()) {
             tracing::warn!("cannot publish /diagnostics: {e:?}");
+        }
+    }
+
+    /// Publishes a step's markers; a failure is logged, never fatal.
+    fn publish_markers(&self, markers: &MarkerArray) {
+        if let Some(p) = &self.dds.markers
+            && let Err(e) = p.publish(markers.clone())
+        {
+            tracing::warn!("cannot publish /riskshare/markers: {e:?}");
         }
     }
 }
@@ -248,6 +260,15 @@ async fn open_dds(
         .collect::<anyhow::Result<Vec<_>>>()?;
     let diagnostics_pub =
         ros::create_publisher::<DiagnosticArray>(&mut node, "", MessageKind::Diagnostics)?;
+    let markers_pub = if args.markers.is_on() {
+        Some(ros::create_publisher::<MarkerArray>(
+            &mut node,
+            "",
+            MessageKind::Markers,
+        )?)
+    } else {
+        None
+    };
 
     let dds = Dds {
         node,
@@ -256,6 +277,7 @@ async fn open_dds(
         clock,
         applied: applied_pubs,
         diagnostics: diagnostics_pub,
+        markers: markers_pub,
     };
     Ok((dds, spinner, rx, tasks))
 }
@@ -396,6 +418,16 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     tracing::info!("all agents discovered; starting");
 
     let mut episode = Episode::new(&scn, seed);
+    // The scene of each step (the same module as the in-process bags' markers), drawn
+    // from the states the step publishes and the decisions it applies.
+    let scene = args.markers.is_on().then(|| {
+        MarkerScene::for_mission(
+            &scn,
+            names.clone(),
+            ControllerKind::from(args.controller).params(&scn),
+        )
+    });
+    let mut markers = MarkerArray::default();
     let mut interrupted = false;
     let step_timeout = Duration::from_secs_f64(args.step_timeout);
     let period = Duration::from_secs_f64(1.0 / rate);
@@ -451,12 +483,18 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
             .collect();
         let diagnostics = sim.core.diagnostics(k, &commands, &answered);
         sim.publish_view(k, &commands, &diagnostics);
+        if let Some(scene) = &scene {
+            let views = record_views(episode.world().states(), &decisions);
+            scene.build_into(k, &views, &mut markers);
+            sim.publish_markers(&markers);
+        }
         let mut sink = SimSink {
             sim: &mut sim.core,
             bag: bag.as_mut(),
             dump: dump.as_mut(),
             commands: &commands,
             diagnostics: &diagnostics,
+            markers: scene.as_ref().map(|_| &markers),
         };
         episode.apply(&decisions, &commands, &mut sink)?;
     }
@@ -464,12 +502,22 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let trial = if interrupted {
         episode.abandon()
     } else {
+        if let Some(scene) = &scene {
+            let world = episode.world();
+            scene.build_into(
+                world.stamp_nanos(),
+                &record_views(world.states(), &[]),
+                &mut markers,
+            );
+            sim.publish_markers(&markers);
+        }
         let mut sink = SimSink {
             sim: &mut sim.core,
             bag: bag.as_mut(),
             dump: dump.as_mut(),
             commands: &[],
             diagnostics: &DiagnosticArray::default(),
+            markers: scene.as_ref().map(|_| &markers),
         };
         episode.finish(&mut sink)?
     };
@@ -515,10 +563,11 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         clock,
         applied,
         diagnostics,
+        markers,
         node,
         context,
     } = sim.dds;
-    drop((odom, clock, applied, diagnostics));
+    drop((odom, clock, applied, diagnostics, markers));
     ros::close_node(node, spinner, context).await;
     Ok(summary)
 }

@@ -57,6 +57,10 @@ pub struct SimArgs {
     /// Record a bag here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Publish `/riskshare/markers` (`visualization_msgs/MarkerArray`, frame `map`) every
+    /// step and record it in the bag (`off`: neither).
+    #[arg(long, value_enum, default_value = "on")]
+    pub markers: crate::cli::Switch,
     /// Number of agents of a generated scenario.
     #[arg(long)]
     pub agents: Option<usize>,

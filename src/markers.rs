@@ -1,0 +1,782 @@
+//! The scene of one step as `visualization_msgs/MarkerArray` for RViz and Foxglove: the
+//! one implementation behind the simulator's `/riskshare/markers`, the in-process
+//! runner's bags and `riskshare markers`.
+//!
+//! Pure: the agents' states and decisions (their `RiskState`s) of one stamp in, a
+//! [`MarkerArray`] out, nothing else read. Every marker is in frame [`FRAME`] (`map`),
+//! stamped with the step's stamp, and has a stable identity: one namespace per kind,
+//! id = the agent's scenario index, so a viewer replaces each marker from step to step
+//! instead of piling them up. Per agent:
+//!
+//! | namespace | type | what |
+//! | --- | --- | --- |
+//! | `agents` | `CYLINDER` | the agent's safety radius `rho_i`, coloured by its risk `R_i` (the risk map's scale, [`risk_colour`]; grey without a decision) |
+//! | `margins` | `LINE_STRIP` | a ring of radius `rho_i + min_j rho_j`: where the barrier `h_ij = 0` lies for the smallest neighbour (no other centre may enter it) |
+//! | `velocity` | `ARROW` | the velocity over [`ARROW_TIME_S`] |
+//! | `nominal` | `ARROW` | the nominal command `ubar_i` (an acceleration for a double integrator) |
+//! | `command` | `ARROW` | the applied command `u_i` |
+//! | `goals` | `SPHERE` | the goal (the lane's end for a lane task) |
+//! | `labels` | `TEXT_VIEW_FACING` | the name and `R_i` |
+//!
+//! and one `LINE_LIST` (namespace `conflicts`, id 0) with a segment per pair in conflict
+//! (`L_ij > 0`), each end coloured by that agent's share of the pair's constraint
+//! ([`share_colour`]: blue 0, white 1/2, red 1). The poses of `agents`, `margins`, the
+//! three arrows and `labels` are the agent's position (z = 0, the label above it);
+//! points are relative to the pose. An agent that has left the scene gets `DELETE` for
+//! each of its markers; a kind with nothing to show (no decision: no nominal or
+//! command; no goal; no pair in conflict) is deleted likewise. In a riskshare run no
+//! agent ever leaves the world (arrived agents stay, parked), so `DELETE` of whole
+//! agents is only reached through [`AgentView::Left`].
+
+use crate::model::{AgentSpec, Decision, MethodParams, Mission, Task, Vec2};
+use crate::msgs::{ColorRGBA, Header, Marker, MarkerArray, Point, Pose, Time, Vector3};
+use crate::risk::{PairInputs, pair_scalars};
+use crate::world::AgentState;
+use std::fmt::Write as _;
+
+/// The frame of every marker.
+pub const FRAME: &str = "map";
+/// The velocity and command arrows show this many seconds of travel.
+pub const ARROW_TIME_S: f64 = 1.0;
+/// The risk at which the colour scale reaches its top (yellow), m^2/s: the scale is
+/// `ln(1 + R) / ln(1 + RISK_FULL_SCALE)`, as the risk map's with a fixed top, so that a
+/// colour means the same risk at every step.
+pub const RISK_FULL_SCALE: f64 = 2.0;
+/// Height of the agents' cylinders (m).
+pub const AGENT_HEIGHT: f64 = 0.1;
+/// Height of a label's anchor above the ground (m).
+pub const LABEL_Z: f64 = 0.5;
+/// Segments of a margin ring.
+pub const RING_SEGMENTS: usize = 24;
+
+/// The kinds of per-agent markers, in the order they appear for each agent.
+pub const AGENT_KINDS: [&str; 7] = [
+    "agents", "margins", "velocity", "nominal", "command", "goals", "labels",
+];
+/// The namespace of the conflict lines.
+pub const CONFLICTS: &str = "conflicts";
+
+const AGENTS: usize = 0;
+const MARGINS: usize = 1;
+const VELOCITY: usize = 2;
+const NOMINAL: usize = 3;
+const COMMAND: usize = 4;
+const GOALS: usize = 5;
+const LABELS: usize = 6;
+
+/// What the scene shows of one agent at a step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AgentView<'a> {
+    /// In the world, with its state and (if one answers the step) its decision.
+    Present {
+        /// Its true state.
+        state: AgentState,
+        /// Its decision of the step: the risk, shares and nominal its `RiskState`
+        /// names, with the command applied.
+        decision: Option<&'a Decision>,
+    },
+    /// Gone from the scene: each of its markers is deleted.
+    Left,
+}
+
+/// The views of a step's record: `states[k]` with `decisions[k]` when there is one
+/// decision per agent, with none when `decisions` is empty (the terminal record).
+pub fn record_views<'a>(states: &[AgentState], decisions: &'a [Decision]) -> Vec<AgentView<'a>> {
+    states
+        .iter()
+        .enumerate()
+        .map(|(k, s)| AgentView::Present {
+            state: *s,
+            decision: if decisions.len() == states.len() {
+                decisions.get(k)
+            } else {
+                None
+            },
+        })
+        .collect()
+}
+
+/// The views of a recorded step whose decisions belong to the agents `decided` (a live
+/// recording may lack some).
+pub fn decided_views<'a>(
+    states: &[AgentState],
+    decisions: &'a [Decision],
+    decided: &[usize],
+) -> Vec<AgentView<'a>> {
+    let mut views: Vec<AgentView<'a>> = states
+        .iter()
+        .map(|s| AgentView::Present {
+            state: *s,
+            decision: None,
+        })
+        .collect();
+    for (d, &k) in decisions.iter().zip(decided) {
+        if let Some(AgentView::Present { decision, .. }) = views.get_mut(k) {
+            *decision = Some(d);
+        }
+    }
+    views
+}
+
+/// Viridis-like colour of `v` in [0, 1] as RGB bytes: dark blue (0) through teal and
+/// green to yellow (1); the risk map's scale.
+pub fn viridis_rgb(v: f64) -> [u8; 3] {
+    // Anchor colours of the viridis map at 0, 1/8, ..., 1.
+    const A: [[f64; 3]; 9] = [
+        [68.0, 1.0, 84.0],
+        [71.0, 44.0, 122.0],
+        [59.0, 81.0, 139.0],
+        [44.0, 113.0, 142.0],
+        [33.0, 144.0, 141.0],
+        [39.0, 173.0, 129.0],
+        [92.0, 200.0, 99.0],
+        [170.0, 220.0, 50.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let v = if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let x = v * (A.len() - 1) as f64;
+    let k = (x.floor() as usize).min(A.len() - 2);
+    let f = x - k as f64;
+    let mix = |c: usize| (A[k][c] + (A[k + 1][c] - A[k][c]) * f).round() as u8;
+    [mix(0), mix(1), mix(2)]
+}
+
+/// The colour of risk `risk` (m^2/s): [`viridis_rgb`] of `ln(1 + R) / ln(1 + `
+/// [`RISK_FULL_SCALE`]`)`, opaque.
+pub fn risk_colour(risk: f64) -> ColorRGBA {
+    let v = risk.max(0.0).ln_1p() / RISK_FULL_SCALE.ln_1p();
+    let [r, g, b] = viridis_rgb(v);
+    ColorRGBA {
+        r: f32::from(r) / 255.0,
+        g: f32::from(g) / 255.0,
+        b: f32::from(b) / 255.0,
+        a: 1.0,
+    }
+}
+
+/// The colour of a share `w` in [0, 1]: blue at 0 (the other agent takes the whole
+/// constraint), white at 1/2, red at 1 (this agent takes all of it).
+pub fn share_colour(w: f64) -> ColorRGBA {
+    let w = if w.is_finite() {
+        w.clamp(0.0, 1.0)
+    } else {
+        0.5
+    };
+    let (lo, hi) = ([0.15f64, 0.35, 1.0], [1.0f64, 0.2, 0.15]);
+    let mix = |c: usize| {
+        if w < 0.5 {
+            lo[c] + (1.0 - lo[c]) * (w / 0.5)
+        } else {
+            1.0 + (hi[c] - 1.0) * ((w - 0.5) / 0.5)
+        }
+    };
+    ColorRGBA {
+        r: mix(0) as f32,
+        g: mix(1) as f32,
+        b: mix(2) as f32,
+        a: 1.0,
+    }
+}
+
+const GREY: ColorRGBA = ColorRGBA {
+    r: 0.6,
+    g: 0.6,
+    b: 0.6,
+    a: 1.0,
+};
+const RING: ColorRGBA = ColorRGBA {
+    r: 1.0,
+    g: 1.0,
+    b: 1.0,
+    a: 0.6,
+};
+const WHITE: ColorRGBA = ColorRGBA {
+    r: 1.0,
+    g: 1.0,
+    b: 1.0,
+    a: 1.0,
+};
+const NOMINAL_COLOUR: ColorRGBA = ColorRGBA {
+    r: 0.55,
+    g: 0.7,
+    b: 1.0,
+    a: 1.0,
+};
+const COMMAND_COLOUR: ColorRGBA = ColorRGBA {
+    r: 0.2,
+    g: 0.9,
+    b: 0.3,
+    a: 1.0,
+};
+const GOAL_COLOUR: ColorRGBA = ColorRGBA {
+    r: 0.9,
+    g: 0.9,
+    b: 0.9,
+    a: 0.5,
+};
+
+/// Shaft diameter, head diameter and head length of the arrows (m).
+const ARROW_SCALE: Vector3 = Vector3 {
+    x: 0.05,
+    y: 0.12,
+    z: 0.12,
+};
+/// Height of the arrows and conflict lines above the ground (m): over the cylinders.
+const LINE_Z: f64 = AGENT_HEIGHT * 0.6;
+
+/// The fixed part of a scene: who the agents are (names, specifications, goals) and
+/// the method whose loss decides which pairs are in conflict when a decision names
+/// none.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerScene {
+    names: Vec<String>,
+    specs: Vec<AgentSpec>,
+    goals: Vec<Option<Vec2>>,
+    ring_radius: Vec<f64>,
+    fallback: MethodParams,
+}
+
+impl MarkerScene {
+    /// The scene of agents `names` (scenario order) with specifications `specs` and
+    /// goals `goals`; `fallback` is the method whose `alpha` and `c` evaluate `L_ij` for
+    /// a decision that names no method (ORCA, a lost `RiskState`).
+    pub fn new(
+        names: Vec<String>,
+        specs: Vec<AgentSpec>,
+        goals: Vec<Option<Vec2>>,
+        fallback: MethodParams,
+    ) -> Self {
+        let radii: Vec<f64> = specs.iter().map(|s| s.radius).collect();
+        let ring_radius = (0..radii.len())
+            .map(|i| {
+                let nearest = radii
+                    .iter()
+                    .enumerate()
+                    .filter(|&(j, _)| j != i)
+                    .map(|(_, &r)| r)
+                    .fold(f64::INFINITY, f64::min);
+                radii[i]
+                    + if nearest.is_finite() {
+                        nearest
+                    } else {
+                        radii[i]
+                    }
+            })
+            .collect();
+        Self {
+            names,
+            specs,
+            goals,
+            ring_radius,
+            fallback,
+        }
+    }
+
+    /// The scene of a mission (a scenario resolved for its trial): its agents' names,
+    /// specifications and goals (a lane task's goal is its lane's last point).
+    pub fn for_mission(mission: &dyn Mission, names: Vec<String>, fallback: MethodParams) -> Self {
+        let n = mission.agent_count().min(names.len());
+        let goals = (0..n)
+            .map(|i| match mission.task(i) {
+                Some(Task::Goal { goal, .. }) => Some(*goal),
+                Some(Task::Lane { lane, .. }) => mission
+                    .lanes()
+                    .get(*lane)
+                    .and_then(|l| l.points.last().copied()),
+                None => None,
+            })
+            .collect();
+        let specs = (0..n).map(|i| mission.spec(i).clone()).collect();
+        Self::new(names.into_iter().take(n).collect(), specs, goals, fallback)
+    }
+
+    /// The agents' names, scenario order.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// The number of markers of every array: [`AGENT_KINDS`] per agent and the
+    /// conflict lines.
+    pub fn marker_count(&self) -> usize {
+        AGENT_KINDS.len() * self.names.len() + 1
+    }
+
+    /// The scene at `stamp_nanos` with the agents as `views` (scenario order; an agent
+    /// beyond `views` counts as [`AgentView::Left`]).
+    pub fn build(&self, stamp_nanos: u64, views: &[AgentView<'_>]) -> MarkerArray {
+        let mut out = MarkerArray::default();
+        self.build_into(stamp_nanos, views, &mut out);
+        out
+    }
+
+    /// [`MarkerScene::build`] into `out`, reusing its allocations: the result is the
+    /// same whatever `out` held (an array of another length is rebuilt).
+    pub fn build_into(&self, stamp_nanos: u64, views: &[AgentView<'_>], out: &mut MarkerArray) {
+        let n = self.names.len();
+        if out.markers.len() != self.marker_count() {
+            out.markers = (0..self.marker_count()).map(|m| self.template(m)).collect();
+        }
+        let stamp = Time::from_nanos(stamp_nanos);
+        for i in 0..n {
+            let view = views.get(i).copied().unwrap_or(AgentView::Left);
+            let block = &mut out.markers[i * AGENT_KINDS.len()..(i + 1) * AGENT_KINDS.len()];
+            for m in block.iter_mut() {
+                m.header.stamp = stamp;
+            }
+            let AgentView::Present { state, decision } = view else {
+                for m in block.iter_mut() {
+                    delete(m);
+                }
+                continue;
+            };
+            let at = Point {
+                x: state.position.x,
+                y: state.position.y,
+                z: 0.0,
+            };
+            let r = self.specs[i].radius;
+            {
+                let m = &mut block[AGENTS];
+                add(m, at);
+                m.scale = Vector3 {
+                    x: 2.0 * r,
+                    y: 2.0 * r,
+                    z: AGENT_HEIGHT,
+                };
+                m.color = decision.map_or(GREY, |d| risk_colour(d.risk));
+            }
+            {
+                let m = &mut block[MARGINS];
+                add(m, at);
+                m.scale = Vector3 {
+                    x: 0.03,
+                    ..Vector3::default()
+                };
+                m.color = RING;
+                if m.points.len() != RING_SEGMENTS + 1 {
+                    m.points = ring(self.ring_radius[i]);
+                }
+            }
+            arrow(&mut block[VELOCITY], at, Some(state.velocity), WHITE);
+            arrow(
+                &mut block[NOMINAL],
+                at,
+                decision.map(|d| d.nominal),
+                NOMINAL_COLOUR,
+            );
+            arrow(
+                &mut block[COMMAND],
+                at,
+                decision.map(|d| d.command),
+                COMMAND_COLOUR,
+            );
+            {
+                let m = &mut block[GOALS];
+                match self.goals[i] {
+                    Some(g) => {
+                        add(
+                            m,
+                            Point {
+                                x: g.x,
+                                y: g.y,
+                                z: 0.0,
+                            },
+                        );
+                        m.scale = Vector3 { x: r, y: r, z: r };
+                        m.color = GOAL_COLOUR;
+                    }
+                    None => delete(m),
+                }
+            }
+            {
+                let m = &mut block[LABELS];
+                add(m, Point { z: LABEL_Z, ..at });
+                m.scale = Vector3 {
+                    z: 0.25,
+                    ..Vector3::default()
+                };
+                m.color = WHITE;
+                m.text.clear();
+                m.text.push_str(&self.names[i]);
+                if let Some(d) = decision {
+                    // Writing into a String cannot fail.
+                    let _ = write!(m.text, "\nR={:.3}", d.risk);
+                }
+            }
+        }
+        let conflicts = &mut out.markers[n * AGENT_KINDS.len()];
+        conflicts.header.stamp = stamp;
+        self.conflict_lines(views, conflicts);
+    }
+
+    /// The conflict lines: a segment for each pair `(i, j)` in conflict that one of the
+    /// two decisions lists (the lower index's, or the other's when the lower one has no
+    /// decision), with each end coloured by that agent's share.
+    fn conflict_lines(&self, views: &[AgentView<'_>], m: &mut Marker) {
+        m.points.clear();
+        m.colors.clear();
+        let n = self.names.len();
+        let present = |k: usize| match views.get(k) {
+            Some(AgentView::Present { state, decision }) => Some((*state, *decision)),
+            _ => None,
+        };
+        for i in 0..n {
+            let Some((si, Some(di))) = present(i) else {
+                continue;
+            };
+            let method = di.method.as_ref().unwrap_or(&self.fallback);
+            for nb in &di.neighbours {
+                let j = nb.id;
+                if j >= n || j == i {
+                    continue;
+                }
+                let Some((sj, dj)) = present(j) else {
+                    continue;
+                };
+                if j < i && dj.is_some() {
+                    continue; // drawn from j's decision
+                }
+                let (a, b) = (&self.specs[i], &self.specs[j]);
+                let d = si.position - sj.position;
+                let p = PairInputs {
+                    dx: d.x,
+                    dy: d.y,
+                    dvx: si.velocity.x - sj.velocity.x,
+                    dvy: si.velocity.y - sj.velocity.y,
+                    dmx: a.noise_mean.x - b.noise_mean.x,
+                    dmy: a.noise_mean.y - b.noise_mean.y,
+                    sxx: a.noise_cov[(0, 0)] + b.noise_cov[(0, 0)],
+                    sxy: a.noise_cov[(0, 1)] + b.noise_cov[(0, 1)],
+                    syy: a.noise_cov[(1, 1)] + b.noise_cov[(1, 1)],
+                    margin: a.radius + b.radius,
+                    gain: a.gamma.min(b.gamma),
+                };
+                let (_, _, _, loss) = pair_scalars(p, method.k_alpha(), method.c);
+                if loss <= 0.0 {
+                    continue;
+                }
+                let w_ji = dj
+                    .and_then(|dj| dj.neighbours.iter().find(|x| x.id == i))
+                    .map_or(1.0 - nb.share, |x| x.share);
+                for (s, w) in [(si, nb.share), (sj, w_ji)] {
+                    m.points.push(Point {
+                        x: s.position.x,
+                        y: s.position.y,
+                        z: LINE_Z,
+                    });
+                    m.colors.push(share_colour(w));
+                }
+            }
+        }
+        if m.points.is_empty() {
+            delete(m);
+        } else {
+            m.action = Marker::ADD;
+            m.pose = Pose::default();
+            m.scale = Vector3 {
+                x: 0.04,
+                ..Vector3::default()
+            };
+            m.color = WHITE;
+        }
+    }
+
+    /// Marker `m` of the array with its fixed fields: namespace, id, type, frame.
+    fn template(&self, m: usize) -> Marker {
+        let n = self.names.len();
+        let (ns, id, ty) = if m == n * AGENT_KINDS.len() {
+            (CONFLICTS, 0, Marker::LINE_LIST)
+        } else {
+            let kind = m % AGENT_KINDS.len();
+            let ty = match kind {
+                AGENTS => Marker::CYLINDER,
+                MARGINS => Marker::LINE_STRIP,
+                VELOCITY | NOMINAL | COMMAND => Marker::ARROW,
+                GOALS => Marker::SPHERE,
+                _ => Marker::TEXT_VIEW_FACING,
+            };
+            (AGENT_KINDS[kind], (m / AGENT_KINDS.len()) as i32, ty)
+        };
+        Marker {
+            header: Header {
+                stamp: Time::default(),
+                frame_id: FRAME.to_string(),
+            },
+            ns: ns.to_string(),
+            id,
+            r#type: ty,
+            ..Marker::default()
+        }
+    }
+}
+
+/// Makes `m` an addition at `at`.
+fn add(m: &mut Marker, at: Point) {
+    m.action = Marker::ADD;
+    m.pose = Pose {
+        position: at,
+        ..Pose::default()
+    };
+}
+
+/// Makes `m` a deletion, every variable field cleared.
+fn delete(m: &mut Marker) {
+    m.action = Marker::DELETE;
+    m.pose = Pose::default();
+    m.scale = Vector3::default();
+    m.color = ColorRGBA::default();
+    m.points.clear();
+    m.colors.clear();
+    m.text.clear();
+}
+
+/// An arrow at `at` along `v` (over [`ARROW_TIME_S`]), or a deletion without one.
+fn arrow(m: &mut Marker, at: Point, v: Option<Vec2>, colour: ColorRGBA) {
+    let Some(v) = v else {
+        delete(m);
+        return;
+    };
+    add(m, at);
+    m.scale = ARROW_SCALE;
+    m.color = colour;
+    m.points.clear();
+    m.points.push(Point {
+        x: 0.0,
+        y: 0.0,
+        z: LINE_Z,
+    });
+    m.points.push(Point {
+        x: v.x * ARROW_TIME_S,
+        y: v.y * ARROW_TIME_S,
+        z: LINE_Z,
+    });
+}
+
+/// A closed ring of radius `r` around the origin.
+fn ring(r: f64) -> Vec<Point> {
+    (0..=RING_SEGMENTS)
+        .map(|k| {
+            let a = std::f64::consts::TAU * (k % RING_SEGMENTS) as f64 / RING_SEGMENTS as f64;
+            Point {
+                x: r * a.cos(),
+                y: r * a.sin(),
+                z: LINE_Z,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Mat2, NeighbourShare, QpStatus};
+
+    fn spec(radius: f64) -> AgentSpec {
+        AgentSpec {
+            radius,
+            gamma: 1.0,
+            u_max: 1.0,
+            noise_mean: Vec2::zeros(),
+            noise_cov: Mat2::identity() * 0.01,
+            dynamics: Default::default(),
+        }
+    }
+
+    fn scene() -> MarkerScene {
+        MarkerScene::new(
+            vec!["a".into(), "b".into(), "c".into()],
+            vec![spec(0.4), spec(0.5), spec(0.3)],
+            vec![Some(Vec2::new(5.0, 0.0)), None, Some(Vec2::new(0.0, 5.0))],
+            MethodParams::default(),
+        )
+    }
+
+    fn state(x: f64, vx: f64) -> AgentState {
+        AgentState {
+            position: Vec2::new(x, 0.0),
+            velocity: Vec2::new(vx, 0.0),
+        }
+    }
+
+    fn decision(risk: f64, neighbours: &[(usize, f64)]) -> Decision {
+        Decision {
+            command: Vec2::new(0.3, 0.0),
+            nominal: Vec2::new(1.0, 0.0),
+            risk,
+            neighbours: neighbours
+                .iter()
+                .map(|&(id, share)| NeighbourShare {
+                    id,
+                    risk: 0.0,
+                    share,
+                    bound: 0.0,
+                    allowance: 0.0,
+                })
+                .collect(),
+            status: QpStatus::Optimal,
+            method: Some(MethodParams::default()),
+            observed: Default::default(),
+        }
+    }
+
+    fn find<'a>(a: &'a MarkerArray, ns: &str, id: i32) -> &'a Marker {
+        a.markers
+            .iter()
+            .find(|m| m.ns == ns && m.id == id)
+            .unwrap_or_else(|| panic!("no marker {ns}/{id}"))
+    }
+
+    #[test]
+    fn an_agent_that_leaves_gets_delete_for_each_of_its_markers_and_comes_back_with_add() {
+        let s = scene();
+        let d = [decision(1.0, &[]), decision(0.0, &[]), decision(0.0, &[])];
+        let all = [
+            AgentView::Present {
+                state: state(0.0, 1.0),
+                decision: Some(&d[0]),
+            },
+            AgentView::Present {
+                state: state(3.0, 0.0),
+                decision: Some(&d[1]),
+            },
+            AgentView::Present {
+                state: state(6.0, 0.0),
+                decision: Some(&d[2]),
+            },
+        ];
+        let before = s.build(0, &all);
+        let mut gone = all;
+        gone[1] = AgentView::Left;
+        let after = s.build(100, &gone);
+        assert_eq!(before.markers.len(), after.markers.len(), "same identities");
+        for ns in AGENT_KINDS {
+            assert_eq!(find(&after, ns, 1).action, Marker::DELETE, "{ns}");
+            assert_eq!(find(&after, ns, 0).action, find(&before, ns, 0).action);
+        }
+        assert_eq!(find(&before, "agents", 1).action, Marker::ADD);
+        // b has no goal: its goal marker is a deletion even while present.
+        assert_eq!(find(&before, "goals", 1).action, Marker::DELETE);
+        let back = s.build(200, &all);
+        assert_eq!(find(&back, "agents", 1).action, Marker::ADD);
+        let mut stamped = before.clone();
+        for m in &mut stamped.markers {
+            m.header.stamp = Time::from_nanos(200);
+        }
+        assert_eq!(back, stamped, "coming back restores every marker");
+    }
+
+    #[test]
+    fn reusing_an_array_gives_what_a_fresh_build_gives() {
+        let s = scene();
+        let d = [decision(2.0, &[(1, 0.7)]), decision(0.5, &[(0, 0.3)])];
+        let close = [
+            AgentView::Present {
+                state: state(0.0, 1.0),
+                decision: Some(&d[0]),
+            },
+            AgentView::Present {
+                state: state(1.0, -1.0),
+                decision: Some(&d[1]),
+            },
+            AgentView::Left,
+        ];
+        let far = [
+            AgentView::Present {
+                state: state(-9.0, 0.0),
+                decision: None,
+            },
+            AgentView::Left,
+            AgentView::Present {
+                state: state(9.0, 0.0),
+                decision: None,
+            },
+        ];
+        let mut reused = s.build(0, &close);
+        s.build_into(5, &far, &mut reused);
+        assert_eq!(reused, s.build(5, &far));
+        s.build_into(7, &close, &mut reused);
+        assert_eq!(reused, s.build(7, &close));
+    }
+
+    #[test]
+    fn a_pair_in_conflict_gets_one_line_coloured_by_both_shares_and_a_calm_pair_none() {
+        let s = scene();
+        let d = [decision(2.0, &[(1, 0.8)]), decision(0.5, &[(0, 0.2)])];
+        // Closing head-on at 2 m/s, 1 m apart: L_01 > 0.
+        let closing = [
+            AgentView::Present {
+                state: state(0.0, 1.0),
+                decision: Some(&d[0]),
+            },
+            AgentView::Present {
+                state: state(1.0, -1.0),
+                decision: Some(&d[1]),
+            },
+            AgentView::Left,
+        ];
+        let a = s.build(0, &closing);
+        let lines = find(&a, CONFLICTS, 0);
+        assert_eq!(lines.action, Marker::ADD);
+        assert_eq!(lines.r#type, Marker::LINE_LIST);
+        assert_eq!(lines.points.len(), 2, "one segment, drawn once");
+        assert_eq!((lines.points[0].x, lines.points[1].x), (0.0, 1.0));
+        assert_eq!(lines.colors, vec![share_colour(0.8), share_colour(0.2)]);
+        assert!(
+            share_colour(0.8).r > share_colour(0.8).b,
+            "a large share is red"
+        );
+        assert!(
+            share_colour(0.2).b > share_colour(0.2).r,
+            "a small one blue"
+        );
+        // Far apart and at rest: no conflict, the line is deleted.
+        let calm = [
+            AgentView::Present {
+                state: state(0.0, 0.0),
+                decision: Some(&d[0]),
+            },
+            AgentView::Present {
+                state: state(20.0, 0.0),
+                decision: Some(&d[1]),
+            },
+            AgentView::Left,
+        ];
+        assert_eq!(
+            find(&s.build(0, &calm), CONFLICTS, 0).action,
+            Marker::DELETE
+        );
+    }
+
+    #[test]
+    fn the_cylinder_shows_the_radius_and_the_risk_colour_rises_from_blue_to_yellow() {
+        let s = scene();
+        let d = decision(RISK_FULL_SCALE, &[]);
+        let v = [AgentView::Present {
+            state: state(2.0, 0.5),
+            decision: Some(&d),
+        }];
+        let a = s.build(0, &v);
+        let c = find(&a, "agents", 0);
+        assert_eq!((c.scale.x, c.scale.y), (0.8, 0.8));
+        assert_eq!(c.color, risk_colour(RISK_FULL_SCALE));
+        assert_eq!(viridis_rgb(1.0), [253, 231, 37]);
+        assert_eq!(viridis_rgb(0.0), [68, 1, 84]);
+        assert!(risk_colour(0.0).b > risk_colour(0.0).g);
+        let label = find(&a, "labels", 0);
+        assert_eq!(label.text, "a\nR=2.000");
+        assert_eq!(label.pose.position.x, 2.0);
+        let ring = find(&a, "margins", 0);
+        let rr = (ring.points[0].x.powi(2) + ring.points[0].y.powi(2)).sqrt();
+        assert!(
+            (rr - 0.7).abs() < 1e-12,
+            "rho_a + the smallest other radius: {rr}"
+        );
+        let vel = find(&a, "velocity", 0);
+        assert_eq!(vel.points[1].x, 0.5 * ARROW_TIME_S);
+        assert!(a.markers.iter().all(|m| m.header.frame_id == FRAME));
+    }
+}
