@@ -1,12 +1,23 @@
 #!/usr/bin/env bash
 # Installs what riskshare needs beyond a Rust toolchain, once: Debian packages (when run
 # as root on a machine with apt-get and something is missing) and, with --python, the
-# Python virtual environment of the interop tests under target/pyenv.
+# Python virtual environment of the interop tests under target/pyenv; with --browser,
+# Debian's Chromium for the browser test of `riskshare view` (tests/view_browser.rs).
 # Sourced or run by launch_scripts/demo.sh, tests/run.sh and .ci/run.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+want_python=0
+want_browser=0
+for arg in "$@"; do
+  case "$arg" in
+    --python) want_python=1 ;;
+    --browser) want_browser=1 ;;
+  esac
+done
 
 need_pkgs=()
+# Headless Chromium (/usr/bin/chromium) opens the `riskshare view` pages in the tests.
+[ "$want_browser" = 1 ] && ! command -v chromium >/dev/null 2>&1 && need_pkgs+=(chromium)
 command -v pkg-config >/dev/null 2>&1 || need_pkgs+=(pkg-config)
 # No font packages: the figures' font (DejaVu Sans) is compiled in (the `dejavu` crate).
 command -v ip >/dev/null 2>&1 || need_pkgs+=(iproute2)
@@ -28,7 +39,7 @@ if [ ${#need_pkgs[@]} -gt 0 ]; then
   fi
 fi
 
-if [ "${1:-}" = "--python" ] && [ -f tests/interop/requirements.txt ]; then
+if [ "$want_python" = 1 ] && [ -f tests/interop/requirements.txt ]; then
   venv=target/pyenv
   if [ ! -x "$venv/bin/python" ] || ! cmp -s tests/interop/requirements.txt "$venv/.requirements"; then
     echo "setup: creating $venv" >&2
@@ -39,5 +50,10 @@ if [ "${1:-}" = "--python" ] && [ -f tests/interop/requirements.txt ]; then
     }
     "$venv/bin/pip" install --quiet --disable-pip-version-check -r tests/interop/requirements.txt
     cp tests/interop/requirements.txt "$venv/.requirements"
+  fi
+  # The browser test's DevTools client (tests/browser/view_check.py).
+  if ! cmp -s tests/browser/requirements.txt "$venv/.requirements-browser"; then
+    "$venv/bin/pip" install --quiet --disable-pip-version-check -r tests/browser/requirements.txt
+    cp tests/browser/requirements.txt "$venv/.requirements-browser"
   fi
 fi

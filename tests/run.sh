@@ -5,13 +5,17 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-launch_scripts/setup.sh --python
+launch_scripts/setup.sh --python --browser
 if [ -x target/pyenv/bin/python ]; then
   export RISKSHARE_PYTHON="$PWD/target/pyenv/bin/python"
   # riskshare_msgs for real rclpy (tests/rclpy_interop.rs echoes spec and risk with it).
   launch_scripts/build_msgs_python.sh --venv target/pyenv >&2
   # The interop tests fail instead of skipping when something they need is missing.
   export RISKSHARE_REQUIRE_INTEROP=1
+  # tests/view_browser.rs opens `riskshare view` pages in the Chromium setup.sh installed.
+  if [ -x /usr/bin/chromium ]; then
+    export RISKSHARE_REQUIRE_BROWSER=1
+  fi
 fi
 
 cargo fmt --check
