@@ -78,10 +78,23 @@ fn run_check(args: &[&str]) -> (Vec<serde_json::Value>, serde_json::Value) {
         .find(|l| l.get("total").is_some())
         .cloned()
         .unwrap_or(serde_json::Value::Null);
-    assert!(
-        out.status.success(),
-        "rclpy check {args:?} failed\n{stdout}\n{stderr}"
-    );
+    if !out.status.success() {
+        // The failed runs' whole reports first (which nodes and topics were missing),
+        // the totals, then the script's stderr: the passing runs' lines would only
+        // push them out of a truncated CI log.
+        let failed: Vec<String> = lines
+            .iter()
+            .filter(|l| {
+                l.get("check")
+                    .is_some_and(|c| c["ok"] != serde_json::Value::Bool(true))
+            })
+            .map(|l| l.to_string())
+            .collect();
+        panic!(
+            "rclpy check {args:?} failed\nfailed runs:\n{}\ntotals: {total}\n{stderr}",
+            failed.join("\n")
+        );
+    }
     (lines, total)
 }
 

@@ -263,6 +263,8 @@ pub fn make_context(
         participant_id = participant.participant_id(),
         "DDS participant created"
     );
+    // Before the context creates its first endpoint (`ros_discovery_info`).
+    super::type_hash::announce(&participant);
     Context::from_domain_participant(participant).context("cannot create the ROS 2 context")
 }
 

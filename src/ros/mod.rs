@@ -24,6 +24,7 @@ pub mod convert;
 pub mod replay;
 pub mod rustdds;
 pub mod sim;
+pub mod type_hash;
 
 use ros2_client::{
     MessageTypeName, Name,

@@ -10,7 +10,9 @@ Started together with a riskshare run (simulator + agents), it
      `risk`;
   2. checks the graph: every riskshare node by name, every topic with exactly the one
      type riskshare gives it (`/clock` included), and no endpoint of a riskshare topic
-     left to `_CREATED_BY_BARE_DDS_APP_` (rclpy never learnt which node owns it);
+     left to `_CREATED_BY_BARE_DDS_APP_` (rclpy never learnt which node owns it), and
+     every riskshare endpoint announcing the ROS 2 type hash of its type (REP 2011), as
+     the type description files of the installed packages give it;
   3. with --params, lists, gets and sets an agent's parameters through rcl_interfaces
      services, and checks that a bad value is refused with a reason.
 
@@ -46,6 +48,26 @@ except ImportError:
     HAVE_MSGS = False
 
 BARE = "_CREATED_BY_BARE_DDS_APP_"
+
+
+def expected_hash(ros_type):
+    """`RIHS01_...` of `pkg/msg/Type` from the package's type description file."""
+    from ament_index_python.packages import get_package_share_directory
+
+    pkg, kind, ty = ros_type.split("/")
+    path = f"{get_package_share_directory(pkg)}/{kind}/{ty}.json"
+    with open(path) as f:
+        for entry in json.load(f)["type_hashes"]:
+            if entry["type_name"] == ros_type:
+                return entry["hash_string"]
+    raise LookupError(f"{path} has no hash of {ros_type}")
+
+
+def hash_string(h):
+    """rclpy's TypeHash as `RIHS01_<hex>` (or `INVALID`)."""
+    if h.version <= 0:
+        return "INVALID"
+    return f"RIHS{h.version:02d}_{h.value.hex()}"
 
 
 def main() -> int:
@@ -123,6 +145,8 @@ def main() -> int:
         expected_types[f"/{a}/spec"] = ["riskshare_msgs/msg/AgentSpec"]
         expected_types[f"/{a}/risk"] = ["riskshare_msgs/msg/RiskState"]
     expected_nodes = set(agents) | {args.sim_node}
+    hashes = {t: expected_hash(ty[0]) for t, ty in expected_types.items()
+              if HAVE_MSGS or not ty[0].startswith("riskshare_msgs/")}
 
     def graph_state():
         names = {n for n, _ns in node.get_node_names_and_namespaces()}
@@ -130,11 +154,15 @@ def main() -> int:
         missing_nodes = sorted(expected_nodes - names)
         wrong_types = {t: topics.get(t) for t, ty in expected_types.items()
                        if topics.get(t) != ty}
-        bare = []
+        bare, wrong_hashes = [], {}
         for t in expected_types:
             infos = node.get_publishers_info_by_topic(t) + node.get_subscriptions_info_by_topic(t)
             bare += [t for i in infos if i.node_name == BARE]
-        return missing_nodes, wrong_types, sorted(set(bare))
+            for i in infos:
+                got = hash_string(i.topic_type_hash)
+                if i.node_name != node.get_name() and t in hashes and got != hashes[t]:
+                    wrong_hashes[f"{t} ({i.node_name})"] = got
+        return missing_nodes, wrong_types, sorted(set(bare)), wrong_hashes
 
     start = time.monotonic()
     graph_ok_at = None
@@ -151,8 +179,9 @@ def main() -> int:
     report = {"counts": counts, "have_msgs": HAVE_MSGS,
               "graph_complete_after_s": graph_ok_at}
     if graph_ok_at is None:
-        missing_nodes, wrong_types, bare = state
-        report.update(missing_nodes=missing_nodes, wrong_types=wrong_types, bare=bare)
+        missing_nodes, wrong_types, bare, wrong_hashes = state
+        report.update(missing_nodes=missing_nodes, wrong_types=wrong_types, bare=bare,
+                      wrong_hashes=dict(list(wrong_hashes.items())[:10]))
         problems.append("graph never complete")
     for key, n in counts.items():
         if n == 0:

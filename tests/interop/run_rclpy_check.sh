@@ -16,6 +16,8 @@
 # are echoed too. Prints one JSON line per run and a last one with the totals; exits
 # non-zero when any run failed. Needs root (unshare -n), the release binaries and a
 # Python with rclpy in RISKSHARE_PYTHON (launch_scripts/setup.sh --python).
+# With RISKSHARE_CAPTURE_DIR set, every run is recorded with tcpdump on lo, and the
+# capture and the processes' logs of each failed run are kept there (run<N>/).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
@@ -76,6 +78,12 @@ for run in $(seq 1 "$runs"); do
   extra=()
   [[ $params == 1 && $run == 1 ]] && extra+=(--params agent_0)
   rm -f "$work/ready"
+  capture=
+  if [[ -n "${RISKSHARE_CAPTURE_DIR:-}" ]]; then
+    tcpdump -i lo -s 0 -U -w "$work/run.pcap" 2>/dev/null &
+    capture=$!
+    for _ in $(seq 1 100); do [[ -s "$work/run.pcap" ]] && break; sleep 0.02; done
+  fi
   if [[ "$mode" == realtime ]]; then
     # 10 Hz, so that the run outlasts the check.
     "$python" "$here/rclpy_check.py" "${check_args[@]}" "${extra[@]}" --duration 4 \
@@ -113,6 +121,14 @@ for run in $(seq 1 "$runs"); do
   kill -INT "${pids[0]}" 2>/dev/null || true
   for p in "${pids[@]:1}"; do kill -TERM "$p" 2>/dev/null || true; done
   for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+  if [[ -n "$capture" ]]; then
+    kill -INT "$capture" 2>/dev/null || true
+    wait "$capture" 2>/dev/null || true
+    if [[ $rc != 0 ]]; then
+      mkdir -p "$RISKSHARE_CAPTURE_DIR/run$run"
+      cp "$work"/*.log "$work"/check.json "$work/run.pcap" "$RISKSHARE_CAPTURE_DIR/run$run/" || true
+    fi
+  fi
 done
 echo "{\"total\": {\"mode\": \"$mode\", \"multicast\": \"$multicast\", \"start\": \"$start\", \"runs\": $runs, \"failed\": $failed, \"incomplete_graphs\": $incomplete}}"
 [[ $failed == 0 ]]
