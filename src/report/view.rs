@@ -348,6 +348,12 @@ pub fn view_html(trace: &Trace, opts: &ViewOptions) -> Result<String> {
         "bag": trace.path.file_name().map(|f| f.to_string_lossy().to_string()),
         "names": trace.names,
         "radius": trace.scenario.agents.iter().map(|a| a.spec.radius).collect::<Vec<_>>(),
+        "accel": trace
+            .scenario
+            .agents
+            .iter()
+            .map(|a| matches!(a.spec.dynamics, crate::model::Dynamics::Double { .. }))
+            .collect::<Vec<_>>(),
         "goals": goals,
         "lanes": lanes,
         "dt": trace.scenario.dt,

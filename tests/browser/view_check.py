@@ -358,6 +358,24 @@ def main():
         cdp.call("Input.dispatchKeyEvent", type="keyUp", key="ArrowLeft", code="ArrowLeft",
                  windowsVirtualKeyCode=37)
 
+        # The wheel zooms about the mouse (the agent under it stays put), double-click resets.
+        before = cdp.js("riskshareView.state().agents")
+        cdp.call("Input.dispatchMouseEvent", type="mouseWheel", x=ax, y=ay, deltaX=0, deltaY=-400)
+        after = cdp.js("riskshareView.state().agents")
+        far = max(range(n), key=lambda a: math.hypot(before[a]["px"] - ag["px"], before[a]["py"] - ag["py"]))
+        grow = (math.hypot(after[far]["px"] - after[target]["px"], after[far]["py"] - after[target]["py"])
+                / max(1e-9, math.hypot(before[far]["px"] - before[target]["px"], before[far]["py"] - before[target]["py"])))
+        if not grow > 1.5 or math.hypot(after[target]["px"] - ag["px"], after[target]["py"] - ag["py"]) > 1.0:
+            fail(f"the wheel did not zoom about {names[target]}: x{grow}")
+        if [(a["x"], a["y"]) for a in after] != [(a["x"], a["y"]) for a in before]:
+            fail("zooming moved the agents in the world")
+        cdp.mouse("mousePressed", ax, ay, "left", 2)
+        cdp.mouse("mouseReleased", ax, ay, "left", 2)
+        back = cdp.js("riskshareView.state().agents")
+        if abs(back[far]["px"] - before[far]["px"]) > 1e-6 or abs(back[far]["py"] - before[far]["py"]) > 1e-6:
+            fail("a double-click did not reset the view")
+        report["zoom_checked"] = round(grow, 2)
+
         if args.screenshot:
             cdp.mouse("mouseMoved", ax, ay)
             height = cdp.js("Math.ceil(document.getElementById('app').getBoundingClientRect().bottom) + 8")

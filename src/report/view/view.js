@@ -87,21 +87,28 @@
   const pctx = plots.getContext("2d");
   const dpr = window.devicePixelRatio || 1;
   const [X0, X1, Y0, Y1] = D.extent;
-  let W = 0, H = 0, S = 1, OX = 0, OY = 0;
+  let W = 0, H = 0, S = 1, S0 = 1, OX = 0, OY = 0;
+  // The view: world centre and zoom (wheel zooms about the mouse, drag pans, double-click
+  // resets).
+  let VCX = (X0 + X1) / 2, VCY = (Y0 + Y1) / 2, ZOOM = 1;
   const PW_H = 250; // plot canvas height (CSS px)
 
   function layout() {
     W = Math.max(320, Math.min(970, document.getElementById("app").clientWidth - 4));
     const aspect = (Y1 - Y0) / (X1 - X0);
     H = Math.round(Math.max(240, Math.min(W * aspect, 760)));
-    S = Math.min(W / (X1 - X0), H / (Y1 - Y0));
-    OX = (W - S * (X1 - X0)) / 2 - S * X0;
-    OY = (H - S * (Y1 - Y0)) / 2 + S * Y1;
+    S0 = Math.min(W / (X1 - X0), H / (Y1 - Y0));
+    applyView();
     for (const [c, w, h] of [[scene, W, H], [plots, W, PW_H]]) {
       c.style.width = w + "px"; c.style.height = h + "px";
       c.width = Math.round(w * dpr); c.height = Math.round(h * dpr);
     }
     plotCache = null;
+  }
+  function applyView() {
+    S = S0 * ZOOM;
+    OX = W / 2 - S * VCX;
+    OY = H / 2 + S * VCY;
   }
   const px = (x) => OX + S * x;
   const py = (y) => OY - S * y;
@@ -187,7 +194,7 @@
       ctx.beginPath(); ctx.arc(cx, cy, r, 0, 2 * Math.PI); ctx.fill(); ctx.stroke();
       drawn[a] = { name: D.names[a], x: x, y: y, px: cx, py: cy, r_px: r, fill: fill };
     }
-    // arrows: 1 s of travel
+    // arrows: 1 s of travel (a double integrator's command and nominal: 1 s of acceleration)
     const kinds = [[NOM, "rgba(120,120,120,0.9)", 1.2], [CMD, "#c0392b", 1.6], [VEL, "#111", 1.6]];
     for (const [arr, colour, width] of kinds) {
       const path = new Path2D();
@@ -307,12 +314,13 @@
       const m = Math.hypot(x - xb, y - yb) - D.radius[a] - D.radius[b];
       if (m < margin) { margin = m; near = b; }
     }
+    const cu = D.accel[a] ? " m/s^2" : " m/s"; // a double integrator commands accelerations
     const lines = [
       D.names[a] + " (#" + a + ")   t = " + timeOf(k).toFixed(2) + " s, step " + D.step_index[k],
       "position  " + fmt(x, 3) + ", " + fmt(y, 3) + " m",
       "velocity  " + v2(v) + " m/s",
-      "command   " + v2(u) + " m/s",
-      "nominal   " + v2(ub) + " m/s",
+      "command   " + v2(u) + cu,
+      "nominal   " + v2(ub) + cu,
       "risk R_i  " + sig(riskOf(k, a)) + "   status " + STATUS_NAMES[STATUS[k * N + a]] ,
       "margin    " + (near >= 0 ? fmt(margin, 3) + " m to " + D.names[near] + " (|d| - r_ij)" : "-"),
     ];
@@ -409,16 +417,47 @@
   }
   playBtn.addEventListener("click", () => setPlaying(!playing));
   ringsBox.addEventListener("change", draw);
+  let drag = null;
+  const mouseAt = (e) => { const r = scene.getBoundingClientRect(); return [e.clientX - r.left, e.clientY - r.top]; };
+  scene.addEventListener("mousedown", (e) => {
+    const [mx, my] = mouseAt(e);
+    drag = { x: mx, y: my, moved: false };
+  });
   scene.addEventListener("mousemove", (e) => {
-    const r = scene.getBoundingClientRect();
-    hover = { x: e.clientX - r.left, y: e.clientY - r.top };
+    const [mx, my] = mouseAt(e);
+    if (drag && e.buttons & 1) {
+      const dx = mx - drag.x, dy = my - drag.y;
+      if (drag.moved || Math.hypot(dx, dy) > 3) {
+        drag.moved = true;
+        VCX -= dx / S; VCY += dy / S;
+        drag.x = mx; drag.y = my;
+        applyView(); drawScene(cur);
+      }
+    }
+    hover = { x: mx, y: my };
     updateTip();
   });
-  scene.addEventListener("mouseleave", () => { hover = null; updateTip(); });
-  scene.addEventListener("click", (e) => {
-    const r = scene.getBoundingClientRect();
-    const a = hitAgent(e.clientX - r.left, e.clientY - r.top);
+  scene.addEventListener("mouseleave", () => { hover = null; drag = null; updateTip(); });
+  scene.addEventListener("mouseup", (e) => {
+    const [mx, my] = mouseAt(e);
+    const wasDrag = drag && drag.moved;
+    drag = null;
+    if (wasDrag) return;
+    const a = hitAgent(mx, my);
     if (a >= 0) { selected = a; draw(); }
+  });
+  scene.addEventListener("wheel", (e) => {
+    e.preventDefault();
+    const [mx, my] = mouseAt(e);
+    const wx = (mx - OX) / S, wy = (OY - my) / S;
+    ZOOM = Math.max(0.5, Math.min(200, ZOOM * Math.exp(-e.deltaY * 0.0015)));
+    S = S0 * ZOOM;
+    VCX = wx - (mx - W / 2) / S; VCY = wy + (my - H / 2) / S;
+    applyView(); drawScene(cur); updateTip();
+  }, { passive: false });
+  scene.addEventListener("dblclick", () => {
+    VCX = (X0 + X1) / 2; VCY = (Y0 + Y1) / 2; ZOOM = 1;
+    applyView(); draw();
   });
   document.addEventListener("keydown", (e) => {
     if (e.target === speedSel) return;
@@ -435,7 +474,8 @@
     (D.stride > 1 ? " (every " + D.stride + "th shown)" : "") +
     ", dt " + D.dt + " s, share rule " + D.allocation + ", max R_i " + sig(D.risk_max) +
     (D.truncated ? ", truncated bag" : "") + (D.bag ? ", " + D.bag : "") +
-    ". Click an agent for its plots; hover for the numbers; arrow keys step, space plays.";
+    ". Click an agent for its plots; hover for the numbers; wheel zooms, drag pans, " +
+    "double-click resets; arrow keys step, space plays.";
   const sw = (css) => '<span class="sw" style="background:' + css + '"></span>';
   const grad = (cols) => "linear-gradient(to right," + cols.join(",") + ")";
   document.getElementById("legend").innerHTML =
