@@ -86,6 +86,9 @@ enum Command {
     View(riskshare::report::ViewArgs),
     /// The paper's experiments and the studies past them: tables and figures in a directory.
     Experiment(riskshare::experiment::ExperimentArgs),
+    /// Add /riskshare/markers (RViz / Foxglove markers) to a bag recorded without them:
+    /// every other record copied unchanged into a new bag.
+    Markers(riskshare::bag::add_markers::MarkersArgs),
     /// Republish a bag onto ROS 2 (DDS) with its recorded timing and /clock.
     Replay(riskshare::ros::replay::ReplayArgs),
 }
@@ -176,6 +179,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Riskmap(args) => riskshare::report::cli_riskmap(&args),
         Command::View(args) => riskshare::report::cli_view(&args),
         Command::Experiment(args) => riskshare::experiment::cli_experiment(&args),
+        Command::Markers(args) => riskshare::bag::add_markers::cli_markers(&args),
         Command::Replay(args) => riskshare::ros::replay::cli_replay(&args),
     }
 }

@@ -27,6 +27,7 @@
 //! `/<agent>/cmd_vel_applied` (`cmd_accel_applied` for a double integrator) and
 //! `/diagnostics`.
 
+pub mod add_markers;
 pub mod cdr;
 pub mod check;
 pub mod convert;

@@ -173,7 +173,7 @@ impl BagOptions {
 
 /// The `offered_qos_profiles` of a channel of `kind`: the QoS its publishers offer
 /// ([`MessageKind::qos`]).
-fn offered_qos(kind: MessageKind) -> String {
+pub(crate) fn offered_qos(kind: MessageKind) -> String {
     let q = kind.qos();
     super::rosbag2::offered_qos_yaml(&super::rosbag2::OfferedQos::new(
         q.depth,
