@@ -34,5 +34,5 @@ fi
 echo "demo: summary (from the simulator, $out/summary.json):" >&2
 cat "$out/summary.json"
 target/release/riskshare report "$bag" --out "$out/report" > /dev/null
-echo "demo: bag $bag; plots and report in $out/report/:" >&2
+echo "demo: bag $bag; plots, report and the HTML replay ($out/report/swap6.html) in $out/report/:" >&2
 ls "$out/report" >&2

@@ -160,3 +160,82 @@ fn riskmap_rejects_bad_options_and_bad_input_with_a_clear_error() {
         "no picture from bad input"
     );
 }
+
+/// Standard base64 decoding, written here apart from the page's encoder.
+fn unbase64(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    };
+    let mut out = Vec::new();
+    for q in s.as_bytes().chunks(4) {
+        let pad = q.iter().filter(|&&c| c == b'=').count();
+        let n = q
+            .iter()
+            .map(|&c| if c == b'=' { 0 } else { u32::from(val(c)) })
+            .fold(0u32, |n, v| (n << 6) | v);
+        out.extend_from_slice(&n.to_be_bytes()[1..4 - pad]);
+    }
+    out
+}
+
+#[test]
+fn report_writes_one_offline_replay_per_bag_holding_its_odometry() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let scn = Scenario::from_file(&Path::new(MANIFEST).join("scenarios/swap6.toml"))
+        .expect("swap6")
+        .with_agents(4)
+        .expect("4");
+    // Two bags of one name in two directories: the second page is NAME_1.html.
+    let mut bags = Vec::new();
+    for sub in ["a", "b"] {
+        std::fs::create_dir_all(dir.path().join(sub)).expect("dir");
+        let bag = dir.path().join(sub).join("swap.mcap");
+        record_trial(&bag, &scn, ControllerKind::Risk, 3, BagOptions::default()).expect("run");
+        bags.push(bag);
+    }
+    let out = dir.path().join("report");
+    cli_report(&ReportArgs {
+        bags: bags.clone(),
+        out: out.clone(),
+    })
+    .expect("report");
+    let md = std::fs::read_to_string(out.join("report.md")).expect("md");
+    let trace = riskshare::bag::read_trace(&bags[0]).expect("trace");
+    for page in ["swap.html", "swap_1.html"] {
+        assert!(md.contains(&format!("({page})")), "report.md links {page}");
+        let html = std::fs::read_to_string(out.join(page)).expect(page);
+        assert!(html.starts_with("<!DOCTYPE html>"), "{page}");
+        for remote in ["http://", "https://", " src=", "<link", "@import", "url("] {
+            assert!(
+                !html.contains(remote),
+                "{page} refers to something outside: {remote}"
+            );
+        }
+        let start = html.find("id=\"riskshare-data\">").expect("data element") + 20;
+        let end = start + html[start..].find("</script>").expect("end of data");
+        let data: serde_json::Value = serde_json::from_str(&html[start..end]).expect("JSON");
+        assert_eq!(data["names"], serde_json::json!(trace.names));
+        let stamps: Vec<u64> = trace.steps.iter().map(|s| s.stamp_nanos).collect();
+        assert_eq!(data["stamps_ns"], serde_json::json!(stamps));
+        let pos = unbase64(data["pos"].as_str().expect("pos"));
+        assert_eq!(pos.len(), trace.steps.len() * 4 * 2 * 4);
+        for (k, s) in trace.steps.iter().enumerate() {
+            for (a, st) in s.states.iter().enumerate() {
+                let at = |c: usize| {
+                    let o = ((k * 4 + a) * 2 + c) * 4;
+                    f32::from_le_bytes(pos[o..o + 4].try_into().expect("4 bytes"))
+                };
+                assert_eq!(
+                    (at(0), at(1)),
+                    (st.position.x as f32, st.position.y as f32),
+                    "step {k}, agent {a}"
+                );
+            }
+        }
+    }
+}
