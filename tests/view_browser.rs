@@ -196,3 +196,70 @@ fn the_view_of_100_agents_over_1200_steps_stays_bounded_and_draws_every_step() {
         r["frame"]
     );
 }
+
+/// The page's data object.
+fn page_data(page: &Path) -> serde_json::Value {
+    let html = std::fs::read_to_string(page).expect("page");
+    let start = html.find("id=\"riskshare-data\">").expect("data element") + 20;
+    let end = start + html[start..].find("</script>").expect("end of data");
+    serde_json::from_str(&html[start..end]).expect("JSON")
+}
+
+#[test]
+fn view_of_a_long_run_keeps_every_kth_step_and_the_last() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("swap6.mcap");
+    let page = dir.path().join("swap6.html");
+    let s = |p: &Path| p.to_str().expect("utf-8 path").to_string();
+    riskshare(&["run", "scenarios/swap6.toml", "--out", &s(&bag)]);
+    riskshare(&["view", &s(&bag), "--out", &s(&page), "--max-steps", "50"]);
+    let trace = riskshare::bag::read_trace(&bag).expect("trace");
+    let len = trace.steps.len();
+    assert!(len > 100, "{len} steps");
+    let d = page_data(&page);
+    let stride = d["stride"].as_u64().expect("stride") as usize;
+    assert_eq!(stride, (len - 1).div_ceil(49));
+    let mut want: Vec<u64> = trace
+        .steps
+        .iter()
+        .step_by(stride)
+        .map(|s| s.stamp_nanos)
+        .collect();
+    let last = trace.steps[len - 1].stamp_nanos;
+    if want.last() != Some(&last) {
+        want.push(last);
+    }
+    assert!(want.len() <= 50);
+    assert_eq!(d["stamps_ns"], serde_json::json!(want));
+    assert_eq!(d["recorded_steps"].as_u64(), Some(len as u64));
+}
+
+#[test]
+fn view_refuses_a_missing_bag_a_file_that_is_not_mcap_and_too_few_steps() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("x.html");
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_riskshare"))
+            .arg("view")
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .current_dir(support::root())
+            .output()
+            .expect("run riskshare view");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let (code, err) = run(&["no/such.mcap"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("no/such.mcap"), "{err}");
+    let (code, err) = run(&["README.md"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("not an MCAP file"), "{err}");
+    let (code, err) = run(&["README.md", "--max-steps", "1"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--max-steps"), "{err}");
+    assert!(!out.exists(), "no page for bad input");
+}

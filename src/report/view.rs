@@ -66,6 +66,12 @@ impl Default for ViewOptions {
 
 /// Runs `riskshare view`: reads the bag and writes the page.
 pub fn cli_view(args: &ViewArgs) -> Result<()> {
+    if args.max_steps < 2 {
+        return Err(crate::cli::bad(format!(
+            "--max-steps must be at least 2, got {}",
+            args.max_steps
+        )));
+    }
     let trace = read_trace(&args.bag)?;
     if let Some(why) = &trace.truncated {
         eprintln!("riskshare: warning: {why}; the view shows the steps before the cut");
