@@ -220,3 +220,155 @@ fn the_markers_command_refuses_an_existing_output_and_a_bag_that_has_markers() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("missing.mcap"), "{err}");
 }
+
+/// The topics of a six-agent swap recorded in-process, with their types.
+fn swap6_topics(dir: &Path) -> BTreeMap<String, String> {
+    let bag = dir.join("swap6_topics.mcap");
+    let scn = scenario("swap6.toml", None);
+    record_trial(&bag, &scn, ControllerKind::Risk, 1, BagOptions::default()).expect("run");
+    let bytes = std::fs::read(&bag).expect("read");
+    let summary = mcap::Summary::read(&bytes).expect("mcap").expect("summary");
+    summary
+        .channels
+        .values()
+        .map(|c| {
+            let ty = c
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default();
+            (c.topic.clone(), ty)
+        })
+        .collect()
+}
+
+/// The panel ids a layout tree names (a string leaf, or `first` / `second` splits).
+fn layout_panels(node: &serde_json::Value, out: &mut Vec<String>) {
+    match node {
+        serde_json::Value::String(id) => out.push(id.clone()),
+        serde_json::Value::Object(split) => {
+            for side in ["first", "second"] {
+                let child = split
+                    .get(side)
+                    .unwrap_or_else(|| panic!("split without {side}"));
+                layout_panels(child, out);
+            }
+            let dir = split.get("direction").and_then(|d| d.as_str());
+            assert!(matches!(dir, Some("row" | "column")), "direction {dir:?}");
+        }
+        other => panic!("layout node {other}"),
+    }
+}
+
+#[test]
+fn the_foxglove_layout_shows_the_markers_in_map_and_names_only_topics_riskshare_records() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let topics = swap6_topics(dir.path());
+    let path = Path::new(MANIFEST).join("docs/foxglove/riskshare.json");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("layout")).expect("JSON");
+    let config = layout["configById"].as_object().expect("configById");
+    let mut panels = Vec::new();
+    layout_panels(&layout["layout"], &mut panels);
+    let mut ids: Vec<&String> = config.keys().collect();
+    ids.sort();
+    let mut named = panels.iter().collect::<Vec<_>>();
+    named.sort();
+    assert_eq!(
+        named, ids,
+        "the layout places exactly the configured panels"
+    );
+    let mut named_topics = Vec::new();
+    let mut kinds = Vec::new();
+    for (id, cfg) in config {
+        // Foxglove panel ids are `<panel type>!<instance>`.
+        let kind = id.split('!').next().expect("type");
+        kinds.push(kind.to_string());
+        match kind {
+            "3D" => {
+                assert_eq!(cfg["followTf"].as_str(), Some(FRAME), "display frame");
+                let t = cfg["topics"].as_object().expect("3D topics");
+                assert_eq!(t["/riskshare/markers"]["visible"].as_bool(), Some(true));
+                named_topics.extend(t.keys().cloned());
+            }
+            "Plot" => {
+                for p in cfg["paths"].as_array().expect("plot paths") {
+                    let value = p["value"].as_str().expect("message path");
+                    let (topic, field) = value.split_once('.').expect("topic.field");
+                    assert_eq!(
+                        topics.get(topic).map(String::as_str),
+                        Some("riskshare_msgs/msg/RiskState"),
+                        "{value}"
+                    );
+                    // Fields of RiskState: the risk, or a share of one of the five neighbours.
+                    let ok = field == "risk"
+                        || field
+                            .strip_prefix("neighbour_shares[")
+                            .and_then(|k| k.strip_suffix(']'))
+                            .and_then(|k| k.parse::<usize>().ok())
+                            .is_some_and(|k| k < 5);
+                    assert!(ok, "{value}: not a RiskState field riskshare fills");
+                    named_topics.push(topic.to_string());
+                }
+            }
+            "RawMessages" => {
+                let t = cfg["topicPath"].as_str().expect("topicPath");
+                assert_eq!(
+                    topics.get(t).map(String::as_str),
+                    Some("riskshare_msgs/msg/RiskState")
+                );
+                named_topics.push(t.to_string());
+            }
+            other => panic!("unexpected panel type {other}"),
+        }
+    }
+    kinds.sort();
+    assert_eq!(kinds, ["3D", "Plot", "Plot", "RawMessages"]);
+    for t in &named_topics {
+        assert!(
+            topics.contains_key(t),
+            "{t} is not a topic of a riskshare bag"
+        );
+    }
+    for agent in 0..6 {
+        let risk = format!("/agent_{agent}/risk");
+        assert!(
+            named_topics.contains(&risk),
+            "every agent's risk is plotted: {risk}"
+        );
+    }
+    assert_eq!(
+        topics.get("/riskshare/markers").map(String::as_str),
+        Some("visualization_msgs/msg/MarkerArray")
+    );
+}
+
+#[test]
+fn the_rviz_config_shows_the_marker_array_in_map_and_odometry_topics_riskshare_records() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let topics = swap6_topics(dir.path());
+    let path = Path::new(MANIFEST).join("launch_scripts/riskshare.rviz");
+    let rviz: serde_yaml_ng::Value =
+        serde_yaml_ng::from_str(&std::fs::read_to_string(&path).expect("rviz")).expect("YAML");
+    let manager = &rviz["Visualization Manager"];
+    assert_eq!(
+        manager["Global Options"]["Fixed Frame"].as_str(),
+        Some(FRAME)
+    );
+    let displays = manager["Displays"].as_sequence().expect("displays");
+    let mut seen = BTreeMap::new();
+    for d in displays {
+        let class = d["Class"].as_str().expect("class");
+        if let Some(topic) = d["Topic"]["Value"].as_str() {
+            let want = match class {
+                "rviz_default_plugins/MarkerArray" => "visualization_msgs/msg/MarkerArray",
+                "rviz_default_plugins/Odometry" => "nav_msgs/msg/Odometry",
+                other => panic!("{other} on {topic}"),
+            };
+            assert_eq!(topics.get(topic).map(String::as_str), Some(want), "{topic}");
+            *seen.entry(class.to_string()).or_insert(0) += 1;
+        }
+    }
+    assert_eq!(seen.get("rviz_default_plugins/MarkerArray"), Some(&1));
+    assert_eq!(seen.get("rviz_default_plugins/Odometry"), Some(&6));
+}
