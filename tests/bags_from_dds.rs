@@ -1,6 +1,7 @@
 //! Bags recorded by the simulator node over DDS:
 //! - `launch_scripts/swap6.sh --out` and `riskshare run scenarios/swap6.toml --out` of
-//!   the same seed hold the same odometry, and both bags pass the two Python readers;
+//!   the same seed hold the same odometry and the same `/riskshare/markers`, and both
+//!   bags pass the two Python readers;
 //! - a simulator stopped by SIGINT or SIGTERM mid-run leaves a finished bag that both
 //!   Python readers open, holding every step the simulator integrated.
 //!
@@ -19,11 +20,16 @@ use support::{bin_dir, check_bag, in_netns, netns_available, python, root};
 type OdomRecord = (String, u64, BagMessage, Vec<u8>);
 
 fn odometry(bag: &Path) -> Vec<OdomRecord> {
+    messages_on(bag, "/odom")
+}
+
+/// [`odometry`] for every topic ending in `suffix`.
+fn messages_on(bag: &Path, suffix: &str) -> Vec<OdomRecord> {
     let mut reader = BagReader::open(bag).expect("bag opens");
     let mut out = Vec::new();
     while let Some(raw) = reader.next_raw() {
         let raw = raw.expect("message");
-        if !raw.topic.ends_with("/odom") {
+        if !raw.topic.ends_with(suffix) {
             continue;
         }
         let (topic, log, data) = (raw.topic.clone(), raw.log_time, raw.data.clone());
@@ -80,6 +86,16 @@ fn swap6_over_dds_and_in_process_record_the_same_odometry() {
         );
         assert_eq!(x.2, y.2, "message {k} on {} differs", x.0);
         assert_eq!(x.3, y.3, "message {k} on {}: CDR bytes differ", x.0);
+    }
+    // The simulator's markers (drawn from the RiskStates it received and the commands it
+    // applied) are the in-process run's to the byte, one array per state.
+    let a = messages_on(&dds_bag, "/riskshare/markers");
+    let b = messages_on(&run_bag, "/riskshare/markers");
+    assert_eq!(b.len(), steps, "one marker array per state");
+    assert_eq!(a.len(), b.len(), "same number of marker arrays");
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x.1, y.1, "marker array {k}: log time differs");
+        assert!(x.3 == y.3, "marker array {k} at {} ns differs", x.1);
     }
 
     if let Some(py) = python() {
