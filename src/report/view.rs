@@ -22,9 +22,11 @@
 //! - the conflict pairs of every step: offsets (`uint32`), agent indices (`uint16`),
 //!   `w_ij` of the lower index as `uint16` times 65535, `L_ij` as `float32`.
 //!
-//! A run of more than `max_steps` steps is decimated to every `stride`-th step (and the
-//! last one), so the file stays bounded: about `23 N` bytes per kept step and agent plus
-//! 10 bytes per pair in conflict, and a third more for base64.
+//! A run of more than `max_steps` steps, or of more than `max_agent_steps` agents times
+//! steps, is decimated to every `stride`-th step (and the last one), so the file stays
+//! bounded: about 23 bytes per kept step and agent plus 10 bytes per pair in conflict,
+//! and a third more for base64 (the default budget, 240,000 agent-steps, keeps 100
+//! agents over 2,000 steps, or 1,000 agents over 240 of their steps).
 
 use super::riskmap::viridis;
 use crate::bag::{Trace, read_trace};
@@ -49,6 +51,10 @@ pub struct ViewArgs {
     /// Keep at most this many steps (longer runs keep every k-th step and the last).
     #[arg(long, default_value_t = ViewOptions::default().max_steps)]
     pub max_steps: usize,
+    /// Keep at most this many agent-steps (agents times kept steps): bounds the file of
+    /// a large crowd (about 31 bytes each, plus the pairs in conflict).
+    #[arg(long, default_value_t = ViewOptions::default().max_agent_steps)]
+    pub max_agent_steps: usize,
 }
 
 /// How a view is built.
@@ -56,11 +62,25 @@ pub struct ViewArgs {
 pub struct ViewOptions {
     /// Steps kept at most (at least 2): a longer run is decimated.
     pub max_steps: usize,
+    /// Agent-steps kept at most: a run of `N` agents keeps at most
+    /// `max(2, max_agent_steps / N)` steps.
+    pub max_agent_steps: usize,
 }
 
 impl Default for ViewOptions {
     fn default() -> Self {
-        ViewOptions { max_steps: 2000 }
+        ViewOptions {
+            max_steps: 2000,
+            max_agent_steps: 240_000,
+        }
+    }
+}
+
+impl ViewOptions {
+    /// The steps a run of `agents` agents keeps at most.
+    pub fn step_limit(&self, agents: usize) -> usize {
+        self.max_steps
+            .min((self.max_agent_steps / agents.max(1)).max(2))
     }
 }
 
@@ -72,6 +92,11 @@ pub fn cli_view(args: &ViewArgs) -> Result<()> {
             args.max_steps
         )));
     }
+    if args.max_agent_steps == 0 {
+        return Err(crate::cli::bad(
+            "--max-agent-steps must be at least 1, got 0",
+        ));
+    }
     let trace = read_trace(&args.bag)?;
     if let Some(why) = &trace.truncated {
         eprintln!("riskshare: warning: {why}; the view shows the steps before the cut");
@@ -80,6 +105,7 @@ pub fn cli_view(args: &ViewArgs) -> Result<()> {
         &trace,
         &ViewOptions {
             max_steps: args.max_steps,
+            max_agent_steps: args.max_agent_steps,
         },
         &args.out,
     )?;
@@ -206,7 +232,7 @@ pub fn view_html(trace: &Trace, opts: &ViewOptions) -> Result<String> {
             trace.path.display()
         );
     }
-    let (keep, stride) = kept_steps(trace.steps.len(), opts.max_steps);
+    let (keep, stride) = kept_steps(trace.steps.len(), opts.step_limit(n));
     let kk = keep.len();
 
     let mut risk_max: f64 = 0.0;
@@ -450,6 +476,15 @@ mod tests {
         assert_eq!((keep, stride), (vec![0, 3, 6, 9], 3));
         let (keep, _) = kept_steps(11, 4);
         assert_eq!(keep, vec![0, 4, 8, 10]);
+    }
+
+    #[test]
+    fn large_crowds_keep_fewer_steps() {
+        let o = ViewOptions::default();
+        assert_eq!(o.step_limit(24), 2000);
+        assert_eq!(o.step_limit(100), 2000);
+        assert_eq!(o.step_limit(1000), 240);
+        assert_eq!(o.step_limit(1_000_000), 2);
     }
 
     #[test]
