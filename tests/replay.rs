@@ -101,6 +101,7 @@ async fn replay_and_receive(
         discovery: DiscoveryRange::Loopback,
         enclave: None,
         multicast_fan_out: false,
+        peers: Vec::new(),
     };
     let context = ros::make_context(&cfg, 2).expect("context");
     let mut node = context
@@ -324,6 +325,7 @@ fn replay_delivers_a_double_integrators_accel_stamped_commands_with_the_recorded
             discovery: DiscoveryRange::Loopback,
             enclave: None,
             multicast_fan_out: false,
+            peers: Vec::new(),
         };
         let context = ros::make_context(&cfg, 2).expect("context");
         let mut node = context

@@ -31,9 +31,28 @@
 //! processes per domain, enable multicast on loopback (`ip link set lo multicast on`,
 //! still host-local) or use `--discovery subnet`. [`make_context`] warns about it.
 //!
-//! [`DiscoveryRange::Subnet`] builds the participant with RustDDS defaults (all
-//! interfaces, multicast), like any ROS 2 node with
-//! `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`.
+//! # Subnet discovery: bound to this host's interfaces
+//!
+//! [`DiscoveryRange::Subnet`] (like any ROS 2 node with
+//! `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`) builds the participant with
+//! `with_only_networks` set to the IPv4 addresses of this network namespace's
+//! interfaces that are up and not loopback (see [`subnet_addresses`]), and with
+//! RustDDS's same-host loopback preference off: SPDP multicast (239.255.0.1) goes out of
+//! those interfaces only, the advertised unicast locators are those addresses, and
+//! nothing is sent to 127.0.0.1 (no "localhost SPDP peers", no loopback route to a
+//! participant on the same host: it is reached at its interface address). With no such
+//! interface the node refuses to start.
+//!
+//! # Static peers (networks without multicast)
+//!
+//! [`RosContextConfig::peers`] (`--peers HOST,...` or `ROS_STATIC_PEERS`, ROS 2's name,
+//! `;`- or `,`-separated) lists hosts that also get this participant's SPDP
+//! announcements by unicast, on every participant slot (ids 0..11) of each: the seventh
+//! change of the vendored RustDDS (`DomainParticipantBuilder::initial_peers`,
+//! vendor/README.md). Participants then discover each other with multicast dropped;
+//! afterwards everything follows the advertised unicast locators. Peers need subnet
+//! discovery (a loopback-only participant advertises 127.0.0.1, which another host
+//! cannot reach); the configuration is refused otherwise.
 //!
 //! # Fan-out over loopback multicast
 //!
@@ -91,6 +110,64 @@ pub struct RosContextConfig {
     /// when `lo` supports it (see the module docs); for the publisher of fan-out
     /// topics (the realtime simulator). Off by [`Self::from_env`].
     pub multicast_fan_out: bool,
+    /// Static peers: hosts that also get SPDP by unicast (`--peers`,
+    /// `ROS_STATIC_PEERS`); empty = multicast discovery only (the default).
+    pub peers: Vec<Ipv4Addr>,
+}
+
+/// Parses a static-peer list (`ROS_STATIC_PEERS` or `--peers`): hosts (IPv4
+/// addresses or names, resolved to their IPv4 addresses) separated by `;` (ROS 2) or
+/// `,`, blanks ignored. `what` names the source in errors.
+pub fn parse_peers(text: &str, what: &str) -> anyhow::Result<Vec<Ipv4Addr>> {
+    use std::net::ToSocketAddrs;
+    let mut peers = Vec::new();
+    for host in text
+        .split([';', ','])
+        .map(str::trim)
+        .filter(|h| !h.is_empty())
+    {
+        let found: Vec<Ipv4Addr> = match host.parse::<IpAddr>() {
+            Ok(IpAddr::V4(a)) => vec![a],
+            Ok(IpAddr::V6(_)) => {
+                bail!("{what}: peer {host:?} is IPv6; RustDDS's transport is IPv4 only")
+            }
+            Err(_)
+                if !host
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '.') =>
+            {
+                bail!("{what}: peer {host:?} is neither an IPv4 address nor a host name")
+            }
+            Err(_) => (host, 0)
+                .to_socket_addrs()
+                .with_context(|| format!("{what}: cannot resolve peer {host:?}"))?
+                .filter_map(|sa| match sa.ip() {
+                    IpAddr::V4(a) => Some(a),
+                    IpAddr::V6(_) => None,
+                })
+                .collect(),
+        };
+        if found.is_empty() {
+            bail!("{what}: peer {host:?} has no IPv4 address");
+        }
+        for a in found {
+            if !peers.contains(&a) {
+                peers.push(a);
+            }
+        }
+    }
+    Ok(peers)
+}
+
+/// The addresses a subnet participant is bound to: the IPv4 addresses of this network
+/// namespace's interfaces that are up and not loopback (netlink, as RustDDS reads them).
+pub fn subnet_addresses() -> Vec<Ipv4Addr> {
+    netdev::get_interfaces()
+        .into_iter()
+        .filter(|i| i.is_up() && !i.is_loopback())
+        .flat_map(|i| i.ipv4.into_iter().map(|net| net.addr()))
+        .filter(|a| !a.is_loopback())
+        .collect()
 }
 
 /// The files of an SROS2 enclave, as RustDDS's builtin security plugins read them.
@@ -147,15 +224,48 @@ fn secure(
 
 impl RosContextConfig {
     /// Reads `ROS_DOMAIN_ID` (default 0) and the discovery range from the command line
-    /// (`cli`, wins) or `ROS_AUTOMATIC_DISCOVERY_RANGE` / `ROS_LOCALHOST_ONLY`.
+    /// (`cli`, wins) or `ROS_AUTOMATIC_DISCOVERY_RANGE` / `ROS_LOCALHOST_ONLY`, and the
+    /// static peers from `ROS_STATIC_PEERS`.
     pub fn from_env(cli: Option<DiscoveryRange>) -> anyhow::Result<Self> {
+        Self::from_env_with_peers(cli, None)
+    }
+
+    /// [`Self::from_env`] with a `--peers` list (`cli_peers`), which replaces
+    /// `ROS_STATIC_PEERS` when given.
+    pub fn from_env_with_peers(
+        cli: Option<DiscoveryRange>,
+        cli_peers: Option<&str>,
+    ) -> anyhow::Result<Self> {
         let var = |name: &str| std::env::var(name).ok();
-        Self::from_vars(
+        let mut cfg = Self::from_vars(
             cli,
             var("ROS_DOMAIN_ID").as_deref(),
             var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref(),
             var("ROS_LOCALHOST_ONLY").as_deref(),
-        )
+        )?;
+        cfg.set_peers(match cli_peers {
+            Some(text) => Some((text.to_owned(), "--peers")),
+            None => var("ROS_STATIC_PEERS").map(|t| (t, "ROS_STATIC_PEERS")),
+        })?;
+        Ok(cfg)
+    }
+
+    /// Sets the static peers from `source` (the list and where it came from, for
+    /// errors); refused with loopback discovery (see the module docs).
+    pub fn set_peers(&mut self, source: Option<(String, &str)>) -> anyhow::Result<()> {
+        let Some((text, what)) = source else {
+            return Ok(());
+        };
+        let peers = parse_peers(&text, what)?;
+        if !peers.is_empty() && self.discovery == DiscoveryRange::Loopback {
+            bail!(
+                "{what}={text:?} names other hosts, but discovery is loopback-only (which \
+                 advertises only 127.0.0.1): add --discovery subnet or \
+                 ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET"
+            );
+        }
+        self.peers = peers;
+        Ok(())
     }
 
     /// [`Self::from_env`] with the variables passed in (testable without the process
@@ -202,6 +312,7 @@ impl RosContextConfig {
             discovery,
             enclave: None,
             multicast_fan_out: false,
+            peers: Vec::new(),
         })
     }
 }
@@ -244,7 +355,20 @@ pub fn make_context(
                 builder
             }
         }
-        DiscoveryRange::Subnet => builder,
+        DiscoveryRange::Subnet => {
+            let addrs = subnet_addresses();
+            if addrs.is_empty() {
+                bail!(
+                    "--discovery subnet: this host (network namespace) has no interface that \
+                     is up with an IPv4 address other than loopback"
+                );
+            }
+            tracing::info!(?addrs, peers = ?cfg.peers, "subnet discovery bound to");
+            builder
+                .with_only_networks(addrs)
+                .same_host_loopback(false)
+                .initial_peers(cfg.peers.iter().copied())
+        }
     };
     let builder = match &cfg.enclave {
         Some(dir) => secure(builder, dir)?,
@@ -301,6 +425,42 @@ mod tests {
         assert_eq!(cli_wins.discovery, DiscoveryRange::Loopback);
         let legacy = RosContextConfig::from_vars(None, None, None, Some("0")).unwrap();
         assert_eq!(legacy.discovery, DiscoveryRange::Subnet);
+    }
+
+    #[test]
+    fn static_peers_accept_ros_2_and_comma_lists_and_need_subnet() {
+        let p = parse_peers(" 10.77.0.2;10.77.0.3 , ;10.77.0.2", "ROS_STATIC_PEERS").unwrap();
+        assert_eq!(
+            p,
+            vec![Ipv4Addr::new(10, 77, 0, 2), Ipv4Addr::new(10, 77, 0, 3)]
+        );
+        assert_eq!(
+            parse_peers("localhost", "--peers").unwrap(),
+            vec![Ipv4Addr::LOCALHOST]
+        );
+        let err = parse_peers("10.77.0.2,::1", "--peers").unwrap_err();
+        assert!(err.to_string().contains("\"::1\" is IPv6"), "{err}");
+        let err = parse_peers("10.77.0.2,host:7410", "--peers").unwrap_err();
+        assert!(
+            err.to_string().contains("\"host:7410\" is neither"),
+            "{err}"
+        );
+
+        let mut subnet =
+            RosContextConfig::from_vars(Some(DiscoveryRange::Subnet), None, None, None).unwrap();
+        subnet
+            .set_peers(Some(("10.77.0.9".into(), "--peers")))
+            .unwrap();
+        assert_eq!(subnet.peers, vec![Ipv4Addr::new(10, 77, 0, 9)]);
+        let mut lo = RosContextConfig::from_vars(None, None, None, None).unwrap();
+        let err = lo
+            .set_peers(Some(("10.77.0.9".into(), "ROS_STATIC_PEERS")))
+            .unwrap_err();
+        assert!(err.to_string().contains("ROS_STATIC_PEERS"), "{err}");
+        assert!(err.to_string().contains("--discovery subnet"), "{err}");
+        lo.set_peers(Some((" ; ".into(), "ROS_STATIC_PEERS")))
+            .unwrap();
+        assert!(lo.peers.is_empty());
     }
 
     #[test]

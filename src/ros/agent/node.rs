@@ -259,7 +259,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         args.mode == AgentMode::Realtime && args.neighbour_specs.use_topics(names.len());
     core.set_discovery(wait_for_specs, grace);
 
-    let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    let mut cfg = RosContextConfig::from_env_with_peers(args.discovery, args.peers.as_deref())?;
     if let Some(keystore) = &args.keystore {
         cfg.enclave = Some(ros::context::enclave_dir(keystore, &args.name)?);
     }

@@ -141,7 +141,7 @@ async fn open_dds(
     mpsc::UnboundedReceiver<Event>,
     Vec<tokio::task::JoinHandle<()>>,
 )> {
-    let mut cfg = RosContextConfig::from_env(args.discovery)?;
+    let mut cfg = RosContextConfig::from_env_with_peers(args.discovery, args.peers.as_deref())?;
     // Realtime only: its odometry is best effort, and one multicast datagram per sample
     // takes the N² unicast copies off the step's critical path. Lockstep keeps
     // reliable unicast: with many agents, a shared multicast socket per participant

@@ -100,6 +100,11 @@ pub struct SimArgs {
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
     #[arg(long, value_enum)]
     pub discovery: Option<DiscoveryRange>,
+    /// Static DDS peers for networks without multicast: hosts (addresses or names,
+    /// `,`- or `;`-separated) that also get SPDP by unicast; replaces
+    /// `ROS_STATIC_PEERS`. Needs `--discovery subnet` (docs/ros.md, "Across hosts").
+    #[arg(long, value_name = "HOST,...")]
+    pub peers: Option<String>,
     /// DDS Security keystore (`launch_scripts/make_keystore.sh`); this node uses
     /// `KEYSTORE/enclaves/<node name>`. Off by default; needs `--features security`.
     #[arg(long)]
