@@ -77,8 +77,9 @@ fn riskshare(args: &[&str]) {
     );
 }
 
-/// Runs view_check.py on `page` and `bag` inside a loopback-only network namespace;
-/// returns its JSON report.
+/// Runs view_check.py on `page` and `bag` inside a loopback-only network namespace (and
+/// a PID namespace of its own, so that a Chromium left behind by a killed check ends with
+/// it); returns its JSON report.
 fn view_check(
     python: &Path,
     chromium: &Path,
@@ -87,7 +88,8 @@ fn view_check(
     extra: &[&str],
 ) -> serde_json::Value {
     let mut cmd = Command::new("unshare");
-    cmd.args(["-n", "sh", "-c", "ip link set lo up && exec \"$@\"", "sh"])
+    cmd.args(["-n", "-p", "-f", "--mount-proc"])
+        .args(["sh", "-c", "ip link set lo up && exec \"$@\"", "sh"])
         .arg(python)
         .arg(support::root().join("tests/browser/view_check.py"))
         .arg("--page")
