@@ -28,6 +28,11 @@ pkg-config --exists openssl 2>/dev/null || need_pkgs+=(libssl-dev)
 # Message-loss tests inject loss with an iptables `statistic` rule where the kernel has
 # no sch_netem (tc qdisc netem).
 command -v iptables >/dev/null 2>&1 || need_pkgs+=(iptables)
+# launch_scripts/multihost.sh: tc (netem) comes with iproute2; tcpdump for --capture;
+# python3 runs launch_scripts/netdelay.py where the kernel has no netem.
+command -v tc >/dev/null 2>&1 || need_pkgs+=(iproute2)
+command -v tcpdump >/dev/null 2>&1 || need_pkgs+=(tcpdump)
+command -v python3 >/dev/null 2>&1 || need_pkgs+=(python3)
 if [ ${#need_pkgs[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "setup: installing ${need_pkgs[*]}" >&2

@@ -18,6 +18,11 @@ if [ -x target/pyenv/bin/python ]; then
   fi
 fi
 
+# tests/multihost.rs (simulated hosts, needs root) fails instead of skipping.
+if [ "$(id -u)" = 0 ]; then
+  export RISKSHARE_REQUIRE_MULTIHOST=1
+fi
+
 cargo fmt --check
 cargo clippy --release --all-targets --locked -- -D warnings
 # Every public item's rustdoc, with its links, resolves.
@@ -31,3 +36,5 @@ cargo clippy --release --all-targets --locked --features security -- -D warnings
 # while holding the discovery database's lock) is fixed in the vendored copy
 # (vendor/README.md).
 cargo test --release --locked --features security --test security
+# DDS Security across simulated hosts (tests/multihost.rs, its `security` case).
+cargo test --release --locked --features security --test multihost secured
