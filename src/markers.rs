@@ -403,8 +403,8 @@ impl MarkerScene {
                 m.text.clear();
                 m.text.push_str(&self.names[i]);
                 if let Some(d) = decision {
-                    // Writing into a String cannot fail.
-                    let _ = write!(m.text, "\nR={:.3}", d.risk);
+                    m.text.push_str("\nR=");
+                    push_fixed3(&mut m.text, d.risk);
                 }
             }
         }
@@ -514,6 +514,33 @@ impl MarkerScene {
     }
 }
 
+/// Appends `v` with three decimals (`{:.3}` up to the rounding of `v * 1000` at a tie),
+/// without the float formatter, which cost a third of a step's markers.
+fn push_fixed3(s: &mut String, v: f64) {
+    if !(0.0..1e15).contains(&v) {
+        // Writing into a String cannot fail.
+        let _ = write!(s, "{v:.3}");
+        return;
+    }
+    let q = (v * 1000.0).round() as u64;
+    let mut digits = [0u8; 24];
+    let mut at = digits.len();
+    let mut rest = q;
+    for place in 0.. {
+        if place == 3 {
+            at -= 1;
+            digits[at] = b'.';
+        }
+        at -= 1;
+        digits[at] = b'0' + (rest % 10) as u8;
+        rest /= 10;
+        if rest == 0 && place >= 3 {
+            break;
+        }
+    }
+    s.extend(digits[at..].iter().map(|&b| char::from(b)));
+}
+
 /// Makes `m` an addition at `at`.
 fn add(m: &mut Marker, at: Point) {
     m.action = Marker::ADD;
@@ -573,6 +600,20 @@ fn ring(r: f64) -> Vec<Point> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn labels_print_risk_with_three_decimals_as_the_float_formatter_does() {
+        for v in [0.0, 0.0004, 0.001, 0.1234, 0.9999, 1.0, 12.3456, 1234.5678, 7e9] {
+            let mut s = String::new();
+            push_fixed3(&mut s, v);
+            assert_eq!(s, format!("{v:.3}"), "{v}");
+        }
+        for v in [-0.5, f64::NAN, f64::INFINITY, 2e15] {
+            let mut s = String::new();
+            push_fixed3(&mut s, v);
+            assert_eq!(s, format!("{v:.3}"), "{v}");
+        }
+    }
     use crate::model::{Mat2, NeighbourShare, QpStatus};
 
     fn spec(radius: f64) -> AgentSpec {
