@@ -603,7 +603,9 @@ mod tests {
 
     #[test]
     fn labels_print_risk_with_three_decimals_as_the_float_formatter_does() {
-        for v in [0.0, 0.0004, 0.001, 0.1234, 0.9999, 1.0, 12.3456, 1234.5678, 7e9] {
+        for v in [
+            0.0, 0.0004, 0.001, 0.1234, 0.9999, 1.0, 12.3456, 1234.5678, 7e9,
+        ] {
             let mut s = String::new();
             push_fixed3(&mut s, v);
             assert_eq!(s, format!("{v:.3}"), "{v}");
