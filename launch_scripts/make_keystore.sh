@@ -138,7 +138,7 @@ enclave() {
 ros_common="ros_discovery_info rt/rosout rt/parameter_events"
 services() { echo "rq/$1/* rr/$1/*"; }
 
-enclave riskshare_sim "rt/*/odom rt/clock rt/*/cmd_vel_applied rt/diagnostics $ros_common $(services riskshare_sim)" \
+enclave riskshare_sim "rt/*/odom rt/clock rt/*/cmd_vel_applied rt/diagnostics rt/riskshare/markers $ros_common $(services riskshare_sim)" \
   "rt/*/cmd_vel rt/*/risk rt/*/spec rt/clock $ros_common $(services riskshare_sim)"
 count=0
 while IFS= read -r name; do

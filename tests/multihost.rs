@@ -275,10 +275,6 @@ fn a_secured_lockstep_swap6_on_three_hosts_equals_the_in_process_run() {
         "--",
         "--discovery-timeout",
         "60",
-        // launch_scripts/make_keystore.sh's permissions do not grant the simulator the
-        // new rt/riskshare/markers topic yet (tests/security.rs meets the same refusal).
-        "--markers",
-        "off",
     ]));
     let scn = Scenario::from_file(&root().join(SWAP6)).expect("scenario");
     let expected = runner::run_trial(
