@@ -182,42 +182,17 @@ pub fn share_colour(w: f64) -> ColorRGBA {
     }
 }
 
-const GREY: ColorRGBA = ColorRGBA {
-    r: 0.6,
-    g: 0.6,
-    b: 0.6,
-    a: 1.0,
-};
-const RING: ColorRGBA = ColorRGBA {
-    r: 1.0,
-    g: 1.0,
-    b: 1.0,
-    a: 0.6,
-};
-const WHITE: ColorRGBA = ColorRGBA {
-    r: 1.0,
-    g: 1.0,
-    b: 1.0,
-    a: 1.0,
-};
-const NOMINAL_COLOUR: ColorRGBA = ColorRGBA {
-    r: 0.55,
-    g: 0.7,
-    b: 1.0,
-    a: 1.0,
-};
-const COMMAND_COLOUR: ColorRGBA = ColorRGBA {
-    r: 0.2,
-    g: 0.9,
-    b: 0.3,
-    a: 1.0,
-};
-const GOAL_COLOUR: ColorRGBA = ColorRGBA {
-    r: 0.9,
-    g: 0.9,
-    b: 0.9,
-    a: 0.5,
-};
+/// An RGBA colour (components in 0..1).
+const fn rgba(r: f32, g: f32, b: f32, a: f32) -> ColorRGBA {
+    ColorRGBA { r, g, b, a }
+}
+
+const GREY: ColorRGBA = rgba(0.6, 0.6, 0.6, 1.0);
+const RING: ColorRGBA = rgba(1.0, 1.0, 1.0, 0.6);
+const WHITE: ColorRGBA = rgba(1.0, 1.0, 1.0, 1.0);
+const NOMINAL_COLOUR: ColorRGBA = rgba(0.55, 0.7, 1.0, 1.0);
+const COMMAND_COLOUR: ColorRGBA = rgba(0.2, 0.9, 0.3, 1.0);
+const GOAL_COLOUR: ColorRGBA = rgba(0.9, 0.9, 0.9, 0.5);
 
 /// Shaft diameter, head diameter and head length of the arrows (m).
 const ARROW_SCALE: Vector3 = Vector3 {

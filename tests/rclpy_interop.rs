@@ -12,6 +12,8 @@
 //! the tests are skipped loudly, or fail when `RISKSHARE_REQUIRE_INTEROP=1` (as in
 //! tests/run.sh).
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
@@ -39,11 +41,7 @@ fn python_with_rclpy() -> Option<String> {
     if !has("rclpy") || !has("nav_msgs") {
         return skip(format!("no rclpy / nav_msgs in {python}"));
     }
-    let netns = Command::new("unshare")
-        .args(["-n", "true"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !netns {
+    if !support::netns_available() {
         return skip("`unshare -n` is not permitted (needs root)".into());
     }
     Some(python)

@@ -53,11 +53,7 @@ fn browser() -> Option<(PathBuf, PathBuf)> {
             python.display()
         ));
     }
-    let netns = Command::new("unshare")
-        .args(["-n", "true"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !netns {
+    if !support::netns_available() {
         return skip("`unshare -n` is not permitted (needs root)".into());
     }
     Some((python, chromium))
