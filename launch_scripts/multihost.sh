@@ -13,8 +13,9 @@
 #
 # --delay-ms/--jitter-ms/--loss (percent): netem on every host's interface (egress), so
 #   D is the one-way delay between two hosts.
-# --unicast-only: multicast is dropped on every host (iptables) and the processes get
-#   every host's address as --peers (unicast SPDP; docs/ros.md, "Across hosts").
+# --unicast-only: multicast is dropped on every host (iptables) and the processes run
+#   with --discovery off and every host's address as --peers: no multicast at all,
+#   unicast SPDP to the peers (docs/ros.md, "Across hosts").
 # --cut HOST,AT,FOR: agent host HOST (1..K) is cut off AT seconds after the simulator
 #   starts (its cable pulled: the bridge side of its link set down) for FOR seconds.
 # --traffic FILE: writes, per namespace, the UDP datagrams sent to loopback addresses
@@ -201,7 +202,8 @@ if [[ -n "$capture" ]]; then
 fi
 
 node_common=(--discovery subnet)
-[[ $unicast -eq 1 ]] && node_common+=(--peers "$peers")
+# Static peers only, no multicast at all (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF).
+[[ $unicast -eq 1 ]] && node_common=(--discovery off --peers "$peers")
 [[ -n "$keystore" ]] && node_common+=(--keystore "$keystore")
 
 sim_args=("${common[@]}" --mode "$mode")

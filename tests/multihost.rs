@@ -153,6 +153,52 @@ fn lockstep_swap6_on_three_hosts_equals_the_in_process_run_bit_for_bit_and_stays
     }
 }
 
+#[test]
+fn lockstep_swap6_on_three_hosts_without_multicast_equals_the_in_process_run() {
+    if !available() {
+        return;
+    }
+    let _serial = serial();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let counts = dir.path().join("traffic.txt");
+    // Multicast dropped on every host; the processes run with --discovery off and every
+    // host as --peers (vendored RustDDS, seventh and eighth changes).
+    let got = summary(&multihost(&[
+        SWAP6,
+        "--hosts",
+        "3",
+        "--unicast-only",
+        "--traffic",
+        counts.to_str().expect("path"),
+        "--",
+        "--discovery-timeout",
+        "60",
+    ]));
+    let scn = Scenario::from_file(&root().join(SWAP6)).expect("scenario");
+    let expected = runner::run_trial(
+        &scn,
+        ControllerKind::Risk,
+        scn.seed,
+        &mut Capture(Vec::new()),
+    )
+    .expect("in-process");
+    assert_eq!(
+        got.trials,
+        vec![expected],
+        "summary differs from in-process"
+    );
+    let t = traffic(&counts);
+    assert_eq!(t.len(), 4, "{t:?}");
+    for (ns, [lo, _, group, subnet]) in &t {
+        assert_eq!(*lo, 0, "{ns} sent {lo} datagrams to loopback addresses");
+        assert_eq!(
+            *group, 0,
+            "{ns} sent {group} datagrams to the multicast group"
+        );
+        assert!(*subnet > 0, "{ns}: the counters saw no unicast DDS traffic");
+    }
+}
+
 /// Runs realtime swap6 on 3 hosts at 20 Hz with `impair` (multihost.sh options) and
 /// checks that it completes: every agent at its goal, no violation.
 fn realtime_completes_without_violations(impair: &[&str]) -> RunSummary {

@@ -49,10 +49,14 @@
 //! `;`- or `,`-separated) lists hosts that also get this participant's SPDP
 //! announcements by unicast, on every participant slot (ids 0..11) of each: the seventh
 //! change of the vendored RustDDS (`DomainParticipantBuilder::initial_peers`,
-//! vendor/README.md). Participants then discover each other with multicast dropped;
-//! afterwards everything follows the advertised unicast locators. Peers need subnet
-//! discovery (a loopback-only participant advertises 127.0.0.1, which another host
-//! cannot reach); the configuration is refused otherwise.
+//! vendor/README.md). With [`DiscoveryRange::Subnet`] the participants still join and
+//! advertise the multicast group, and their writers prefer it; with
+//! [`DiscoveryRange::Off`] (`--discovery off`, `ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`) they
+//! use no multicast at all (the eighth change, `DomainParticipantBuilder::multicast`),
+//! so every participant reaches every other by unicast: what a network that drops
+//! multicast needs. Off without peers is refused (nothing could be discovered). Peers
+//! need subnet or off discovery (a loopback-only participant advertises 127.0.0.1,
+//! which another host cannot reach); the configuration is refused otherwise.
 //!
 //! # Fan-out over loopback multicast
 //!
@@ -82,6 +86,12 @@ pub enum DiscoveryRange {
     Loopback,
     /// The local network: RustDDS defaults (every interface, SPDP multicast).
     Subnet,
+    /// Only the static peers (`--peers`, `ROS_STATIC_PEERS`), for networks without
+    /// multicast: bound to this host's interfaces as `subnet`, but no multicast at all
+    /// (no group joined, no multicast locator advertised; the eighth change of the
+    /// vendored RustDDS), so everything goes by unicast (ROS 2's
+    /// `ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`).
+    Off,
 }
 
 impl std::fmt::Display for DiscoveryRange {
@@ -89,6 +99,7 @@ impl std::fmt::Display for DiscoveryRange {
         f.write_str(match self {
             DiscoveryRange::Loopback => "loopback",
             DiscoveryRange::Subnet => "subnet",
+            DiscoveryRange::Off => "off",
         })
     }
 }
@@ -293,13 +304,10 @@ impl RosContextConfig {
             None => match automatic_range.map(|s| s.trim().to_ascii_uppercase()) {
                 Some(ref s) if s == "SUBNET" || s == "SYSTEM_DEFAULT" => DiscoveryRange::Subnet,
                 Some(ref s) if s == "LOCALHOST" || s.is_empty() => DiscoveryRange::Loopback,
-                Some(ref s) if s == "OFF" => bail!(
-                    "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF (no discovery at all) is not supported: \
-                     riskshare's processes must discover each other; use LOCALHOST"
-                ),
+                Some(ref s) if s == "OFF" => DiscoveryRange::Off,
                 Some(other) => bail!(
                     "ROS_AUTOMATIC_DISCOVERY_RANGE={other:?} is not one of SUBNET, LOCALHOST, \
-                     SYSTEM_DEFAULT"
+                     OFF, SYSTEM_DEFAULT"
                 ),
                 None => match localhost_only.map(str::trim) {
                     Some("0") => DiscoveryRange::Subnet,
@@ -355,19 +363,27 @@ pub fn make_context(
                 builder
             }
         }
-        DiscoveryRange::Subnet => {
+        DiscoveryRange::Subnet | DiscoveryRange::Off => {
+            let range = cfg.discovery;
             let addrs = subnet_addresses();
             if addrs.is_empty() {
                 bail!(
-                    "--discovery subnet: this host (network namespace) has no interface that \
+                    "--discovery {range}: this host (network namespace) has no interface that \
                      is up with an IPv4 address other than loopback"
                 );
             }
-            tracing::info!(?addrs, peers = ?cfg.peers, "subnet discovery bound to");
+            if range == DiscoveryRange::Off && cfg.peers.is_empty() {
+                bail!(
+                    "--discovery off (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF) discovers only static \
+                     peers, and none were given: add --peers HOST,... or ROS_STATIC_PEERS"
+                );
+            }
+            tracing::info!(?addrs, peers = ?cfg.peers, %range, "discovery bound to");
             builder
                 .with_only_networks(addrs)
                 .same_host_loopback(false)
                 .initial_peers(cfg.peers.iter().copied())
+                .multicast(range == DiscoveryRange::Subnet)
         }
     };
     let builder = match &cfg.enclave {
@@ -464,8 +480,9 @@ mod tests {
     }
 
     #[test]
-    fn unknown_or_off_discovery_range_is_refused() {
-        assert!(RosContextConfig::from_vars(None, None, Some("OFF"), None).is_err());
+    fn unknown_discovery_range_is_refused_and_off_means_static_peers_only() {
+        let off = RosContextConfig::from_vars(None, None, Some("OFF"), None).unwrap();
+        assert_eq!(off.discovery, DiscoveryRange::Off);
         let err = RosContextConfig::from_vars(None, None, Some("lan"), None).unwrap_err();
         assert!(err.to_string().contains("LAN"), "{err}");
     }

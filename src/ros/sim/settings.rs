@@ -102,7 +102,7 @@ pub struct SimArgs {
     pub discovery: Option<DiscoveryRange>,
     /// Static DDS peers for networks without multicast: hosts (addresses or names,
     /// `,`- or `;`-separated) that also get SPDP by unicast; replaces
-    /// `ROS_STATIC_PEERS`. Needs `--discovery subnet` (docs/ros.md, "Across hosts").
+    /// `ROS_STATIC_PEERS`. Needs `--discovery subnet` or `off` (docs/ros.md, "Across hosts").
     #[arg(long, value_name = "HOST,...")]
     pub peers: Option<String>,
     /// DDS Security keystore (`launch_scripts/make_keystore.sh`); this node uses
