@@ -84,6 +84,19 @@ impl StepSink for Capture {
     }
 }
 
+/// Asserts that `got` (a swap6 run across hosts) has the in-process run's summary.
+fn assert_equals_in_process(got: &RunSummary, what: &str) {
+    let scn = Scenario::from_file(&root().join(SWAP6)).expect("scenario");
+    let expected = runner::run_trial(
+        &scn,
+        ControllerKind::Risk,
+        scn.seed,
+        &mut Capture(Vec::new()),
+    )
+    .expect("in-process");
+    assert_eq!(got.trials, vec![expected], "{what} differs from in-process");
+}
+
 /// Per namespace: (loopback, outside, group, subnet) datagram counts of `--traffic`.
 fn traffic(path: &Path) -> Vec<(String, [u64; 4])> {
     std::fs::read_to_string(path)
@@ -174,19 +187,7 @@ fn lockstep_swap6_on_three_hosts_without_multicast_equals_the_in_process_run() {
         "--discovery-timeout",
         "60",
     ]));
-    let scn = Scenario::from_file(&root().join(SWAP6)).expect("scenario");
-    let expected = runner::run_trial(
-        &scn,
-        ControllerKind::Risk,
-        scn.seed,
-        &mut Capture(Vec::new()),
-    )
-    .expect("in-process");
-    assert_eq!(
-        got.trials,
-        vec![expected],
-        "summary differs from in-process"
-    );
+    assert_equals_in_process(&got, "run without multicast");
     let t = traffic(&counts);
     assert_eq!(t.len(), 4, "{t:?}");
     for (ns, [lo, _, group, subnet]) in &t {
@@ -322,17 +323,5 @@ fn a_secured_lockstep_swap6_on_three_hosts_equals_the_in_process_run() {
         "--discovery-timeout",
         "60",
     ]));
-    let scn = Scenario::from_file(&root().join(SWAP6)).expect("scenario");
-    let expected = runner::run_trial(
-        &scn,
-        ControllerKind::Risk,
-        scn.seed,
-        &mut Capture(Vec::new()),
-    )
-    .expect("in-process");
-    assert_eq!(
-        got.trials,
-        vec![expected],
-        "secured run differs from in-process"
-    );
+    assert_equals_in_process(&got, "secured run");
 }
