@@ -30,7 +30,7 @@
 
 use crate::model::{AgentSpec, Decision, MethodParams, Mission, Task, Vec2};
 use crate::msgs::{ColorRGBA, Header, Marker, MarkerArray, Point, Pose, Time, Vector3};
-use crate::risk::{PairInputs, pair_scalars};
+use crate::risk::{pair_inputs_of, pair_scalars};
 use crate::world::AgentState;
 use std::fmt::Write as _;
 
@@ -415,21 +415,10 @@ impl MarkerScene {
                 if j < i && dj.is_some() {
                     continue; // drawn from j's decision
                 }
-                let (a, b) = (&self.specs[i], &self.specs[j]);
-                let d = si.position - sj.position;
-                let p = PairInputs {
-                    dx: d.x,
-                    dy: d.y,
-                    dvx: si.velocity.x - sj.velocity.x,
-                    dvy: si.velocity.y - sj.velocity.y,
-                    dmx: a.noise_mean.x - b.noise_mean.x,
-                    dmy: a.noise_mean.y - b.noise_mean.y,
-                    sxx: a.noise_cov[(0, 0)] + b.noise_cov[(0, 0)],
-                    sxy: a.noise_cov[(0, 1)] + b.noise_cov[(0, 1)],
-                    syy: a.noise_cov[(1, 1)] + b.noise_cov[(1, 1)],
-                    margin: a.radius + b.radius,
-                    gain: a.gamma.min(b.gamma),
-                };
+                let p = pair_inputs_of(
+                    (si.position, si.velocity, &self.specs[i]),
+                    (sj.position, sj.velocity, &self.specs[j]),
+                );
                 let (_, _, _, loss) = pair_scalars(p, method.k_alpha(), method.c);
                 if loss <= 0.0 {
                     continue;

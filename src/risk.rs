@@ -24,11 +24,6 @@ pub struct PairTerms {
     pub loss: f64,
 }
 
-/// The pairwise margin `r_ij = rho_i + rho_j` (m).
-pub fn margin(a: &AgentObs, b: &AgentObs) -> f64 {
-    a.spec.radius + b.spec.radius
-}
-
 /// The numbers one pairwise evaluation needs, as plain scalars (the hot loop of
 /// [`crate::controller`] feeds them from flat arrays).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -83,20 +78,32 @@ pub fn pair_scalars(p: PairInputs, k_alpha: f64, c: f64) -> (f64, f64, f64, f64)
 
 /// The [`PairInputs`] of agents `i` and `j`.
 pub fn pair_inputs(i: &AgentObs, j: &AgentObs) -> PairInputs {
-    let d = i.position - j.position;
-    let s = i.spec.noise_cov + j.spec.noise_cov;
+    pair_inputs_of(
+        (i.position, i.velocity, &i.spec),
+        (j.position, j.velocity, &j.spec),
+    )
+}
+
+/// [`pair_inputs`] from each agent's `(position, velocity, specification)`.
+pub fn pair_inputs_of(
+    (pi, vi, si): (Vec2, Vec2, &AgentSpec),
+    (pj, vj, sj): (Vec2, Vec2, &AgentSpec),
+) -> PairInputs {
+    let d = pi - pj;
+    let s = si.noise_cov + sj.noise_cov;
     PairInputs {
         dx: d.x,
         dy: d.y,
-        dvx: i.velocity.x - j.velocity.x,
-        dvy: i.velocity.y - j.velocity.y,
-        dmx: i.spec.noise_mean.x - j.spec.noise_mean.x,
-        dmy: i.spec.noise_mean.y - j.spec.noise_mean.y,
+        dvx: vi.x - vj.x,
+        dvy: vi.y - vj.y,
+        dmx: si.noise_mean.x - sj.noise_mean.x,
+        dmy: si.noise_mean.y - sj.noise_mean.y,
         sxx: s[(0, 0)],
         sxy: s[(0, 1)],
         syy: s[(1, 1)],
-        margin: margin(i, j),
-        gain: i.spec.gamma.min(j.spec.gamma),
+        // The pairwise margin r_ij = rho_i + rho_j (m).
+        margin: si.radius + sj.radius,
+        gain: si.gamma.min(sj.gamma),
     }
 }
 
