@@ -9,8 +9,8 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, Decision, Dynamics, MethodParams, Mission, NeighbourShare, QpStatus, Relaxation,
-    Split, Task, Vec2,
+    AgentObs, Decision, Dynamics, MethodParams, Mission, NeighbourShare, Neighbours, QpStatus,
+    Relaxation, Split, Task, Vec2,
 };
 use crate::qp::{self, Bounds, ClarabelOutcome, HalfPlane, QpProblem, command_box};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
@@ -120,6 +120,16 @@ impl Small {
         self.gamma2[k] = gamma2_or_zero(a.spec.dynamics);
     }
 
+    /// Makes the slots from `n` on, up to [`LANES`] - 1 of them, agents at NaN
+    /// positions: no pair with one is within any range ([`within`] is false for NaN),
+    /// so the lanes of [`lane_pairs`] past the visible agents have zero loss.
+    fn pad(&mut self, n: usize) {
+        for k in n..(n + LANES - 1).min(SMALL_ROOM) {
+            self.px[k] = f64::NAN;
+            self.py[k] = f64::NAN;
+        }
+    }
+
     /// The inputs of the pair `(a, b)`, as [`Flat::pair`] computes them.
     #[inline(always)]
     fn pair(&self, a: usize, b: usize) -> PairInputs {
@@ -175,46 +185,181 @@ struct PerAgent<'a> {
 /// The small all-pairs loop over the first `n <= SMALL` slots of `s`: adds `L_ab` to
 /// `R_a` and `R_b` for every pair `a < b` within the interaction range (`reach2` = its
 /// square), each pair evaluated once, and fills the pairs with `me` (see [`PerAgent`]).
-/// The same sums, in the same order, as [`Flat::accumulate_losses`].
+///
+/// The pairs `(a, b)` of one `a` are evaluated [`LANES`] at a time ([`lane_pairs`]), and
+/// on x86-64 with AVX (detected at run time) the whole loop is compiled for AVX, so that
+/// those lanes are one vector each. Every lane is the scalar arithmetic of
+/// [`pair_scalars`] (no fused multiply-add, each operation correctly rounded), and the
+/// sums are made one pair at a time in the order of `b`, so the result is the same, to
+/// the last bit, with or without AVX (`the_avx_pair_loop_equals_the_plain_one_bit_for_bit`).
 fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (checked just above), the one feature the callee
+        // is compiled for.
+        unsafe { small_losses_avx(s, n, me, consts, out) };
+        return;
+    }
+    small_losses_lanes(s, n, me, consts, out, lane_pairs);
+}
+
+/// [`small_losses_lanes`] compiled for AVX, with [`lane_pairs_avx`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn small_losses_avx(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
+    small_losses_lanes(s, n, me, consts, out, |s, a, b0, consts| {
+        lane_pairs_avx(s, a, b0, consts)
+    });
+}
+
+/// [`lane_pairs`] as AVX vectors: the same operations in the same order, lane by lane
+/// (`f64::min`'s NaN rule included), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn lane_pairs_avx(
+    s: &Small,
+    a: usize,
+    b0: usize,
+    (k_alpha, c, reach2): (f64, f64, f64),
+) -> ([f64; LANES], [f64; LANES]) {
+    use std::arch::x86_64::{
+        __m256d, _CMP_GT_OQ, _CMP_LE_OQ, _CMP_UNORD_Q, _mm256_add_pd, _mm256_and_pd,
+        _mm256_blendv_pd, _mm256_cmp_pd, _mm256_loadu_pd, _mm256_min_pd, _mm256_mul_pd,
+        _mm256_set1_pd, _mm256_sqrt_pd, _mm256_storeu_pd, _mm256_sub_pd,
+    };
+    let b0 = b0.min(SMALL_ROOM - LANES);
+    let lanes = |v: &[f64; SMALL_ROOM]| -> __m256d {
+        let x: &[f64] = &v[b0..b0 + LANES];
+        // SAFETY: `x` holds LANES = 4 f64, what the unaligned load reads.
+        unsafe { _mm256_loadu_pd(x.as_ptr()) }
+    };
+    let one = |v: &[f64; SMALL_ROOM]| _mm256_set1_pd(v[a]);
+    let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
+    let dx = sub(one(&s.px), lanes(&s.px));
+    let dy = sub(one(&s.py), lanes(&s.py));
+    let dvx = sub(one(&s.vx), lanes(&s.vx));
+    let dvy = sub(one(&s.vy), lanes(&s.vy));
+    let dmx = sub(one(&s.mx), lanes(&s.mx));
+    let dmy = sub(one(&s.my), lanes(&s.my));
+    let sxx = add(one(&s.sxx), lanes(&s.sxx));
+    let sxy = add(one(&s.sxy), lanes(&s.sxy));
+    let syy = add(one(&s.syy), lanes(&s.syy));
+    let margin = add(one(&s.rho), lanes(&s.rho));
+    // f64::min(g_a, g_b): the smaller, or the other one when one is NaN. vminpd(x, y)
+    // gives y when x is NaN; a NaN g_a is then replaced by g_b.
+    let (ga, gb) = (one(&s.gamma), lanes(&s.gamma));
+    let gain = _mm256_blendv_pd(
+        _mm256_min_pd(gb, ga),
+        gb,
+        _mm256_cmp_pd::<_CMP_UNORD_Q>(ga, ga),
+    );
+    let zero = _mm256_set1_pd(0.0);
+    let two = _mm256_set1_pd(2.0);
+    let nonneg = |x: __m256d| _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(x, zero), x);
+    // pair_scalars, operation by operation.
+    let (dx2, dy2) = (mul(dx, dx), mul(dy, dy));
+    let d2 = add(dx2, dy2);
+    let h = sub(d2, mul(margin, margin));
+    let m = add(mul(dx, dmx), mul(dy, dmy));
+    let s2 = add(
+        add(mul(dx2, sxx), mul(mul(mul(two, dx), dy), sxy)),
+        mul(dy2, syy),
+    );
+    let cvar = sub(mul(_mm256_sqrt_pd(nonneg(s2)), _mm256_set1_pd(k_alpha)), m);
+    let closing = mul(_mm256_set1_pd(-2.0), add(mul(dx, dvx), mul(dy, dvy)));
+    let gh = mul(gain, h);
+    let bound = sub(gh, mul(two, cvar));
+    let loss = nonneg(add(
+        sub(add(closing, mul(two, cvar)), gh),
+        _mm256_set1_pd(c),
+    ));
+    // within: the loss where d^2 <= reach^2, else 0.
+    let loss = _mm256_and_pd(
+        _mm256_cmp_pd::<_CMP_LE_OQ>(d2, _mm256_set1_pd(reach2)),
+        loss,
+    );
+    let (mut b_out, mut l_out) = ([0.0; LANES], [0.0; LANES]);
+    // SAFETY: each array holds LANES = 4 f64, what the unaligned store writes.
+    unsafe {
+        _mm256_storeu_pd(b_out.as_mut_ptr(), bound);
+        _mm256_storeu_pd(l_out.as_mut_ptr(), loss);
+    }
+    (b_out, l_out)
+}
+
+/// Pairs evaluated together by [`lane_pairs`].
+const LANES: usize = 4;
+
+/// The pairs `(a, b0 + l)`, `l < LANES`: each lane's `(b_ab, L_ab)` as [`pair_scalars`]
+/// and [`within`] compute them from [`Small::pair`]. `b0 + LANES <= SMALL_ROOM`; lanes
+/// past the visible agents compute from whatever their slots hold and are ignored.
+#[inline(always)]
+fn lane_pairs(
+    s: &Small,
+    a: usize,
+    b0: usize,
+    (k_alpha, c, reach2): (f64, f64, f64),
+) -> ([f64; LANES], [f64; LANES]) {
+    let b0 = b0.min(SMALL_ROOM - LANES);
+    let (mut bound, mut loss) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let p = s.pair(a, b0 + l);
+        let (_, _, b, x) = pair_scalars(p, k_alpha, c);
+        bound[l] = b;
+        loss[l] = within(&p, reach2, x);
+    }
+    (bound, loss)
+}
+
+/// The body of [`small_losses`], inlined into its plain and its AVX build, with `pairs`
+/// evaluating the lanes.
+#[inline(always)]
+fn small_losses_lanes(
+    s: &Small,
+    n: usize,
+    me: usize,
+    consts: (f64, f64, f64),
+    out: PerAgent,
+    pairs: impl Fn(&Small, usize, usize, (f64, f64, f64)) -> ([f64; LANES], [f64; LANES]),
+) {
     let n = n.min(SMALL);
-    let (k_alpha, c, reach2) = consts;
+    let k_alpha = consts.0;
     let PerAgent {
         risks,
         bounds,
         bounds2,
         losses,
     } = out;
-    let (risks, bounds, bounds2, losses) = (
-        &mut risks[..n],
-        &mut bounds[..n],
-        &mut bounds2[..n],
-        &mut losses[..n],
-    );
-    let second = |me: usize, k: usize, p: PairInputs, bound: f64| {
-        condition_bound(p, s.gamma2[me].min(s.gamma2[k]), k_alpha, bound)
-    };
     for a in 0..n {
-        // R_a's sum in a register, not through memory: the same additions in the same
-        // order (the pairs (j, a), j < a, were added before).
+        // R_a's sum in a register, not through memory: the pairs (j, a), j < a, were
+        // added before, then (a, b) for b = a + 1, a + 2, ... one at a time. The lanes
+        // past the visible agents hold 0 ([`Small::pad`]) and add nothing.
         let mut acc = risks[a];
-        for b in a + 1..n {
-            let p = s.pair(a, b);
-            let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
-            let loss = within(&p, reach2, loss);
-            acc += loss;
-            risks[b] += loss;
-            if a == me {
-                bounds[b] = bound;
-                bounds2[b] = second(a, b, p, bound);
-                losses[b] = loss;
-            } else if b == me {
-                bounds[a] = bound;
-                bounds2[a] = second(b, a, p, bound);
-                losses[a] = loss;
+        let mut b0 = a + 1;
+        while b0 < n {
+            let (bound, loss) = &pairs(s, a, b0, consts);
+            let b0c = b0.min(SMALL_ROOM - LANES);
+            for (r, l) in risks[b0c..b0c + LANES].iter_mut().zip(loss) {
+                acc += l;
+                *r += l;
             }
+            if a == me {
+                bounds[b0c..b0c + LANES].copy_from_slice(bound);
+                losses[b0c..b0c + LANES].copy_from_slice(loss);
+            } else if me >= b0 && me - b0 < LANES {
+                bounds[a] = bound[me - b0];
+                losses[a] = loss[me - b0];
+            }
+            b0 += LANES;
         }
         risks[a] = acc;
+    }
+    // The bound of each pair's condition, from the pair as the loop oriented it (a < b).
+    for k in 0..n {
+        if k != me {
+            let g2 = s.gamma2[me].min(s.gamma2[k]);
+            bounds2[k] = condition_bound(s.pair(me.min(k), me.max(k)), g2, k_alpha, bounds[k]);
+        }
     }
 }
 
@@ -459,7 +604,7 @@ pub fn decide_with(
         command: Vec2::zeros(),
         nominal,
         risk: 0.0,
-        neighbours: Vec::new(),
+        neighbours: Neighbours::new(),
         status: QpStatus::Optimal,
         method: None,
         observed: Default::default(),
@@ -543,8 +688,8 @@ pub fn constraints(
     me: usize,
     params: &MethodParams,
     ws: &mut Workspace,
-) -> (f64, Vec<NeighbourShare>) {
-    let mut neighbours = Vec::new();
+) -> (f64, Neighbours) {
+    let mut neighbours = Neighbours::new();
     let risk = constraints_into(agents, me, params, ws, &mut neighbours);
     (risk, neighbours)
 }
@@ -556,7 +701,7 @@ fn constraints_into(
     me: usize,
     params: &MethodParams,
     ws: &mut Workspace,
-    neighbours: &mut Vec<NeighbourShare>,
+    neighbours: &mut Neighbours,
 ) -> f64 {
     let this = &agents[me];
     ws.visible.clear();
@@ -580,11 +725,13 @@ fn constraints_into(
     ws.row_bounds.clear();
     if n <= SMALL {
         // Few agents: the plain double loop over fixed arrays (`Small`).
-        let mut risks = [0.0; SMALL];
-        let (mut bounds, mut bounds2, mut losses) = ([0.0; SMALL], [0.0; SMALL], [0.0; SMALL]);
+        let mut risks = [0.0; SMALL_ROOM];
+        let (mut bounds, mut bounds2, mut losses) =
+            ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
         for (slot, &k) in ws.visible.iter().enumerate() {
             ws.small.set(slot, &agents[k]);
         }
+        ws.small.pad(n);
         small_losses(
             &ws.small,
             n,
@@ -651,7 +798,7 @@ type PerAgentView<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
 fn neighbour_rows(
     (agents, me, params, reach2): (&[AgentObs], usize, &MethodParams, f64),
     (visible, me_v, (risks, bounds, bounds2, losses)): (&[usize], usize, PerAgentView),
-    (rows, row_bounds, neighbours): (&mut Vec<HalfPlane>, &mut Vec<f64>, &mut Vec<NeighbourShare>),
+    (rows, row_bounds, neighbours): (&mut Vec<HalfPlane>, &mut Vec<f64>, &mut Neighbours),
 ) -> f64 {
     let this = &agents[me];
     let n = visible.len();
@@ -895,7 +1042,7 @@ pub fn centralized_decide(
                 command,
                 nominal: nominals[i],
                 risk: risks[i],
-                neighbours: Vec::new(),
+                neighbours: Neighbours::new(),
                 status,
                 method: Some(*params),
                 observed: Default::default(),
@@ -918,4 +1065,152 @@ pub fn centralized(
         .map(|a| lane_rows(mission, a, params))
         .collect();
     centralized_decide(agents, &nominals, &own, params)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{AgentSpec, Mat2};
+    use proptest::prelude::*;
+
+    /// Up to [`SMALL`] agents with random states and specifications (double integrators
+    /// among them), loaded into a [`Small`] as [`constraints_into`] loads them.
+    fn small_scene() -> impl Strategy<Value = (Small, usize)> {
+        let agent = (
+            (-6.0..6.0f64, -6.0..6.0f64, -2.0..2.0f64, -2.0..2.0f64),
+            (0.05..1.0f64, 0.1..5.0f64, -0.3..0.3f64, -0.3..0.3f64),
+            (0.0..0.2f64, 0.0..0.2f64, -0.99..0.99f64, prop::bool::ANY),
+        )
+            .prop_map(
+                |((x, y, vx, vy), (radius, gamma, mx, my), (sx, sy, r, di))| {
+                    let xy = r * (sx * sy).sqrt();
+                    AgentObs {
+                        id: 0,
+                        position: Vec2::new(x, y),
+                        velocity: Vec2::new(vx, vy),
+                        spec: AgentSpec {
+                            radius,
+                            gamma,
+                            u_max: 1.0,
+                            noise_mean: Vec2::new(mx, my),
+                            noise_cov: Mat2::new(sx, xy, xy, sy),
+                            dynamics: if di {
+                                Dynamics::Double {
+                                    a_max: 2.0,
+                                    gamma2: 0.5 + gamma,
+                                    dt: 0.1,
+                                }
+                            } else {
+                                Dynamics::Single
+                            },
+                        },
+                    }
+                },
+            );
+        prop::collection::vec(agent, 2..=SMALL).prop_map(|agents| {
+            let mut s = Small::default();
+            for (k, a) in agents.iter().enumerate() {
+                s.set(k, a);
+            }
+            s.pad(agents.len());
+            (s, agents.len())
+        })
+    }
+
+    /// The four outputs of the small loop for `me`, with `run` choosing its build.
+    fn run_small(
+        s: &Small,
+        n: usize,
+        me: usize,
+        consts: (f64, f64, f64),
+        run: fn(&Small, usize, usize, (f64, f64, f64), PerAgent),
+    ) -> [[f64; SMALL_ROOM]; 4] {
+        let mut out = [[0.0; SMALL_ROOM]; 4];
+        let [risks, bounds, bounds2, losses] = &mut out;
+        run(
+            s,
+            n,
+            me,
+            consts,
+            PerAgent {
+                risks,
+                bounds,
+                bounds2,
+                losses,
+            },
+        );
+        out
+    }
+
+    fn plain(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
+        small_losses_lanes(s, n, me, consts, out, lane_pairs);
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    proptest! {
+        /// `R_k` is the sum of `L_kl` over `l` in increasing order, one pair at a time
+        /// (the order every agent uses, so that two agents that see the same pairs get
+        /// the same bits), and the pairs with `me` are `pair_scalars`' own.
+        #[test]
+        fn the_small_pair_loop_sums_each_risk_pair_by_pair_in_index_order(
+            (s, n) in small_scene(),
+            me_pick in 0usize..SMALL,
+            k_alpha in 0.0..3.0f64,
+            c in 0.0..0.5f64,
+            reach in prop::option::of(0.5..8.0f64),
+        ) {
+            let me = me_pick % n;
+            let reach2 = reach.map_or(f64::INFINITY, |r| r * r);
+            let out = run_small(&s, n, me, (k_alpha, c, reach2), plain);
+            #[allow(clippy::needless_range_loop)] // k indexes the four outputs and the pairs
+            for k in 0..n {
+                let mut r = 0.0;
+                for l in 0..n {
+                    if l != k {
+                        let p = s.pair(k.min(l), k.max(l));
+                        r += within(&p, reach2, pair_scalars(p, k_alpha, c).3);
+                    }
+                }
+                prop_assert_eq!(out[0][k].to_bits(), r.to_bits(), "R_{}", k);
+                if k != me {
+                    let p = s.pair(me.min(k), me.max(k));
+                    let (_, _, bound, loss) = pair_scalars(p, k_alpha, c);
+                    let g2 = s.gamma2[me].min(s.gamma2[k]);
+                    prop_assert_eq!(out[1][k].to_bits(), bound.to_bits());
+                    prop_assert_eq!(
+                        out[2][k].to_bits(),
+                        condition_bound(p, g2, k_alpha, bound).to_bits()
+                    );
+                    prop_assert_eq!(out[3][k].to_bits(), within(&p, reach2, loss).to_bits());
+                }
+            }
+        }
+
+        /// The AVX build gives the plain build's bits (where the CPU has AVX).
+        #[test]
+        fn the_avx_pair_loop_equals_the_plain_one_bit_for_bit(
+            (s, n) in small_scene(),
+            me_pick in 0usize..SMALL,
+            k_alpha in 0.0..3.0f64,
+            c in 0.0..0.5f64,
+            reach in prop::option::of(0.5..8.0f64),
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx") {
+                let me = me_pick % n;
+                let consts = (k_alpha, c, reach.map_or(f64::INFINITY, |r| r * r));
+                fn avx(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
+                    // SAFETY: only called where the CPU has AVX (checked above).
+                    unsafe { small_losses_avx(s, n, me, consts, out) }
+                }
+                let (a, b) = (run_small(&s, n, me, consts, plain), run_small(&s, n, me, consts, avx));
+                for q in 0..4 {
+                    prop_assert_eq!(bits(&a[q][..n]), bits(&b[q][..n]), "output {}", q);
+                }
+            }
+        }
+    }
 }

@@ -558,6 +558,13 @@ pub struct NeighbourShare {
     pub allowance: f64,
 }
 
+/// How many neighbours a [`Decision`] holds without allocating.
+pub const INLINE_NEIGHBOURS: usize = 6;
+
+/// The neighbour list of a [`Decision`]: a vector that keeps up to
+/// [`INLINE_NEIGHBOURS`] entries inline.
+pub type Neighbours = smallvec::SmallVec<[NeighbourShare; INLINE_NEIGHBOURS]>;
+
 /// One agent's decision for one step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Decision {
@@ -567,8 +574,10 @@ pub struct Decision {
     pub nominal: Vec2,
     /// The agent's own aggregated risk `R_i`.
     pub risk: f64,
-    /// Every neighbour in the agent's interaction neighbourhood, in observation order.
-    pub neighbours: Vec<NeighbourShare>,
+    /// Every neighbour in the agent's interaction neighbourhood, in observation order
+    /// (up to [`INLINE_NEIGHBOURS`] of them held inline: a decision allocates nothing
+    /// unless it has more).
+    pub neighbours: Neighbours,
     /// Whether the QP was solved exactly or relaxed (and how far).
     pub status: QpStatus,
     /// The method's parameters this decision was made with (recorded with it, so that a
@@ -624,7 +633,7 @@ impl Decision {
             command: Vec2::zeros(),
             nominal,
             risk: 0.0,
-            neighbours: Vec::new(),
+            neighbours: Neighbours::new(),
             status: QpStatus::Stale,
             method,
             observed: Observed::default(),

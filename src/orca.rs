@@ -88,7 +88,7 @@ pub fn orca_decide(agents: &[AgentObs], me: usize, nominal: Vec2, p: &OrcaParams
         command,
         nominal,
         risk: 0.0,
-        neighbours: Vec::new(),
+        neighbours: Default::default(),
         status: QpStatus::Optimal,
         method: None,
         observed: Default::default(),

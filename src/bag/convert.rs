@@ -270,7 +270,7 @@ pub fn decision_from_risk_state(
         command: finite(&msg.command, "command")?,
         nominal: finite(&msg.nominal, "nominal")?,
         risk: msg.risk,
-        neighbours,
+        neighbours: neighbours.into(),
         status,
         method: method_from_risk_state(msg)?,
         observed: observed_from_risk_state(msg, &index_of)?,
@@ -338,7 +338,7 @@ mod tests {
             command: Vec2::new(0.3, -0.1),
             nominal: Vec2::new(1.0, 0.0),
             risk: 12.5,
-            neighbours: vec![
+            neighbours: smallvec::smallvec![
                 NeighbourShare {
                     id: 0,
                     risk: 3.0,

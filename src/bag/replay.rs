@@ -244,6 +244,9 @@ pub fn read_trace(path: &Path) -> Result<Trace, BagError> {
         let agent_of = |name: &str| {
             index_of(name).ok_or_else(|| content(format!("{}: unknown agent {name:?}", rec.topic)))
         };
+        // One short-lived value per record: boxing the large variant would allocate
+        // once per decision read.
+        #[allow(clippy::large_enum_variant)]
         enum Item {
             State(AgentState),
             Decision(Decision),

@@ -161,7 +161,7 @@ mod tests {
             command: Vec2::new(0.3, -0.1),
             nominal: Vec2::new(0.5, 0.0),
             risk: 2.5,
-            neighbours: vec![
+            neighbours: smallvec::smallvec![
                 NeighbourShare {
                     id: 0,
                     risk: 1.0,

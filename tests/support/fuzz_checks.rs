@@ -284,7 +284,8 @@ pub fn cdr_samples() -> Vec<(&'static str, Check, Vec<u8>)> {
                 bound: -0.5,
                 allowance: -0.4,
             },
-        ],
+        ]
+        .into(),
         status: QpStatus::Relaxed,
         method: Some(MethodParams::default()),
         observed: Default::default(),
