@@ -297,6 +297,15 @@ impl BagWriter {
         let mut mcap = write_options
             .create(BufWriter::new(file))
             .map_err(|e| writer.mcap_err(e))?;
+        // The run's metadata first: a metadata record closes the open chunk, and a chunk
+        // holding only schemas and channels has no message index, which @mcap/core's
+        // indexed reader (Foxglove's) refuses ("Chunks without message indexes are not
+        // currently supported") for every bag whose first message is at its start time.
+        mcap.write_metadata(&mcap::records::Metadata {
+            name: RISKSHARE_METADATA.into(),
+            metadata: run.to_metadata(&writer.names),
+        })
+        .map_err(|e| writer.mcap_err(e))?;
         let mut schema_ids = BTreeMap::new();
         for ty in MsgType::ALL {
             let id = mcap
@@ -361,11 +370,6 @@ impl BagWriter {
         if options.markers {
             writer.markers = Some(add(&mut writer, &mut mcap, MessageKind::Markers, "")?);
         }
-        mcap.write_metadata(&mcap::records::Metadata {
-            name: RISKSHARE_METADATA.into(),
-            metadata: run.to_metadata(&writer.names),
-        })
-        .map_err(|e| writer.mcap_err(e))?;
         writer.inner = Some(mcap);
         // A live recording writes the specs the agents publish, as they arrive.
         for (k, (name, spec)) in agents.iter().enumerate().filter(|_| !options.live) {
