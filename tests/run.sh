@@ -5,7 +5,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-launch_scripts/setup.sh --python --browser
+launch_scripts/setup.sh --python --browser --foxglove
+# tests/foxglove_libs.rs checks the bags with Foxglove's code (node, tests/foxglove's packages).
+if command -v node >/dev/null 2>&1; then
+  export RISKSHARE_REQUIRE_FOXGLOVE=1
+fi
 if [ -x target/pyenv/bin/python ]; then
   export RISKSHARE_PYTHON="$PWD/target/pyenv/bin/python"
   # riskshare_msgs for real rclpy (tests/rclpy_interop.rs echoes spec and risk with it).
