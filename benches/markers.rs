@@ -1,16 +1,26 @@
 //! The markers of one step of a crowd (`scenarios/crowd.toml`, 100 agents, taken after
 //! 50 steps as in `benches/world_step.rs`, whose `world_step/risk/100` is the step they
-//! are compared with): `markers/100` builds the MarkerArray into the array of the step
-//! before (what the simulator and the bag writer do), `markers_fresh/100` into a new
-//! one, `markers_cdr/100` builds and serializes it (what publishing and recording add).
+//! are compared with). Each iteration draws step 50 or step 51 in turn, so that every
+//! iteration builds into the array of a different step (what the simulator and the bag
+//! writer do), never into the array of the same input:
+//!
+//! - `markers/100`: [`MarkerScene::build_into`] into the array of the step before;
+//! - `markers_fresh/100`: [`MarkerScene::build`] into a new array (every allocation);
+//! - `markers_cdr/100`: build and serialize into the buffer of the step before with
+//!   [`riskshare::bag::cdr::encode_marker_array_into`], what recording does;
+//! - `markers_cdr_serde/100`: build and serialize through serde
+//!   ([`riskshare::bag::cdr::encode`]), as publishing through ros2-client does;
+//! - `markers_floor/100`: a floor, not a scene: only the stamp and the position of each
+//!   of the 701 markers written into the array of the step before. No design with a
+//!   marker per agent and kind can build a step in less.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use riskshare::markers::{MarkerScene, record_views};
-use riskshare::model::Vec2;
-use riskshare::msgs::MarkerArray;
+use riskshare::markers::{AGENT_KINDS, MarkerScene, record_views};
+use riskshare::model::{Decision, Vec2};
+use riskshare::msgs::{MarkerArray, Point, Time};
 use riskshare::runner::{ControllerKind, Neighbourhoods};
 use riskshare::scenario::Scenario;
-use riskshare::world::World;
+use riskshare::world::{AgentState, World};
 use std::hint::black_box;
 use std::path::Path;
 
@@ -27,32 +37,80 @@ fn bench(c: &mut Criterion) {
     let mut near = Neighbourhoods::default();
     let mut ws = riskshare::controller::Workspace::default();
     let params = ControllerKind::Risk.params(&scn);
-    let mut decisions = Vec::new();
-    for _ in 0..=50 {
+    // Steps 50 and 51: (stamp, states, decisions).
+    let mut steps: Vec<(u64, Vec<AgentState>, Vec<Decision>)> = Vec::new();
+    for k in 0..=51 {
         let obs = world.observation();
-        decisions = near.decide_all(&scn, ControllerKind::Risk, &params, &obs, &mut ws);
+        let decisions = near.decide_all(&scn, ControllerKind::Risk, &params, &obs, &mut ws);
+        if k >= 50 {
+            steps.push((
+                world.stamp_nanos(),
+                world.states().to_vec(),
+                decisions.clone(),
+            ));
+        }
         world.integrate(&decisions.iter().map(|d| d.command).collect::<Vec<Vec2>>());
     }
     let names: Vec<String> = scn.agents.iter().map(|a| a.name.clone()).collect();
     let scene = MarkerScene::for_mission(&scn, names, params);
-    let states = world.states().to_vec();
-    let stamp = world.stamp_nanos();
     let mut array = MarkerArray::default();
-    scene.build_into(stamp, &record_views(&states, &decisions), &mut array);
+    let (stamp, states, decisions) = &steps[1];
+    scene.build_into(*stamp, &record_views(states, decisions), &mut array);
+    let mut turn = 0usize;
+    let mut next = || {
+        turn ^= 1;
+        &steps[turn]
+    };
     group.bench_with_input(BenchmarkId::new("markers", n), &n, |b, _| {
         b.iter(|| {
-            let views = record_views(black_box(&states), black_box(&decisions));
-            scene.build_into(stamp, &views, &mut array);
+            let (stamp, states, decisions) = next();
+            let views = record_views(black_box(states), black_box(decisions));
+            scene.build_into(*stamp, &views, &mut array);
         })
     });
     group.bench_with_input(BenchmarkId::new("markers_fresh", n), &n, |b, _| {
-        b.iter(|| scene.build(stamp, &record_views(black_box(&states), &decisions)))
+        b.iter(|| {
+            let (stamp, states, decisions) = next();
+            scene.build(*stamp, &record_views(black_box(states), decisions))
+        })
     });
+    let mut cdr = Vec::new();
     group.bench_with_input(BenchmarkId::new("markers_cdr", n), &n, |b, _| {
         b.iter(|| {
-            let views = record_views(black_box(&states), black_box(&decisions));
-            scene.build_into(stamp, &views, &mut array);
+            let (stamp, states, decisions) = next();
+            let views = record_views(black_box(states), black_box(decisions));
+            scene.build_into(*stamp, &views, &mut array);
+            riskshare::bag::cdr::encode_marker_array_into(&array, &mut cdr);
+            cdr.len()
+        })
+    });
+    group.bench_with_input(BenchmarkId::new("markers_cdr_serde", n), &n, |b, _| {
+        b.iter(|| {
+            let (stamp, states, decisions) = next();
+            let views = record_views(black_box(states), black_box(decisions));
+            scene.build_into(*stamp, &views, &mut array);
             riskshare::bag::cdr::encode(&array).map(|v| v.len())
+        })
+    });
+    group.bench_with_input(BenchmarkId::new("markers_floor", n), &n, |b, _| {
+        b.iter(|| {
+            let (stamp, states, _) = next();
+            let stamp = Time::from_nanos(*stamp);
+            let states = black_box(states);
+            let (agents, _) = array.markers.split_at_mut(n * AGENT_KINDS.len());
+            for (block, s) in agents.chunks_exact_mut(AGENT_KINDS.len()).zip(states) {
+                for m in block {
+                    m.header.stamp = stamp;
+                    m.pose.position = Point {
+                        x: s.position.x,
+                        y: s.position.y,
+                        z: 0.0,
+                    };
+                }
+            }
+            if let Some(m) = array.markers.last_mut() {
+                m.header.stamp = stamp;
+            }
         })
     });
     group.finish();

@@ -173,6 +173,7 @@ fn copy_with_markers(
     let mut marker_channel: Option<u16> = None;
     let mut marker_sequence = 0u32;
     let mut array = MarkerArray::default();
+    let mut data = Vec::new();
     let mut next_step = 0usize;
     let mut copied = 0u64;
     let mut bounds: Option<(u64, u64)> = None;
@@ -213,7 +214,7 @@ fn copy_with_markers(
             };
             let views = decided_views(&step.states, &step.decisions, &step.decided);
             scene.build_into(step.stamp_nanos, &views, &mut array);
-            let data = cdr::encode(&array)?;
+            cdr::encode_marker_array_into(&array, &mut data);
             w.write_to_known_channel(
                 &mcap::records::MessageHeader {
                     channel_id: ch,

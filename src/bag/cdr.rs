@@ -11,6 +11,8 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+use crate::msgs::{ColorRGBA, Header, Marker, MarkerArray};
+
 /// Encapsulation header of little-endian plain CDR.
 pub const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 /// Encapsulation header of big-endian plain CDR.
@@ -62,6 +64,127 @@ pub fn encode<T: Serialize>(value: &T) -> Result<Vec<u8>, CdrError> {
         },
     )?;
     Ok(out)
+}
+
+/// [`encode`] of a [`MarkerArray`] into `out` (cleared first, its allocation reused):
+/// the same bytes, written field by field without serde, which took twenty times as long
+/// as building a step's markers (`benches/markers.rs`, `markers_cdr/100`). Sequence
+/// lengths are written as `u32`, as [`encode`] writes them.
+pub fn encode_marker_array_into(array: &MarkerArray, out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(&CDR_LE);
+    let mut w = Body(out);
+    w.u32(array.markers.len() as u32);
+    for m in &array.markers {
+        w.marker(m);
+    }
+}
+
+/// A CDR body being written after the 4-byte encapsulation header: every primitive is
+/// aligned to its size counted from the body's start.
+struct Body<'a>(&'a mut Vec<u8>);
+
+impl Body<'_> {
+    #[inline(always)]
+    fn align(&mut self, size: usize) {
+        let len = self.0.len();
+        let pad = (size - (len - CDR_LE.len()) % size) % size;
+        // Eight zeros, then back to the padding (at most 7): one store, no memset call.
+        self.0.extend_from_slice(&[0; 8]);
+        self.0.truncate(len + pad);
+    }
+    #[inline(always)]
+    fn u32(&mut self, v: u32) {
+        self.align(4);
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    #[inline(always)]
+    fn i32(&mut self, v: i32) {
+        self.align(4);
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    #[inline(always)]
+    fn f32s<const N: usize>(&mut self, v: [f32; N]) {
+        self.align(4);
+        for x in v {
+            self.0.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    #[inline(always)]
+    fn f64s<const N: usize>(&mut self, v: [f64; N]) {
+        self.align(8);
+        for x in v {
+            self.0.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    #[inline(always)]
+    fn bool(&mut self, v: bool) {
+        self.0.push(u8::from(v));
+    }
+    #[inline(always)]
+    fn str(&mut self, s: &str) {
+        self.u32(s.len() as u32 + 1);
+        self.0.extend_from_slice(s.as_bytes());
+        self.0.push(0);
+    }
+    #[inline(always)]
+    fn bytes(&mut self, b: &[u8]) {
+        self.u32(b.len() as u32);
+        self.0.extend_from_slice(b);
+    }
+    #[inline(always)]
+    fn header(&mut self, h: &Header) {
+        self.i32(h.stamp.sec);
+        self.u32(h.stamp.nanosec);
+        self.str(&h.frame_id);
+    }
+    #[inline(always)]
+    fn colour(&mut self, c: &ColorRGBA) {
+        self.f32s([c.r, c.g, c.b, c.a]);
+    }
+    fn marker(&mut self, m: &Marker) {
+        // Room for every fixed-size field and the padding: one capacity check.
+        self.0.reserve(
+            320 + m.header.frame_id.len()
+                + m.ns.len()
+                + m.points.len() * 24
+                + m.colors.len() * 16
+                + m.text.len(),
+        );
+        self.header(&m.header);
+        self.str(&m.ns);
+        self.i32(m.id);
+        self.i32(m.r#type);
+        self.i32(m.action);
+        let (p, q) = (&m.pose.position, &m.pose.orientation);
+        self.f64s([p.x, p.y, p.z, q.x, q.y, q.z, q.w]);
+        self.f64s([m.scale.x, m.scale.y, m.scale.z]);
+        self.colour(&m.color);
+        self.i32(m.lifetime.sec);
+        self.u32(m.lifetime.nanosec);
+        self.bool(m.frame_locked);
+        self.u32(m.points.len() as u32);
+        for p in &m.points {
+            self.f64s([p.x, p.y, p.z]);
+        }
+        self.u32(m.colors.len() as u32);
+        for c in &m.colors {
+            self.colour(c);
+        }
+        self.str(&m.texture_resource);
+        self.header(&m.texture.header);
+        self.str(&m.texture.format);
+        self.bytes(&m.texture.data);
+        self.u32(m.uv_coordinates.len() as u32);
+        for uv in &m.uv_coordinates {
+            self.f32s([uv.u, uv.v]);
+        }
+        self.str(&m.text);
+        self.str(&m.mesh_resource);
+        self.str(&m.mesh_file.filename);
+        self.bytes(&m.mesh_file.data);
+        self.bool(m.mesh_use_embedded_materials);
+    }
 }
 
 /// Deserializes one message of type `T` from CDR bytes (either byte order).
@@ -177,6 +300,67 @@ mod tests {
         };
         let back: RiskStateMsg = decode(&encode(&msg).expect("encodes")).expect("decodes");
         assert_eq!(back, msg);
+    }
+
+    #[test]
+    fn the_hand_written_marker_array_encoding_is_byte_for_byte_serdes() {
+        let odd = Marker {
+            header: Header {
+                stamp: Time::from_nanos(1_500_000_007),
+                frame_id: "a frame".into(),
+            },
+            ns: "ns".into(),
+            id: -3,
+            r#type: Marker::LINE_LIST,
+            action: Marker::DELETE,
+            pose: Pose {
+                position: Point {
+                    x: 1.5,
+                    y: -2.0,
+                    z: f64::NAN,
+                },
+                ..Pose::default()
+            },
+            scale: Vector3 {
+                x: 0.1,
+                y: 0.2,
+                z: 0.3,
+            },
+            color: ColorRGBA {
+                r: 0.1,
+                g: 0.2,
+                b: 0.3,
+                a: 0.4,
+            },
+            lifetime: Duration { sec: 2, nanosec: 9 },
+            frame_locked: true,
+            points: vec![Point::default(); 3],
+            colors: vec![ColorRGBA::default(); 3],
+            texture_resource: "tex".into(),
+            texture: CompressedImage {
+                header: Header::default(),
+                format: "png".into(),
+                data: vec![1, 2, 3, 4, 5],
+            },
+            uv_coordinates: vec![UVCoordinate { u: 0.5, v: 0.25 }],
+            text: "a\nR=0.125".into(),
+            mesh_resource: "m".into(),
+            mesh_file: MeshFile {
+                filename: "f.dae".into(),
+                data: vec![7; 7],
+            },
+            mesh_use_embedded_materials: true,
+        };
+        let mut out = vec![9; 3];
+        for markers in [
+            vec![],
+            vec![Marker::default()],
+            vec![odd.clone(), Marker::default(), odd],
+        ] {
+            let array = MarkerArray { markers };
+            encode_marker_array_into(&array, &mut out);
+            assert_eq!(out, encode(&array).expect("encodes"));
+        }
     }
 
     #[test]

@@ -225,6 +225,8 @@ pub struct BagWriter {
     /// The scene [`StepSink::on_step`] draws the markers of each step from, and the
     /// array it reuses.
     scene: Option<(MarkerScene, MarkerArray)>,
+    /// The serialized markers of the step, its allocation reused from step to step.
+    marker_cdr: Vec<u8>,
     channels: BTreeMap<u16, ChannelInfo>,
     options: BagOptions,
     bytes_since_flush: usize,
@@ -288,6 +290,7 @@ impl BagWriter {
             parameter_events: None,
             markers: None,
             scene: None,
+            marker_cdr: Vec::new(),
             channels: BTreeMap::new(),
             options,
             bytes_since_flush: 0,
@@ -636,7 +639,11 @@ impl BagWriter {
                 "the markers need BagOptions::markers (the bag has no marker topic)".into(),
             )
         })?;
-        self.write_on(ch, stamp_nanos, msg)
+        let mut data = std::mem::take(&mut self.marker_cdr);
+        cdr::encode_marker_array_into(msg, &mut data);
+        let written = self.write_raw(ch, stamp_nanos, &data);
+        self.marker_cdr = data;
+        written
     }
 
     /// Live recordings: a `/parameter_events` message, at log time `log_nanos`.
