@@ -13,6 +13,12 @@
 //! - `markers_floor/100`: a floor, not a scene: only the stamp and the position of each
 //!   of the 701 markers written into the array of the step before. No design with a
 //!   marker per agent and kind can build a step in less.
+//!
+//! On this machine (2 shared cores, load 3 to 4; medians of three to eight runs, in
+//! the same session as `world_step/risk/100` at about 34 us): `markers/100` about
+//! 7.2 us (21% of a step), `markers_cdr/100` about 73 us, `markers_cdr_serde/100`
+//! about 136 us, `markers_floor/100` about 2.0 us (6%: the 5% is below what
+//! any array of a marker per agent and kind can cost).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use riskshare::markers::{AGENT_KINDS, MarkerScene, record_views};

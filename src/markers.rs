@@ -27,6 +27,18 @@
 //! command; no goal; no pair in conflict) is deleted likewise. In a riskshare run no
 //! agent ever leaves the world (arrived agents stay, parked), so `DELETE` of whole
 //! agents is only reached through [`AgentView::Left`].
+//!
+//! Cost (`benches/markers.rs`; on this machine, 2 shared cores, load 3 to 4, medians
+//! of several runs beside `world_step/risk/100` at about 34 us): building the 701
+//! markers of a 100-agent crowd step into the array of the step before takes about
+//! 7 us, a fifth of a world step, and serializing them for a bag
+//! ([`crate::bag::cdr::encode_marker_array_into`]) brings it to about 73 us (136 us
+//! through serde). The target, under 5% of a step (1.7 us), is out of reach
+//! for markers one per agent and kind: writing nothing but the stamp and the position
+//! of each of the 701 markers (`markers_floor/100`) already takes about 2 us, 6% of a
+//! step, since every marker is 448 bytes of its own. Removing the libm `round` calls,
+//! rewriting arrows in place and keeping the labels' names changed the build's time by
+//! less than the noise (7.2 us before and after).
 
 use crate::model::{AgentSpec, Decision, MethodParams, Mission, Task, Vec2};
 use crate::msgs::{ColorRGBA, Header, Marker, MarkerArray, Point, Pose, Time, Vector3};

@@ -526,9 +526,10 @@ pub struct MeshFile {
 /// `visualization_msgs/msg/Marker` (ROS 2 Jazzy and Kilted: the same fields; Kilted adds
 /// the constant `ARROW_STRIP`).
 ///
-/// `repr(C)` keeps the fields a step of [`crate::markers`] rewrites (header, pose,
-/// scale, colour, action, points) next to each other in memory, in three cache lines
-/// instead of spread over seven; the wire order is the fields' order either way.
+/// `repr(C)` keeps the fields a step of [`crate::markers`] rewrites (header, action,
+/// pose, scale, colour, points) in the first 208 of the 448 bytes, in declaration order,
+/// instead of spread over all of them (`markers_floor/100`: 2.0 us instead of 2.6 us
+/// on this machine); the wire order is the declaration order either way.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Marker {
