@@ -37,8 +37,8 @@
 //! for markers one per agent and kind: writing nothing but the stamp and the position
 //! of each of the 701 markers (`markers_floor/100`) already takes about 2 us, 6% of a
 //! step, since every marker is 448 bytes of its own. Removing the libm `round` calls,
-//! rewriting arrows in place and keeping the labels' names changed the build's time by
-//! less than the noise (7.2 us before and after).
+//! rewriting arrows in place and keeping the labels' names were tried and changed the
+//! build's time by less than the noise (7.2 us before and after), so they are not here.
 
 use crate::model::{AgentSpec, Decision, MethodParams, Mission, Task, Vec2};
 use crate::msgs::{ColorRGBA, Header, Marker, MarkerArray, Point, Pose, Time, Vector3};
@@ -151,27 +151,10 @@ pub fn viridis_rgb(v: f64) -> [u8; 3] {
         1.0
     };
     let x = v * (A.len() - 1) as f64;
-    // x is in [0, 8]: the cast truncates, which is its floor.
-    let k = (x as u32 as usize).min(A.len() - 2);
+    let k = (x.floor() as usize).min(A.len() - 2);
     let f = x - k as f64;
-    let mix = |c: usize| round_half_up(A[k][c] + (A[k + 1][c] - A[k][c]) * f) as u8;
+    let mix = |c: usize| (A[k][c] + (A[k + 1][c] - A[k][c]) * f).round() as u8;
     [mix(0), mix(1), mix(2)]
-}
-
-/// `x.round()`, bit for bit, without the libm call that `f64::round` is on baseline
-/// x86-64 (a fifth of a step's markers) for `x` in `[0, 2^52)`: there `t = x as i64` is
-/// `floor(x)` and exact as an `f64`, `x - t` is exact (`x` itself when `t = 0`, else
-/// `t >= x / 2`: Sterbenz) and so is `t + 1`, and comparing `x - t` with 1/2 rounds
-/// as `round` does, ties away from zero (the sign of `-0.0` restored). Other `x` go to
-/// `round` itself.
-fn round_half_up(x: f64) -> f64 {
-    const EXACT: f64 = 4_503_599_627_370_496.0; // 2^52
-    if (0.0..EXACT).contains(&x) {
-        let t = x as i64 as f64;
-        (t + if x - t >= 0.5 { 1.0 } else { 0.0 }).copysign(x)
-    } else {
-        x.round()
-    }
 }
 
 /// The colour of risk `risk` (m^2/s): [`viridis_rgb`] of `ln(1 + R) / ln(1 + `
@@ -404,14 +387,8 @@ impl MarkerScene {
                     ..Vector3::default()
                 };
                 m.color = WHITE;
-                // The name stays from the step before unless the text is another's.
-                let name = self.names[i].as_str();
-                if m.text.starts_with(name) {
-                    m.text.truncate(name.len());
-                } else {
-                    m.text.clear();
-                    m.text.push_str(name);
-                }
+                m.text.clear();
+                m.text.push_str(&self.names[i]);
                 if let Some(d) = decision {
                     m.text.push_str("\nR=");
                     push_fixed3(&mut m.text, d.risk);
@@ -521,7 +498,7 @@ fn push_fixed3(s: &mut String, v: f64) {
         let _ = write!(s, "{v:.3}");
         return;
     }
-    let q = round_half_up(v * 1000.0) as u64;
+    let q = (v * 1000.0).round() as u64;
     let mut digits = [0u8; 24];
     let mut at = digits.len();
     let mut rest = q;
@@ -537,12 +514,7 @@ fn push_fixed3(s: &mut String, v: f64) {
             break;
         }
     }
-    // Byte by byte: a copy of the bytes just stored one at a time would read them back
-    // in wider loads, which wait for the stores (a third of the step's time).
-    s.reserve(digits.len() - at);
-    for &b in &digits[at..] {
-        s.push(char::from(b));
-    }
+    s.extend(digits[at..].iter().map(|&b| char::from(b)));
 }
 
 /// Makes `m` an addition at `at`.
@@ -574,22 +546,17 @@ fn arrow(m: &mut Marker, at: Point, v: Option<Vec2>, colour: ColorRGBA) {
     add(m, at);
     m.scale = ARROW_SCALE;
     m.color = colour;
-    let tail = Point {
+    m.points.clear();
+    m.points.push(Point {
         x: 0.0,
         y: 0.0,
         z: LINE_Z,
-    };
-    let head = Point {
+    });
+    m.points.push(Point {
         x: v.x * ARROW_TIME_S,
         y: v.y * ARROW_TIME_S,
         z: LINE_Z,
-    };
-    if let [t, h] = m.points.as_mut_slice() {
-        (*t, *h) = (tail, head);
-    } else {
-        m.points.clear();
-        m.points.extend([tail, head]);
-    }
+    });
 }
 
 /// A closed ring of radius `r` around the origin.
@@ -623,71 +590,6 @@ mod tests {
             let mut s = String::new();
             push_fixed3(&mut s, v);
             assert_eq!(s, format!("{v:.3}"), "{v}");
-        }
-    }
-
-    #[test]
-    fn rounding_without_libm_equals_f64_round_bit_for_bit_at_ties_and_their_neighbours() {
-        let mut xs = vec![
-            0.0,
-            -0.0,
-            -0.5,
-            -0.7,
-            -1.5,
-            0.49999999999999994,
-            4503599627370495.5,
-            4503599627370496.0,
-            4503599627370497.0,
-            9007199254740993.0,
-            1.8446744073709552e19,
-            1e300,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NAN,
-            f64::MIN_POSITIVE,
-        ];
-        // Every half integer up to 2^20 (the colours' range and the labels' risks) and
-        // the doubles on either side of it.
-        for k in 0..(1u64 << 21) {
-            let tie = k as f64 * 0.5;
-            xs.extend([tie, tie.next_down(), tie.next_up()]);
-        }
-        for x in xs {
-            let (ours, libm) = (round_half_up(x), x.round());
-            assert!(
-                ours.to_bits() == libm.to_bits() || (ours.is_nan() && libm.is_nan()),
-                "{x:e}: {ours:e} != {libm:e}"
-            );
-        }
-    }
-
-    #[test]
-    fn viridis_equals_the_lerp_rounded_by_f64_round() {
-        // The viridis anchors (matplotlib's map at 0, 1/8, ..., 1), blended and
-        // rounded by f64::round.
-        const A: [[f64; 3]; 9] = [
-            [68.0, 1.0, 84.0],
-            [71.0, 44.0, 122.0],
-            [59.0, 81.0, 139.0],
-            [44.0, 113.0, 142.0],
-            [33.0, 144.0, 141.0],
-            [39.0, 173.0, 129.0],
-            [92.0, 200.0, 99.0],
-            [170.0, 220.0, 50.0],
-            [253.0, 231.0, 37.0],
-        ];
-        let reference = |v: f64| {
-            let x = v * 8.0;
-            let k = (x.floor() as usize).min(7);
-            let f = x - k as f64;
-            let mix = |c: usize| (A[k][c] + (A[k + 1][c] - A[k][c]) * f).round() as u8;
-            [mix(0), mix(1), mix(2)]
-        };
-        for k in 0..=1_000_000u32 {
-            let v = f64::from(k) / 1e6;
-            for v in [v, v.next_down(), v.next_up()] {
-                assert_eq!(viridis_rgb(v), reference(v.clamp(0.0, 1.0)), "{v:e}");
-            }
         }
     }
     use crate::model::{Mat2, NeighbourShare, QpStatus};
