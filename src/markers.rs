@@ -400,48 +400,17 @@ impl MarkerScene {
         self.conflict_lines(views, conflicts);
     }
 
-    /// The conflict lines: a segment for each pair `(i, j)` in conflict that one of the
-    /// two decisions lists (the lower index's, or the other's when the lower one has no
-    /// decision), with each end coloured by that agent's share.
+    /// The conflict lines: a segment for each pair in conflict ([`conflicts`]), each end
+    /// coloured by that agent's share.
     fn conflict_lines(&self, views: &[AgentView<'_>], m: &mut Marker) {
         m.points.clear();
         m.colors.clear();
-        let n = self.names.len();
-        let present = |k: usize| match views.get(k) {
-            Some(AgentView::Present { state, decision }) => Some((*state, *decision)),
-            _ => None,
-        };
-        for i in 0..n {
-            let Some((si, Some(di))) = present(i) else {
-                continue;
-            };
-            let method = di.method.as_ref().unwrap_or(&self.fallback);
-            for nb in &di.neighbours {
-                let j = nb.id;
-                if j >= n || j == i {
-                    continue;
-                }
-                let Some((sj, dj)) = present(j) else {
-                    continue;
-                };
-                if j < i && dj.is_some() {
-                    continue; // drawn from j's decision
-                }
-                let p = pair_inputs_of(
-                    (si.position, si.velocity, &self.specs[i]),
-                    (sj.position, sj.velocity, &self.specs[j]),
-                );
-                let (_, _, _, loss) = pair_scalars(p, method.k_alpha(), method.c);
-                if loss <= 0.0 {
-                    continue;
-                }
-                let w_ji = dj
-                    .and_then(|dj| dj.neighbours.iter().find(|x| x.id == i))
-                    .map_or(1.0 - nb.share, |x| x.share);
-                for (s, w) in [(si, nb.share), (sj, w_ji)] {
+        for c in conflicts(views, |k| self.specs.get(k), &self.fallback) {
+            for (k, w) in [(c.i, c.share), (c.j, c.share_ji)] {
+                if let Some(AgentView::Present { state, .. }) = views.get(k) {
                     m.points.push(Point {
-                        x: s.position.x,
-                        y: s.position.y,
+                        x: state.position.x,
+                        y: state.position.y,
                         z: LINE_Z,
                     });
                     m.colors.push(share_colour(w));
@@ -488,6 +457,98 @@ impl MarkerScene {
             ..Marker::default()
         }
     }
+}
+
+/// A pair of agents in conflict at a step: `L_ij > 0`, `i < j`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Conflict {
+    /// The lower agent index `i`.
+    pub i: usize,
+    /// The higher agent index `j`.
+    pub j: usize,
+    /// Agent `i`'s share `w_ij` (from its decision, else `1 - w_ji` from `j`'s).
+    pub share: f64,
+    /// Agent `j`'s share `w_ji` (from its decision, else `1 - w_ij` from `i`'s).
+    pub share_ji: f64,
+    /// The pairwise loss `L_ij`, evaluated on the step's states.
+    pub loss: f64,
+}
+
+/// The pairs in conflict among `views`, ordered by `(i, j)`: every pair of present agents
+/// that one of the two agents' decisions lists as a neighbour and whose loss `L_ij`,
+/// evaluated on their states with their specifications (`spec(k)`; an agent without one
+/// is left out) and the method of the lower agent's decision if it lists the pair (else
+/// the higher one's; `fallback` for a decision that names none), is positive. The one
+/// rule behind the markers' conflict lines and `riskshare view`'s.
+pub fn conflicts<'s>(
+    views: &[AgentView<'_>],
+    spec: impl Fn(usize) -> Option<&'s AgentSpec>,
+    fallback: &MethodParams,
+) -> Vec<Conflict> {
+    let present = |k: usize| match views.get(k) {
+        Some(AgentView::Present { state, decision }) => Some((*state, *decision)),
+        _ => None,
+    };
+    // (lo, hi, listed by lo, the lister's share, the lister's method)
+    let mut listed = Vec::new();
+    for (a, view) in views.iter().enumerate() {
+        let AgentView::Present {
+            decision: Some(d), ..
+        } = view
+        else {
+            continue;
+        };
+        let method = d.method.unwrap_or(*fallback);
+        for nb in &d.neighbours {
+            let b = nb.id;
+            if b != a && present(b).is_some() {
+                listed.push((a.min(b), a.max(b), a < b, nb.share, method));
+            }
+        }
+    }
+    // Per pair, the lower agent's own listing first (a stable sort keeps each agent's
+    // first listing of a pair first).
+    listed.sort_by_key(|x| (x.0, x.1, !x.2));
+    let mut out = Vec::new();
+    let mut at = 0;
+    while at < listed.len() {
+        let (i, j) = (listed[at].0, listed[at].1);
+        let group = listed[at..]
+            .iter()
+            .take_while(|x| x.0 == i && x.1 == j)
+            .count();
+        let of = |by_lo: bool| {
+            listed[at..at + group]
+                .iter()
+                .find(|x| x.2 == by_lo)
+                .map(|x| (x.3, x.4))
+        };
+        let (lo, hi) = (of(true), of(false));
+        at += group;
+        let method = lo.or(hi).map_or(*fallback, |x| x.1);
+        let share = lo.map_or_else(|| hi.map_or(0.5, |h| 1.0 - h.0), |l| l.0);
+        let share_ji = hi.map_or(1.0 - share, |h| h.0);
+        let (Some((si, _)), Some((sj, _)), Some(spec_i), Some(spec_j)) =
+            (present(i), present(j), spec(i), spec(j))
+        else {
+            continue;
+        };
+        let p = pair_inputs_of(
+            (si.position, si.velocity, spec_i),
+            (sj.position, sj.velocity, spec_j),
+        );
+        let loss = pair_scalars(p, method.k_alpha(), method.c).3;
+        if loss > 0.0 {
+            out.push(Conflict {
+                i,
+                j,
+                share,
+                share_ji,
+                loss,
+            });
+        }
+    }
+    out
 }
 
 /// Appends `v` with three decimals (`{:.3}` up to the rounding of `v * 1000` at a tie),
@@ -768,6 +829,47 @@ mod tests {
             find(&s.build(0, &calm), CONFLICTS, 0).action,
             Marker::DELETE
         );
+    }
+
+    #[test]
+    fn a_pair_listed_by_only_the_higher_agent_is_drawn_with_the_complement_of_its_share() {
+        let s = scene();
+        // Agent 0 decided without listing 1 (it did not see it: a lost sample); agent 1
+        // lists 0 with share 0.3. Closing head-on, 1 m apart: L_01 > 0.
+        let d = [decision(2.0, &[]), decision(0.5, &[(0, 0.3)])];
+        let views = [
+            AgentView::Present {
+                state: state(0.0, 1.0),
+                decision: Some(&d[0]),
+            },
+            AgentView::Present {
+                state: state(1.0, -1.0),
+                decision: Some(&d[1]),
+            },
+            AgentView::Left,
+        ];
+        let c = conflicts(&views, |k| s.specs.get(k), &s.fallback);
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert_eq!((c[0].i, c[0].j), (0, 1));
+        assert_eq!((c[0].share, c[0].share_ji), (1.0 - 0.3, 0.3));
+        assert!(c[0].loss > 0.0);
+        let built = s.build(0, &views);
+        let lines = find(&built, CONFLICTS, 0);
+        assert_eq!(lines.action, Marker::ADD);
+        assert_eq!(lines.colors, vec![share_colour(0.7), share_colour(0.3)]);
+        // Nobody lists the pair: no conflict, however close.
+        let none = [decision(2.0, &[]), decision(0.5, &[])];
+        let unlisted = [
+            AgentView::Present {
+                state: state(0.0, 1.0),
+                decision: Some(&none[0]),
+            },
+            AgentView::Present {
+                state: state(1.0, -1.0),
+                decision: Some(&none[1]),
+            },
+        ];
+        assert!(conflicts(&unlisted, |k| s.specs.get(k), &s.fallback).is_empty());
     }
 
     #[test]

@@ -154,50 +154,23 @@ fn html_escape(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-/// A pair in conflict at one step: lower and higher agent index, the lower one's share
-/// `w_ij`, the pair's loss `L_ij`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ConflictPair {
-    /// The lower agent index `i`.
-    pub i: usize,
-    /// The higher agent index `j`.
-    pub j: usize,
-    /// Agent `i`'s share `w_ij` (from its `RiskState`, else `1 - w_ji` from `j`'s).
-    pub share: f64,
-    /// The pairwise loss `L_ij > 0`, from the recorded state at the step.
-    pub loss: f64,
-}
+/// A pair in conflict at a step ([`crate::markers::Conflict`]).
+pub type ConflictPair = crate::markers::Conflict;
 
-/// The pairs in conflict at step `k` of `trace`: every pair that some agent's recorded
-/// decision lists as a neighbour and whose loss `L_ij`, evaluated on the recorded state
+/// The pairs in conflict at step `k` of `trace`, by the markers' rule
+/// ([`crate::markers::conflicts`]): every pair that one of its two agents' recorded
+/// decisions lists as a neighbour and whose loss `L_ij`, evaluated on the recorded state
 /// with the method that decision names, is positive. Ordered by `(i, j)`.
 pub fn conflict_pairs(trace: &Trace, k: usize) -> Vec<ConflictPair> {
     let step = &trace.steps[k];
-    let obs = crate::world::observe(&step.states, &trace.scenario);
-    // (lo, hi, share of lo, method, taken from lo's own decision)
-    let mut cand = Vec::new();
-    for (d, &a) in step.decisions.iter().zip(&step.decided) {
-        let method = d.method.unwrap_or(trace.scenario.method);
-        for nb in &d.neighbours {
-            if nb.id == a || nb.id >= obs.len() {
-                continue;
-            }
-            if a < nb.id {
-                cand.push((a, nb.id, nb.share, method, true));
-            } else {
-                cand.push((nb.id, a, 1.0 - nb.share, method, false));
-            }
-        }
-    }
-    // Per pair, the lower agent's own share first.
-    cand.sort_by_key(|x| (x.0, x.1, !x.4));
-    cand.dedup_by(|x, y| x.0 == y.0 && x.1 == y.1);
-    cand.into_iter()
-        .filter_map(|(i, j, share, method, _)| {
-            let loss = crate::risk::pair_terms(&obs[i], &obs[j], &method).loss;
-            (loss > 0.0).then_some(ConflictPair { i, j, share, loss })
-        })
-        .collect()
+    let views = crate::markers::decided_views(&step.states, &step.decisions, &step.decided);
+    use crate::model::Mission as _;
+    let n = trace.scenario.agent_count();
+    crate::markers::conflicts(
+        &views,
+        |i| (i < n).then(|| trace.scenario.spec(i)),
+        &trace.scenario.method,
+    )
 }
 
 /// The whole page of `trace`.
