@@ -703,6 +703,22 @@ mod tests {
         }
     }
 
+    /// Agents 0 and 1 closing head-on at 2 m/s, 1 m apart (`L_01 > 0`) with decisions
+    /// `d`, agent 2 gone.
+    fn head_on(d: &[Decision; 2]) -> [AgentView<'_>; 3] {
+        [
+            AgentView::Present {
+                state: state(0.0, 1.0),
+                decision: Some(&d[0]),
+            },
+            AgentView::Present {
+                state: state(1.0, -1.0),
+                decision: Some(&d[1]),
+            },
+            AgentView::Left,
+        ]
+    }
+
     fn find<'a>(a: &'a MarkerArray, ns: &str, id: i32) -> &'a Marker {
         a.markers
             .iter()
@@ -753,17 +769,7 @@ mod tests {
     fn reusing_an_array_gives_what_a_fresh_build_gives() {
         let s = scene();
         let d = [decision(2.0, &[(1, 0.7)]), decision(0.5, &[(0, 0.3)])];
-        let close = [
-            AgentView::Present {
-                state: state(0.0, 1.0),
-                decision: Some(&d[0]),
-            },
-            AgentView::Present {
-                state: state(1.0, -1.0),
-                decision: Some(&d[1]),
-            },
-            AgentView::Left,
-        ];
+        let close = head_on(&d);
         let far = [
             AgentView::Present {
                 state: state(-9.0, 0.0),
@@ -787,17 +793,7 @@ mod tests {
         let s = scene();
         let d = [decision(2.0, &[(1, 0.8)]), decision(0.5, &[(0, 0.2)])];
         // Closing head-on at 2 m/s, 1 m apart: L_01 > 0.
-        let closing = [
-            AgentView::Present {
-                state: state(0.0, 1.0),
-                decision: Some(&d[0]),
-            },
-            AgentView::Present {
-                state: state(1.0, -1.0),
-                decision: Some(&d[1]),
-            },
-            AgentView::Left,
-        ];
+        let closing = head_on(&d);
         let a = s.build(0, &closing);
         let lines = find(&a, CONFLICTS, 0);
         assert_eq!(lines.action, Marker::ADD);
@@ -837,17 +833,7 @@ mod tests {
         // Agent 0 decided without listing 1 (it did not see it: a lost sample); agent 1
         // lists 0 with share 0.3. Closing head-on, 1 m apart: L_01 > 0.
         let d = [decision(2.0, &[]), decision(0.5, &[(0, 0.3)])];
-        let views = [
-            AgentView::Present {
-                state: state(0.0, 1.0),
-                decision: Some(&d[0]),
-            },
-            AgentView::Present {
-                state: state(1.0, -1.0),
-                decision: Some(&d[1]),
-            },
-            AgentView::Left,
-        ];
+        let views = head_on(&d);
         let c = conflicts(&views, |k| s.specs.get(k), &s.fallback);
         assert_eq!(c.len(), 1, "{c:?}");
         assert_eq!((c[0].i, c[0].j), (0, 1));
@@ -859,16 +845,7 @@ mod tests {
         assert_eq!(lines.colors, vec![share_colour(0.7), share_colour(0.3)]);
         // Nobody lists the pair: no conflict, however close.
         let none = [decision(2.0, &[]), decision(0.5, &[])];
-        let unlisted = [
-            AgentView::Present {
-                state: state(0.0, 1.0),
-                decision: Some(&none[0]),
-            },
-            AgentView::Present {
-                state: state(1.0, -1.0),
-                decision: Some(&none[1]),
-            },
-        ];
+        let unlisted = head_on(&none);
         assert!(conflicts(&unlisted, |k| s.specs.get(k), &s.fallback).is_empty());
     }
 
