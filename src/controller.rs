@@ -600,24 +600,26 @@ pub fn decide_with(
     solver: Solver,
     ws: &mut Workspace,
 ) -> Decision {
-    let mut out = Decision {
-        command: Vec2::zeros(),
-        nominal,
-        risk: 0.0,
-        neighbours: Neighbours::new(),
-        status: QpStatus::Optimal,
-        method: None,
-        observed: Default::default(),
-    };
-    decide_into(
+    let mut neighbours = Neighbours::new();
+    let (command, risk, status) = decide_parts(
         agents,
         me,
         (nominal, own_rows),
         params,
         (solver, ws),
-        &mut out,
+        &mut neighbours,
     );
-    out
+    // Built in place as the value returned (filling a local `Decision` and returning it
+    // cost a 432-byte copy).
+    Decision {
+        command,
+        nominal,
+        risk,
+        neighbours,
+        status,
+        method: Some(*params),
+        observed: Default::default(),
+    }
 }
 
 /// [`decide_with`] into a caller's [`Decision`]: `out` is overwritten with the decision
@@ -632,7 +634,34 @@ pub fn decide_into(
     (solver, ws): (Solver, &mut Workspace),
     out: &mut Decision,
 ) {
-    let risk_me = constraints_into(agents, me, params, ws, &mut out.neighbours);
+    let (command, risk, status) = decide_parts(
+        agents,
+        me,
+        (nominal, own_rows),
+        params,
+        (solver, ws),
+        &mut out.neighbours,
+    );
+    out.command = command;
+    out.nominal = nominal;
+    out.risk = risk;
+    out.status = status;
+    out.method = Some(*params);
+    out.observed = Default::default();
+}
+
+/// The decision's command, own risk and status, with its neighbours written into
+/// `neighbours` (cleared first): what [`decide_with`] and [`decide_into`] put together.
+#[inline(always)]
+fn decide_parts(
+    agents: &[AgentObs],
+    me: usize,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    (solver, ws): (Solver, &mut Workspace),
+    neighbours: &mut Neighbours,
+) -> (Vec2, f64, QpStatus) {
+    let risk_me = constraints_into(agents, me, params, ws, neighbours);
     // The agent's own rows count as inside the buffer (bound -inf): the staged
     // relaxation keeps them hard in stage 1 and, in stage 2, they cost the most.
     for row in own_rows {
@@ -664,12 +693,7 @@ pub fn decide_into(
             )
         }
     };
-    out.command = finite_or_zero(command, bx);
-    out.nominal = nominal;
-    out.risk = risk_me;
-    out.status = status;
-    out.method = Some(*params);
-    out.observed = Default::default();
+    (finite_or_zero(command, bx), risk_me, status)
 }
 
 /// Agent `agents[me]`'s risk evaluation and split constraints: returns its aggregated
