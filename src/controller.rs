@@ -291,8 +291,9 @@ fn lane_pairs_avx(
 const LANES: usize = 4;
 
 /// The pairs `(a, b0 + l)`, `l < LANES`: each lane's `(b_ab, L_ab)` as [`pair_scalars`]
-/// and [`within`] compute them from [`Small::pair`]. `b0 + LANES <= SMALL_ROOM`; lanes
-/// past the visible agents compute from whatever their slots hold and are ignored.
+/// and [`within`] compute them from [`Small::pair`] (`b0` is kept at most
+/// `SMALL_ROOM - LANES`); lanes past the visible agents pair with [`Small::pad`]'s NaN
+/// positions and have zero loss.
 #[inline(always)]
 fn lane_pairs(
     s: &Small,

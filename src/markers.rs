@@ -28,14 +28,14 @@
 //! agent ever leaves the world (arrived agents stay, parked), so `DELETE` of whole
 //! agents is only reached through [`AgentView::Left`].
 //!
-//! Cost (`benches/markers.rs`; on this machine, 2 shared cores, load 3 to 4, medians
-//! of several runs beside `world_step/risk/100` at about 34 us): building the 701
-//! markers of a 100-agent crowd step into the array of the step before takes about
-//! 7 us, a fifth of a world step, and serializing them for a bag
-//! ([`crate::bag::cdr::encode_marker_array_into`]) brings it to about 73 us (136 us
-//! through serde). The target, under 5% of a step (1.7 us), is out of reach
+//! Cost (`benches/markers.rs`; on this 2-core machine with nothing else running,
+//! criterion medians beside `world_step/risk/100` at 28.4 us): building the 701
+//! markers of a 100-agent crowd step into the array of the step before takes 7.8 to
+//! 8.3 us, 27-29% of a world step, and serializing them for a bag
+//! ([`crate::bag::cdr::encode_marker_array_into`]) brings it to 62 us (126 us
+//! through serde). The target, under 5% of a step (1.4 us), is out of reach
 //! for markers one per agent and kind: writing nothing but the stamp and the position
-//! of each of the 701 markers (`markers_floor/100`) already takes about 2 us, 6% of a
+//! of each of the 701 markers (`markers_floor/100`) already takes 1.84 us, 6.5% of a
 //! step, since every marker is 448 bytes of its own. Removing the libm `round` calls,
 //! rewriting arrows in place and keeping the labels' names were tried and changed the
 //! build's time by less than the noise (7.2 us before and after), so they are not here.

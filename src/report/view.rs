@@ -154,14 +154,11 @@ fn html_escape(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-/// A pair in conflict at a step ([`crate::markers::Conflict`]).
-pub type ConflictPair = crate::markers::Conflict;
-
 /// The pairs in conflict at step `k` of `trace`, by the markers' rule
 /// ([`crate::markers::conflicts`]): every pair that one of its two agents' recorded
 /// decisions lists as a neighbour and whose loss `L_ij`, evaluated on the recorded state
 /// with the method that decision names, is positive. Ordered by `(i, j)`.
-pub fn conflict_pairs(trace: &Trace, k: usize) -> Vec<ConflictPair> {
+pub fn conflict_pairs(trace: &Trace, k: usize) -> Vec<crate::markers::Conflict> {
     let step = &trace.steps[k];
     let views = crate::markers::decided_views(&step.states, &step.decisions, &step.decided);
     use crate::model::Mission as _;

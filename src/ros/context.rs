@@ -84,7 +84,8 @@ use std::net::{IpAddr, Ipv4Addr};
 pub enum DiscoveryRange {
     /// Only this host: RustDDS advertises and multicasts on 127.0.0.1 only (default).
     Loopback,
-    /// The local network: RustDDS defaults (every interface, SPDP multicast).
+    /// The local network: bound to this host's non-loopback interfaces, SPDP multicast
+    /// on them (see the module docs).
     Subnet,
     /// Only the static peers (`--peers`, `ROS_STATIC_PEERS`), for networks without
     /// multicast: bound to this host's interfaces as `subnet`, but no multicast at all
