@@ -102,22 +102,32 @@ impl Default for Small {
 }
 
 impl Small {
-    /// Puts `a` in slot `k` (`k < SMALL_ROOM`).
+    /// Fills the slots in order with `slots` (at most [`SMALL_ROOM`] of them), one field
+    /// at a time: the stores of one array are issued together, so that they have left
+    /// the store buffer before [`lane_pairs`] loads them as vectors (a vector load over
+    /// several pending scalar stores cannot be forwarded from them and waits; agent by
+    /// agent, the whole fill did).
     #[inline(always)]
-    fn set(&mut self, k: usize, a: &AgentObs) {
-        let k = k.min(SMALL_ROOM - 1);
-        self.px[k] = a.position.x;
-        self.py[k] = a.position.y;
-        self.vx[k] = a.velocity.x;
-        self.vy[k] = a.velocity.y;
-        self.mx[k] = a.spec.noise_mean.x;
-        self.my[k] = a.spec.noise_mean.y;
-        self.sxx[k] = a.spec.noise_cov[(0, 0)];
-        self.sxy[k] = a.spec.noise_cov[(0, 1)];
-        self.syy[k] = a.spec.noise_cov[(1, 1)];
-        self.rho[k] = a.spec.radius;
-        self.gamma[k] = a.spec.gamma;
-        self.gamma2[k] = gamma2_or_zero(a.spec.dynamics);
+    fn fill<'a>(&mut self, slots: impl Iterator<Item = &'a AgentObs> + Clone) {
+        macro_rules! field {
+            ($dst:ident, $get:expr) => {
+                for (d, a) in self.$dst.iter_mut().zip(slots.clone()) {
+                    *d = $get(a);
+                }
+            };
+        }
+        field!(px, |a: &AgentObs| a.position.x);
+        field!(py, |a: &AgentObs| a.position.y);
+        field!(vx, |a: &AgentObs| a.velocity.x);
+        field!(vy, |a: &AgentObs| a.velocity.y);
+        field!(mx, |a: &AgentObs| a.spec.noise_mean.x);
+        field!(my, |a: &AgentObs| a.spec.noise_mean.y);
+        field!(sxx, |a: &AgentObs| a.spec.noise_cov[(0, 0)]);
+        field!(sxy, |a: &AgentObs| a.spec.noise_cov[(0, 1)]);
+        field!(syy, |a: &AgentObs| a.spec.noise_cov[(1, 1)]);
+        field!(rho, |a: &AgentObs| a.spec.radius);
+        field!(gamma, |a: &AgentObs| a.spec.gamma);
+        field!(gamma2, |a: &AgentObs| gamma2_or_zero(a.spec.dynamics));
     }
 
     /// Makes the slots from `n` on, up to [`LANES`] - 1 of them, agents at NaN
@@ -221,7 +231,7 @@ fn lane_pairs_avx(
     a: usize,
     b0: usize,
     (k_alpha, c, reach2): (f64, f64, f64),
-) -> ([f64; LANES], [f64; LANES]) {
+) -> (Lanes, Lanes) {
     use std::arch::x86_64::{
         __m256d, _CMP_GT_OQ, _CMP_LE_OQ, _CMP_UNORD_Q, _mm256_add_pd, _mm256_and_pd,
         _mm256_blendv_pd, _mm256_cmp_pd, _mm256_loadu_pd, _mm256_min_pd, _mm256_mul_pd,
@@ -278,17 +288,23 @@ fn lane_pairs_avx(
         _mm256_cmp_pd::<_CMP_LE_OQ>(d2, _mm256_set1_pd(reach2)),
         loss,
     );
-    let (mut b_out, mut l_out) = ([0.0; LANES], [0.0; LANES]);
+    let (mut b_out, mut l_out) = (Lanes([0.0; LANES]), Lanes([0.0; LANES]));
     // SAFETY: each array holds LANES = 4 f64, what the unaligned store writes.
     unsafe {
-        _mm256_storeu_pd(b_out.as_mut_ptr(), bound);
-        _mm256_storeu_pd(l_out.as_mut_ptr(), loss);
+        _mm256_storeu_pd(b_out.0.as_mut_ptr(), bound);
+        _mm256_storeu_pd(l_out.0.as_mut_ptr(), loss);
     }
     (b_out, l_out)
 }
 
 /// Pairs evaluated together by [`lane_pairs`].
 const LANES: usize = 4;
+
+/// One value per lane of [`lane_pairs`], aligned as a 256-bit vector: the vector store
+/// never straddles a cache line, so the scalar loads after it are forwarded from it.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct Lanes([f64; LANES]);
 
 /// The pairs `(a, b0 + l)`, `l < LANES`: each lane's `(b_ab, L_ab)` as [`pair_scalars`]
 /// and [`within`] compute them from [`Small::pair`] (`b0` is kept at most
@@ -300,14 +316,14 @@ fn lane_pairs(
     a: usize,
     b0: usize,
     (k_alpha, c, reach2): (f64, f64, f64),
-) -> ([f64; LANES], [f64; LANES]) {
+) -> (Lanes, Lanes) {
     let b0 = b0.min(SMALL_ROOM - LANES);
-    let (mut bound, mut loss) = ([0.0; LANES], [0.0; LANES]);
+    let (mut bound, mut loss) = (Lanes([0.0; LANES]), Lanes([0.0; LANES]));
     for l in 0..LANES {
         let p = s.pair(a, b0 + l);
         let (_, _, b, x) = pair_scalars(p, k_alpha, c);
-        bound[l] = b;
-        loss[l] = within(&p, reach2, x);
+        bound.0[l] = b;
+        loss.0[l] = within(&p, reach2, x);
     }
     (bound, loss)
 }
@@ -321,7 +337,7 @@ fn small_losses_lanes(
     me: usize,
     consts: (f64, f64, f64),
     out: PerAgent,
-    pairs: impl Fn(&Small, usize, usize, (f64, f64, f64)) -> ([f64; LANES], [f64; LANES]),
+    pairs: impl Fn(&Small, usize, usize, (f64, f64, f64)) -> (Lanes, Lanes),
 ) {
     let n = n.min(SMALL);
     let k_alpha = consts.0;
@@ -338,7 +354,7 @@ fn small_losses_lanes(
         let mut acc = risks[a];
         let mut b0 = a + 1;
         while b0 < n {
-            let (bound, loss) = &pairs(s, a, b0, consts);
+            let (Lanes(bound), Lanes(loss)) = &pairs(s, a, b0, consts);
             let b0c = b0.min(SMALL_ROOM - LANES);
             for (r, l) in risks[b0c..b0c + LANES].iter_mut().zip(loss) {
                 acc += l;
@@ -593,6 +609,7 @@ pub fn lane_rows(
 /// `r_s / 2` (method.md, second edition, section 3): only pairs closer than `r_s / 2`
 /// count in any risk, and it keeps a row only for its neighbours closer than `r_s / 2`.
 /// The command is always finite and inside the agent's box.
+#[inline]
 pub fn decide_with(
     agents: &[AgentObs],
     me: usize,
@@ -753,8 +770,11 @@ fn constraints_into(
         let mut risks = [0.0; SMALL_ROOM];
         let (mut bounds, mut bounds2, mut losses) =
             ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
-        for (slot, &k) in ws.visible.iter().enumerate() {
-            ws.small.set(slot, &agents[k]);
+        if n == agents.len() {
+            // Everyone visible, in order (no sensing range).
+            ws.small.fill(agents.iter());
+        } else {
+            ws.small.fill(ws.visible.iter().map(|&k| &agents[k]));
         }
         ws.small.pad(n);
         small_losses(
@@ -1134,9 +1154,7 @@ mod tests {
             );
         prop::collection::vec(agent, 2..=SMALL).prop_map(|agents| {
             let mut s = Small::default();
-            for (k, a) in agents.iter().enumerate() {
-                s.set(k, a);
-            }
+            s.fill(agents.iter());
             s.pad(agents.len());
             (s, agents.len())
         })
