@@ -702,10 +702,15 @@ kill $guard 2>/dev/null
 exit $rc"#
     ));
     let log = std::fs::read_to_string(dir.path().join("run.log")).unwrap_or_default();
+    // Every error a node reported (any case; RustDDS's own "Cannot remove" at teardown
+    // left out) and what launch.sh said, so that a failure names its cause.
     let tail: Vec<&str> = log
         .lines()
-        .filter(|l| l.contains("error") || l.contains("launch.sh"))
-        .take(20)
+        .filter(|l| {
+            let lower = l.to_lowercase();
+            (lower.contains("error") && !l.contains("Cannot remove")) || l.contains("launch.sh")
+        })
+        .take(40)
         .collect();
     assert!(
         out.status.success(),
