@@ -770,12 +770,7 @@ fn constraints_into(
         let mut risks = [0.0; SMALL_ROOM];
         let (mut bounds, mut bounds2, mut losses) =
             ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
-        if n == agents.len() {
-            // Everyone visible, in order (no sensing range).
-            ws.small.fill(agents.iter());
-        } else {
-            ws.small.fill(ws.visible.iter().map(|&k| &agents[k]));
-        }
+        ws.small.fill(ws.visible.iter().map(|&k| &agents[k]));
         ws.small.pad(n);
         small_losses(
             &ws.small,

@@ -32,9 +32,6 @@ use std::process::{Command, Output};
 use std::time::Duration;
 use support::{in_netns, netns_available, output_within, root};
 
-/// One Chromium at a time: the machine has two cores.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 fn require() -> bool {
     std::env::var("RISKSHARE_REQUIRE_FOXGLOVE").is_ok_and(|v| v == "1")
 }
@@ -88,8 +85,7 @@ fn node() -> Option<PathBuf> {
 /// node and Chromium, for Studio; also needs `unshare -n`.
 fn studio() -> Option<(PathBuf, PathBuf)> {
     let node = node()?;
-    let chromium = std::env::var_os("RISKSHARE_CHROMIUM")
-        .map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from);
+    let chromium = support::chromium();
     if !chromium.exists() {
         skip(
             "Foxglove Studio in Chromium",
@@ -377,7 +373,7 @@ fn foxglove_studio_opens_riskshare_bags_with_the_layout_and_draws_the_markers() 
     let Some((node, chromium)) = studio() else {
         return;
     };
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = support::serial();
     let dir = tempfile::tempdir().expect("tmp");
     let mut bags = recorded(dir.path());
     bags.extend(recorded_over_dds(dir.path()).map(|b| ("swap6_dds".to_string(), b)));
@@ -401,7 +397,7 @@ fn foxglove_studio_draws_nothing_for_a_bag_without_markers_and_refuses_an_uninde
     let Some((node, chromium)) = studio() else {
         return;
     };
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = support::serial();
     let dir = tempfile::tempdir().expect("tmp");
     let scn = Scenario::from_file(&root().join("scenarios/swap6.toml")).expect("swap6");
     let off = dir.path().join("off.mcap");

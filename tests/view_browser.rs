@@ -18,9 +18,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-/// One browser at a time: two would share the two cores and each other's timings.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 /// The Python (with websocket-client and mcap-ros2-support) and the Chromium to use.
 fn browser() -> Option<(PathBuf, PathBuf)> {
     let require = std::env::var("RISKSHARE_REQUIRE_BROWSER").is_ok_and(|v| v == "1");
@@ -29,10 +26,7 @@ fn browser() -> Option<(PathBuf, PathBuf)> {
         eprintln!("\n*** SKIPPED the browser test of `riskshare view`: {why} ***\n");
         None
     };
-    let chromium = match std::env::var_os("RISKSHARE_CHROMIUM") {
-        Some(c) => PathBuf::from(c),
-        None => PathBuf::from("/usr/bin/chromium"),
-    };
+    let chromium = support::chromium();
     if !chromium.exists() {
         return skip(format!(
             "no Chromium at {} (launch_scripts/setup.sh --browser installs Debian's; \
@@ -116,7 +110,7 @@ fn the_view_of_the_24_agent_swap_draws_every_agent_at_its_odometry_offline() {
     let Some((python, chromium)) = browser() else {
         return;
     };
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = support::serial();
     let dir = tempfile::tempdir().expect("tmp");
     let bag = dir.path().join("swap24.mcap");
     let page = dir.path().join("swap24.html");
@@ -153,7 +147,7 @@ fn the_view_of_100_agents_over_1200_steps_stays_bounded_and_draws_every_step() {
     let Some((python, chromium)) = browser() else {
         return;
     };
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = support::serial();
     let dir = tempfile::tempdir().expect("tmp");
     let bag = dir.path().join("swap100.mcap");
     let page = dir.path().join("swap100.html");

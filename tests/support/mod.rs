@@ -98,12 +98,20 @@ where
     rerun_in_netns(test);
 }
 
-/// Serialises the DDS tests of one test binary: each starts several (up to 51)
-/// processes on a 2-core machine, and running them side by side (the harness's default)
-/// starves them all (missed discovery, late commands) and measures nothing.
+/// Serialises the heavy tests of one test binary (DDS runs of up to 51 processes, a
+/// Chromium each): on a 2-core machine, running them side by side (the harness's
+/// default) starves them all (missed discovery, late commands, timings) and measures
+/// nothing.
 pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The Chromium the browser tests use: `RISKSHARE_CHROMIUM`, else Debian's
+/// `/usr/bin/chromium` (what `launch_scripts/setup.sh --browser` installs).
+pub fn chromium() -> PathBuf {
+    std::env::var_os("RISKSHARE_CHROMIUM")
+        .map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from)
 }
 
 /// Runs `cmd` with its output captured, for at most `limit`: `None` (after killing it)
