@@ -681,20 +681,18 @@ fn fifty_agent_processes_in_realtime_at_20_hz_stay_safe() {
     // More than 12 RustDDS participants need multicast on loopback (docs/ros.md); it
     // stays inside this namespace.
     //
-    // The agents run the first edition's method (paper shares, world split, uniform
-    // relaxation). With the second edition's default `relclip` split this load (commands
-    // applied 1-3 steps after the state they answer, 2 cores for 51 processes) gave 3 and
-    // 18 violating states (min margin -0.01 and -0.08 m) in two of four full-suite runs:
-    // the clipped relative offset credits neighbour motion that is stale by the time the
-    // command is applied. That is an open weakness of the second edition under latency
-    // (docs/failures.md), not something this test of the node stack under load may hide
-    // or tune away; the world split credits no neighbour motion.
+    // The agents run the scenario's method, the second edition's defaults (gated
+    // shares, `relclip` split, staged relaxation). Under this load (2 cores for 51
+    // processes) most commands reach the simulator 1-3 steps after the state they
+    // answer; without the simulator's command-age limit (`--max-command-age`, default
+    // 2: an older answer is zeroed) 4 of 8 runs violated the margin, with it 0 of 10
+    // (docs/failures.md, "Load"). The test keeps that default: it is what makes the
+    // node stack safe under load, not a setting tuned for the test.
     let out = in_netns(&format!(
         r#"ip link set lo multicast on || exit 98
 ( sleep 150 & s=$!; trap 'kill $s; exit 0' TERM; wait $s; kill -TERM $$ ) >/dev/null 2>&1 & guard=$!
 t0=$(date +%s%N)
-launch_scripts/launch.sh {SWAP6} --agents 50 --mode realtime --rate 20 --out {d}/run.mcap \
-  --allocation paper --split world --relaxation uniform -- \
+launch_scripts/launch.sh {SWAP6} --agents 50 --mode realtime --rate 20 --out {d}/run.mcap -- \
   --max-steps 200 --stats {d}/stats.json --discovery-timeout 90 > {d}/summary.json 2> {d}/run.log
 rc=$?
 echo "WALL_MS $(( ($(date +%s%N) - t0) / 1000000 ))"
@@ -728,7 +726,8 @@ exit $rc"#
          late fraction {:.3} (commands not stamped with the current step at its tick), \
          applied by age in steps {:?} of {applied}, zero commands {}, \
          longest miss run {} steps, max command gap {:.0} ms, max step interval {:.0} ms, \
-         latency p50 {:.1} ms p99 {:.1} ms (on-time ones), min margin {:.3} m, violations {}",
+         latency p50 {:.1} ms p99 {:.1} ms (on-time ones), aged out {}, min margin {:.3} m, \
+         violations {}",
         stats.steps,
         stats.wall_s,
         String::from_utf8_lossy(&out.stdout).trim(),
@@ -740,10 +739,17 @@ exit $rc"#
         stats.max_step_interval_ms,
         stats.latency_us.p50 / 1e3,
         stats.latency_us.p99 / 1e3,
+        stats.aged_out,
         trial.min_margin_m,
         trial.violations
     );
     assert_eq!(stats.agents, 50);
+    assert_eq!(
+        stats.applied_command_age_steps.get(3),
+        Some(&0),
+        "a command answering a state more than 2 steps old was applied: {:?}",
+        stats.applied_command_age_steps
+    );
     assert_eq!(trial.violations, 0, "violation under load");
     let trace = read_trace(&dir.path().join("run.mcap")).expect("bag");
     assert_bag_has_every_step(&trace, &stats, trace.scenario.dt);

@@ -55,9 +55,14 @@ pub struct SimStats {
     /// one before (1), two before (2), or older (3): a late command is held and applied
     /// one step later rather than lost.
     pub applied_command_age_steps: Vec<u64>,
-    /// Realtime: agent-steps integrated with a zero command (none yet, or expired after
-    /// `--cmd-timeout`), among discovered agents.
+    /// Realtime: agent-steps integrated with a zero command (none yet, expired after
+    /// `--cmd-timeout`, or aged out: see `aged_out`), among discovered agents.
     pub zero_commands: u64,
+    /// Realtime: agent-steps whose held command answered a state more than
+    /// `--max-command-age` steps before the current one, integrated as zero instead
+    /// (also counted in `zero_commands`).
+    #[serde(default)]
+    pub aged_out: u64,
     /// Agent-steps whose command answered the step but whose `RiskState` of that stamp
     /// had not arrived when the step was integrated (recorded without diagnostics).
     /// Always 0 in lockstep, which waits for both; in realtime the simulator reads the
@@ -269,7 +274,19 @@ pub struct SimCore {
     misses: u64,
     applied_age: [u64; AGE_BUCKETS],
     expired: u64,
+    aged_out: u64,
     missing_risk: u64,
+}
+
+/// When a realtime simulator stops applying an agent's held command (and integrates
+/// zero instead).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CommandLimits {
+    /// Wall time since the command was received (`--cmd-timeout`).
+    pub timeout: Duration,
+    /// Steps between the state the command answers (its stamp) and the current one
+    /// (`--max-command-age`).
+    pub max_age_steps: u64,
 }
 
 /// What the simulator applies at one step.
@@ -312,6 +329,7 @@ impl SimCore {
             misses: 0,
             applied_age: [0; AGE_BUCKETS],
             expired: 0,
+            aged_out: 0,
             missing_risk: 0,
         }
     }
@@ -404,14 +422,15 @@ impl SimCore {
     }
 
     /// Realtime, at the tick of step `k` (published at `t_pub`; now `now`): each agent's
-    /// newest command unless older than `cmd_timeout` (then zero). A discovered agent
-    /// that has not answered `k` counts a miss.
+    /// newest command unless it was received more than `limits.timeout` ago or answers
+    /// a state more than `limits.max_age_steps` steps before `k` (then zero). A
+    /// discovered agent that has not answered `k` counts a miss.
     pub fn apply_realtime(
         &mut self,
         k: u64,
         t_pub: Instant,
         now: Instant,
-        cmd_timeout: Duration,
+        limits: CommandLimits,
     ) -> Applied {
         let n = self.names.len();
         let mut out = Applied {
@@ -420,13 +439,17 @@ impl SimCore {
         };
         for j in 0..n {
             if let Some((s, u, at)) = self.links[j].cmd {
-                if now.saturating_duration_since(at) <= cmd_timeout {
+                let age = (k.saturating_sub(s) as f64 / self.step_nanos).round() as u64;
+                if now.saturating_duration_since(at) > limits.timeout {
+                    self.expired += 1;
+                } else if age > limits.max_age_steps {
+                    self.expired += 1;
+                    self.aged_out += 1;
+                } else {
                     out.commands[j] = self.in_box(j, u);
                     out.answered[j] = Some(s);
-                    let age = (k.saturating_sub(s) as f64 / self.step_nanos).round() as usize;
-                    self.applied_age[age.min(AGE_BUCKETS - 1)] += 1;
-                } else {
-                    self.expired += 1;
+                    let bucket = usize::try_from(age).unwrap_or(usize::MAX);
+                    self.applied_age[bucket.min(AGE_BUCKETS - 1)] += 1;
                 }
                 if s == k {
                     self.latencies
@@ -491,6 +514,7 @@ impl SimCore {
             clamped_commands,
             applied_command_age_steps: self.applied_age.to_vec(),
             zero_commands: self.expired,
+            aged_out: self.aged_out,
             missing_risk: self.missing_risk,
             latency_us: latency_stats(&mut self.latencies),
             interrupted: false,
@@ -830,6 +854,14 @@ mod tests {
         Event::Cmd(j, convert::command(stamp, u), at)
     }
 
+    /// Realtime limits: `timeout_ms` of wall time, `max_age_steps` steps.
+    fn limits(timeout_ms: u64, max_age_steps: u64) -> CommandLimits {
+        CommandLimits {
+            timeout: Duration::from_millis(timeout_ms),
+            max_age_steps,
+        }
+    }
+
     fn risk(name: &str, stamp: u64) -> Event {
         let names = vec!["a".to_string(), "b".to_string()];
         let d = Decision::stop(Vec2::zeros(), Some(crate::model::MethodParams::default()));
@@ -900,6 +932,34 @@ mod tests {
         assert_eq!((stats.misses, stats.max_consecutive_misses), (4, 3));
     }
 
+    /// A command that answers a state more than `max_age_steps` steps old is zeroed even
+    /// when it arrived just now (it certifies nothing for the current state), and
+    /// counted as aged out; one that answers a state exactly that old is applied.
+    #[test]
+    fn realtime_zeroes_a_fresh_command_that_answers_a_state_older_than_the_age_limit() {
+        let mut c = core();
+        let t0 = Instant::now();
+        c.begin_step(0);
+        c.begin_step(STEP);
+        c.begin_step(2 * STEP);
+        // Received at t0 (fresh), stamped with step 0.
+        c.handle(cmd(0, 0, Vec2::new(0.4, 0.0), t0));
+        let at_age_2 = c.apply_realtime(2 * STEP, t0, t0, limits(500, 2));
+        assert_eq!(at_age_2.commands[0], Vec2::new(0.4, 0.0));
+        assert_eq!(at_age_2.answered[0], Some(0));
+        c.begin_step(3 * STEP);
+        let at_age_3 = c.apply_realtime(3 * STEP, t0, t0, limits(500, 2));
+        assert_eq!(at_age_3.commands[0], Vec2::zeros());
+        assert_eq!(at_age_3.answered[0], None);
+        // A wider limit applies it again.
+        let wider = c.apply_realtime(3 * STEP, t0, t0, limits(500, 3));
+        assert_eq!(wider.commands[0], Vec2::new(0.4, 0.0));
+        let stats = c.stats("realtime", 3, 1.0);
+        assert_eq!(stats.aged_out, 1);
+        assert_eq!(stats.zero_commands, 1);
+        assert_eq!(stats.applied_command_age_steps, vec![0, 0, 1, 1]);
+    }
+
     #[test]
     fn realtime_holds_a_late_command_then_zeroes_it_once_expired() {
         let mut c = core();
@@ -925,12 +985,7 @@ mod tests {
         c.handle(cmd(1, 0, Vec2::new(0.4, 0.0), t0));
         // Step 1: nothing new from b; its step-0 command is held, one step old.
         c.begin_step(STEP);
-        let applied = c.apply_realtime(
-            STEP,
-            t0,
-            t0 + Duration::from_millis(100),
-            Duration::from_millis(500),
-        );
+        let applied = c.apply_realtime(STEP, t0, t0 + Duration::from_millis(100), limits(500, 2));
         assert_eq!(applied.commands[1], Vec2::new(0.4, 0.0));
         assert_eq!(applied.answered[1], Some(0));
         let d = c.diagnostics(STEP, &applied.commands, &applied.answered);
@@ -938,7 +993,7 @@ mod tests {
         assert_eq!(d.status[1].value("command_stamp_ns"), Some("0"));
         // Much later: expired, zero; a never-discovered agent is not counted as missing.
         let late = t0 + Duration::from_secs(2);
-        let applied = c.apply_realtime(2 * STEP, t0, late, Duration::from_millis(500));
+        let applied = c.apply_realtime(2 * STEP, t0, late, limits(500, 2));
         assert_eq!(applied.commands[1], Vec2::zeros());
         let stats = c.stats("realtime", 3, 1.0);
         assert_eq!(stats.applied_command_age_steps, vec![0, 1, 0, 0]);
@@ -1086,7 +1141,7 @@ mod tests {
         // By the next tick the agent is at 0.8 m/s: 4 m/s^2 for 0.1 s would exceed 1 m/s.
         c.set_boxes(&obs(Vec2::new(0.8, 0.0)));
         c.begin_step(STEP);
-        let applied = c.apply_realtime(STEP, t0, t0, Duration::from_secs(1));
+        let applied = c.apply_realtime(STEP, t0, t0, limits(1000, 2));
         assert_eq!(applied.answered[0], Some(0));
         assert!((applied.commands[0].x - 2.0).abs() < 1e-12, "{applied:?}");
         let d = c.diagnostics(STEP, &applied.commands, &applied.answered);

@@ -9,7 +9,8 @@
 //!   run's at every step, because every agent decides from the same observation with the
 //!   same function, and f64 survive CDR unchanged.
 //! - **realtime**: one step per `1/rate` s of wall time; the newest command of each
-//!   agent is held, and zeroed once older than `cmd_timeout`.
+//!   agent is held, and zeroed once older than `cmd_timeout` or once the state it
+//!   answers is more than `max_command_age` steps old ([`core::CommandLimits`]).
 //!
 //! Before step 0 it waits until every required agent is discovered (its `spec`
 //! received, and its readers and writers matched), or fails with the missing names.

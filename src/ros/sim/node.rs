@@ -431,7 +431,10 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let mut interrupted = false;
     let step_timeout = Duration::from_secs_f64(args.step_timeout);
     let period = Duration::from_secs_f64(1.0 / rate);
-    let cmd_timeout = Duration::from_secs_f64(args.cmd_timeout);
+    let limits = super::core::CommandLimits {
+        timeout: Duration::from_secs_f64(args.cmd_timeout),
+        max_age_steps: args.max_command_age,
+    };
     let t_start = Instant::now();
     let mut next_tick = t_start;
     let mut last_pub: Option<Instant> = None;
@@ -472,8 +475,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
                     interrupted = true;
                     break;
                 }
-                sim.core
-                    .apply_realtime(k, t_pub, Instant::now(), cmd_timeout)
+                sim.core.apply_realtime(k, t_pub, Instant::now(), limits)
             }
         };
         let commands = applied.commands;
