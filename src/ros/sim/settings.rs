@@ -87,9 +87,11 @@ pub struct SimArgs {
     pub cmd_timeout: f64,
     /// Realtime: the oldest state, in steps before the current one, whose answer is
     /// still applied. A command certifies its agent's rows for the state it answers
-    /// (its stamp); one that answers an older state is zeroed instead, and stopping
-    /// keeps the agent's own row of every pair outside the noise buffer (both splits
-    /// leave it a non-negative allowance). Commands one and two steps late are applied.
+    /// (its stamp); one that answers an older state is zeroed instead. For a single
+    /// integrator under the `relclip` (default) or `world` split, stopping keeps its own
+    /// row of every pair outside the noise buffer (both leave it a non-negative
+    /// allowance; `relative` does not); a double integrator's zero is zero
+    /// acceleration. With the default, commands one and two steps late are applied.
     #[arg(long, default_value_t = 2)]
     pub max_command_age: u64,
     /// Seconds to wait for the agents before step 0.
