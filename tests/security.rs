@@ -156,20 +156,45 @@ fn participant(name: &str, enclave: Option<PathBuf>) -> Participant {
 /// For `secs`, publishes `u` on /agent_0/cmd_vel (stamped 0, which the simulator takes
 /// if it takes anything: nothing is held yet) and reads /agent_0/odom; returns the
 /// odometry positions received.
-async fn attempt(p: &Participant, secs: f64, u: Vec2) -> Vec<(u64, Vec2)> {
+async fn attempt(p: &Participant, watch: &Participant, secs: f64, u: Vec2) -> Vec<(u64, Vec2)> {
     let mut seen = Vec::new();
+    let mut newest = 0;
     let until = Instant::now() + Duration::from_secs_f64(secs);
     while Instant::now() < until {
-        if let Some(cmd) = &p.cmd {
-            let _ = cmd.publish(convert::command(0, u));
+        while let Ok(Some((m, _))) = watch.odom.take() {
+            newest = newest.max(convert::odom_state(&m).expect("odometry").stamp_nanos);
         }
         while let Ok(Some((m, _))) = p.odom.take() {
             let s = convert::odom_state(&m).expect("odometry");
+            newest = newest.max(s.stamp_nanos);
             seen.push((s.stamp_nanos, s.position));
+        }
+        // Stamped with the newest state anyone here has seen, as a genuine answer would
+        // be: the simulator applies no command more than two steps older than the
+        // current one, and an attacker who knows the time must still be refused.
+        if let Some(cmd) = &p.cmd {
+            let _ = cmd.publish(convert::command(newest, u));
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     seen
+}
+
+/// Waits (up to 30 s) for `p`'s first odometry of agent_0 and returns its position:
+/// secured discovery (authentication, then matching) can take seconds on a loaded
+/// machine.
+async fn first_odometry(p: &Participant, who: &str, sim_log: impl Fn() -> String) -> Vec2 {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        if let Ok(Some((m, _))) = p.odom.take() {
+            return convert::odom_state(&m).expect("odometry").position;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    panic!(
+        "{who} read no odometry within 30 s; simulator log:\n{}",
+        sim_log()
+    )
 }
 
 async fn hostile_inside() {
@@ -201,17 +226,22 @@ async fn hostile_inside() {
         .with_agents(2)
         .expect("2 agents");
     let start = scn.for_trial(scn.seed).agents[0].start;
+    let sim_log = || std::fs::read_to_string(dir.path().join("sim.log")).unwrap_or_default();
+    // The test's own clock: a participant with agent_1's valid certificate that only
+    // reads agent_0's odometry, so that every attempt below carries a current stamp.
+    let watch = participant("watch", Some(ks.join("enclaves/agent_1")));
+    first_odometry(&watch, "the watching participant", sim_log).await;
 
     // 1. No certificate at all.
     let plain = participant("intruder", None);
-    let seen = attempt(&plain, 3.0, Vec2::new(1.0, 0.0)).await;
+    let seen = attempt(&plain, &watch, 3.0, Vec2::new(1.0, 0.0)).await;
     assert!(
         seen.is_empty(),
         "an unauthenticated participant read odometry"
     );
     // 2. A certificate (CN=agent_0, even) from another CA.
     let fake = participant("agent_0", Some(foreign.join("enclaves/agent_0")));
-    let seen = attempt(&fake, 3.0, Vec2::new(1.0, 0.0)).await;
+    let seen = attempt(&fake, &watch, 3.0, Vec2::new(1.0, 0.0)).await;
     assert!(seen.is_empty(), "a foreign-CA participant read odometry");
     drop((plain, fake));
     // 3. agent_1's valid certificate, on agent_0's cmd_vel.
@@ -225,7 +255,7 @@ async fn hostile_inside() {
                 format!("refused locally: {e}")
             })
     );
-    let seen_by_1 = attempt(&other, 3.0, Vec2::new(1.0, 0.0)).await;
+    let seen_by_1 = attempt(&other, &watch, 3.0, Vec2::new(1.0, 0.0)).await;
     // agent_1 may read odometry (its permissions allow rt/*/odom): where agent_0 is.
     let before = seen_by_1.last().map(|s| s.1);
     drop(other);
@@ -237,24 +267,9 @@ async fn hostile_inside() {
         "agent_0 may publish its own cmd_vel: {:?}",
         own.cmd_error
     );
-    // Its secured discovery (authentication, then matching) can take seconds on a
-    // loaded machine: wait for its first odometry before the 4 s of commands.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut first_seen = None;
-    while first_seen.is_none() && Instant::now() < deadline {
-        if let Ok(Some((m, _))) = own.odom.take() {
-            first_seen = Some(convert::odom_state(&m).expect("odometry").position);
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    let sim_log = || std::fs::read_to_string(dir.path().join("sim.log")).unwrap_or_default();
-    let first_seen = first_seen.unwrap_or_else(|| {
-        panic!(
-            "agent_0's own participant read no odometry within 30 s; simulator log:\n{}",
-            sim_log()
-        )
-    });
-    let seen = attempt(&own, 4.0, Vec2::new(1.0, 0.0)).await;
+    // Its first odometry before the 4 s of commands.
+    let first_seen = first_odometry(&own, "agent_0's own participant", sim_log).await;
+    let seen = attempt(&own, &watch, 4.0, Vec2::new(1.0, 0.0)).await;
     // Where agent_0 was before its own commands, and where they took it.
     let first = first_seen;
     let last = seen.last().map_or(first, |s| s.1);
