@@ -192,6 +192,9 @@ pub(crate) struct AgentLink {
     consecutive_misses: u32,
     max_consecutive_misses: u32,
     max_command_gap: Duration,
+    /// Realtime: the stamp and age (steps) of the held command zeroed at the last tick
+    /// for answering a state older than the command-age limit.
+    aged_out: Option<(u64, u64)>,
 }
 
 impl AgentLink {
@@ -438,6 +441,7 @@ impl SimCore {
             answered: vec![None; n],
         };
         for j in 0..n {
+            self.links[j].aged_out = None;
             if let Some((s, u, at)) = self.links[j].cmd {
                 let age = (k.saturating_sub(s) as f64 / self.step_nanos).round() as u64;
                 if now.saturating_duration_since(at) > limits.timeout {
@@ -445,6 +449,7 @@ impl SimCore {
                 } else if age > limits.max_age_steps {
                     self.expired += 1;
                     self.aged_out += 1;
+                    self.links[j].aged_out = Some((s, age));
                 } else {
                     out.commands[j] = self.in_box(j, u);
                     out.answered[j] = Some(s);
@@ -697,7 +702,17 @@ impl SimCore {
                         DiagnosticStatus::WARN,
                         format!("held the command stamped {s} ns"),
                     ),
-                    None => (DiagnosticStatus::ERROR, "no command: zero".to_string()),
+                    // A deliberate stop, not a missing agent.
+                    None => match link.aged_out {
+                        Some((s, age)) => (
+                            DiagnosticStatus::WARN,
+                            format!(
+                                "the held command (stamped {s} ns) answers a state {age} steps \
+                                 old, past --max-command-age: zero"
+                            ),
+                        ),
+                        None => (DiagnosticStatus::ERROR, "no command: zero".to_string()),
+                    },
                 };
                 if clamped {
                     message.push_str("; clamped into the box");
@@ -733,6 +748,7 @@ impl SimCore {
                             .into(),
                         ),
                         kv("consecutive_misses", link.consecutive_misses.to_string()),
+                        kv("aged_out", link.aged_out.is_some().to_string()),
                     ],
                 }
             })
@@ -951,6 +967,15 @@ mod tests {
         let at_age_3 = c.apply_realtime(3 * STEP, t0, t0, limits(500, 2));
         assert_eq!(at_age_3.commands[0], Vec2::zeros());
         assert_eq!(at_age_3.answered[0], None);
+        // /diagnostics tells a deliberate stop from a missing agent.
+        let d = c.diagnostics(3 * STEP, &at_age_3.commands, &at_age_3.answered);
+        assert_eq!(d.status[0].level, DiagnosticStatus::WARN);
+        assert_eq!(d.status[0].value("aged_out"), Some("true"));
+        assert!(
+            d.status[0].message.contains("3 steps old"),
+            "{}",
+            d.status[0].message
+        );
         // A wider limit applies it again.
         let wider = c.apply_realtime(3 * STEP, t0, t0, limits(500, 3));
         assert_eq!(wider.commands[0], Vec2::new(0.4, 0.0));
