@@ -3,7 +3,8 @@
 # host (launch.sh inside a private namespace, `lo` multicast on) and on 3 simulated
 # hosts (launch_scripts/multihost.sh) at 0, 2 and 10 ms one-way delay, then 20 and 50 ms
 # with 6 agents (where shares start to disagree). Per run: misses (steps whose command
-# came late), state-to-command latency p50/p99 (the simulator's --stats), violations,
+# came late), agent-steps zeroed for answering a state more than --max-command-age steps
+# old, state-to-command latency p50/p99 (the simulator's --stats), violations,
 # and the share-disagreement figures of docs/method.md ("Agreement and smoothness"):
 # pair observations with |w_ij + w_ji - 1| > 1e-9 and the largest gap.
 # Needs root and `cargo build --release`. Prints a Markdown table.
@@ -18,15 +19,15 @@ trap 'rm -rf "$out"' EXIT
 field() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, d))" "$@"; }
 row() {
   local hosts="$1" n="$2" delay="$3" s="$4" sum="$5"
-  printf "| %s | %s | %s | %s | %s | %.0f | %.0f | %s | %s of %s | %.3g |\n" "$hosts" "$n" "$delay" \
-    "$(field "$s" steps)" "$(field "$s" misses)" \
+  printf "| %s | %s | %s | %s | %s | %s | %.0f | %.0f | %s | %s of %s | %.3g |\n" "$hosts" "$n" "$delay" \
+    "$(field "$s" steps)" "$(field "$s" misses)" "$(field "$s" "aged_out")" \
     "$(field "$s" "latency_us['p50']")" "$(field "$s" "latency_us['p99']")" \
     "$(field "$sum" "trials[0]['violations']")" \
     "$(field "$sum" "trials[0]['share_disagreements']")" "$(field "$sum" "trials[0]['share_pairs']")" \
     "$(field "$sum" "trials[0]['share_disagreement_max']")"
 }
-echo "| hosts | agents | one-way delay (ms) | steps | misses | latency p50 (us) | p99 (us) | violations | share disagreements | largest gap |"
-echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+echo "| hosts | agents | one-way delay (ms) | steps | misses | zeroed as too old | latency p50 (us) | p99 (us) | violations | share disagreements | largest gap |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for n in 6 12; do
   unshare -n bash -c 'ip link set lo up; ip link set lo multicast on; exec "$@"' sh \
     "$repo/launch_scripts/launch.sh" "$scn" --agents "$n" --mode realtime --rate 20 \
