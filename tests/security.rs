@@ -153,9 +153,10 @@ fn participant(name: &str, enclave: Option<PathBuf>) -> Participant {
     }
 }
 
-/// For `secs`, publishes `u` on /agent_0/cmd_vel (stamped 0, which the simulator takes
-/// if it takes anything: nothing is held yet) and reads /agent_0/odom; returns the
-/// odometry positions received.
+/// For `secs`, publishes `u` on /agent_0/cmd_vel, stamped with the newest odometry
+/// stamp that `p` or `watch` has read (a command the simulator would apply if it took
+/// the sender's commands at all), and reads /agent_0/odom; returns the odometry
+/// positions `p` received.
 async fn attempt(p: &Participant, watch: &Participant, secs: f64, u: Vec2) -> Vec<(u64, Vec2)> {
     let mut seen = Vec::new();
     let mut newest = 0;
