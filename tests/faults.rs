@@ -685,7 +685,7 @@ fn fifty_agent_processes_in_realtime_at_20_hz_stay_safe() {
     // shares, `relclip` split, staged relaxation). Under this load (2 cores for 51
     // processes) most commands reach the simulator 1-3 steps after the state they
     // answer; without the simulator's command-age limit (`--max-command-age`, default
-    // 2: an older answer is zeroed) 4 of 8 runs violated the margin, with it 0 of 10
+    // 2: an older answer is zeroed) 4 of 9 runs violated the margin, with it 0 of 17
     // (docs/failures.md, "Load"). The test keeps that default: it is what makes the
     // node stack safe under load, not a setting tuned for the test.
     let out = in_netns(&format!(
