@@ -609,8 +609,40 @@ pub fn lane_rows(
 /// `r_s / 2` (method.md, second edition, section 3): only pairs closer than `r_s / 2`
 /// count in any risk, and it keeps a row only for its neighbours closer than `r_s / 2`.
 /// The command is always finite and inside the agent's box.
-#[inline]
 pub fn decide_with(
+    agents: &[AgentObs],
+    me: usize,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    solver: Solver,
+    ws: &mut Workspace,
+) -> Decision {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (checked just above), the one feature the callee is
+        // compiled for.
+        return unsafe { decide_with_avx(agents, me, (nominal, own_rows), params, solver, ws) };
+    }
+    decide_value(agents, me, (nominal, own_rows), params, solver, ws)
+}
+
+/// [`decide_value`] compiled for AVX (see [`decide_parts`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn decide_with_avx(
+    agents: &[AgentObs],
+    me: usize,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    solver: Solver,
+    ws: &mut Workspace,
+) -> Decision {
+    decide_value(agents, me, (nominal, own_rows), params, solver, ws)
+}
+
+/// The body of [`decide_with`].
+#[inline(always)]
+fn decide_value(
     agents: &[AgentObs],
     me: usize,
     (nominal, own_rows): (Vec2, &[HalfPlane]),
@@ -652,6 +684,40 @@ pub fn decide_into(
     (solver, ws): (Solver, &mut Workspace),
     out: &mut Decision,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (checked just above), the one feature the callee is
+        // compiled for.
+        unsafe { decide_into_avx(agents, me, (nominal, own_rows), params, (solver, ws), out) };
+        return;
+    }
+    decide_in_place(agents, me, (nominal, own_rows), params, (solver, ws), out);
+}
+
+/// [`decide_in_place`] compiled for AVX (see [`decide_parts`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn decide_into_avx(
+    agents: &[AgentObs],
+    me: usize,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    (solver, ws): (Solver, &mut Workspace),
+    out: &mut Decision,
+) {
+    decide_in_place(agents, me, (nominal, own_rows), params, (solver, ws), out);
+}
+
+/// The body of [`decide_into`].
+#[inline(always)]
+fn decide_in_place(
+    agents: &[AgentObs],
+    me: usize,
+    (nominal, own_rows): (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    (solver, ws): (Solver, &mut Workspace),
+    out: &mut Decision,
+) {
     let (command, risk, status) = decide_parts(
         agents,
         me,
@@ -670,6 +736,12 @@ pub fn decide_into(
 
 /// The decision's command, own risk and status, with its neighbours written into
 /// `neighbours` (cleared first): what [`decide_with`] and [`decide_into`] put together.
+///
+/// Inlined, with everything it calls on the exact solver's path, into an AVX build of
+/// each (on x86-64 CPUs that have AVX, detected at run time): the scalar arithmetic is
+/// then encoded as three-operand VEX instructions (fewer moves between registers), and
+/// the answer is the same to the last bit (no fused multiply-add either way; every
+/// operation correctly rounded).
 #[inline(always)]
 fn decide_parts(
     agents: &[AgentObs],
@@ -738,6 +810,7 @@ pub fn constraints(
 
 /// [`constraints`] with the neighbours written into `neighbours` (cleared first);
 /// returns the agent's aggregated risk.
+#[inline(always)]
 fn constraints_into(
     agents: &[AgentObs],
     me: usize,
@@ -835,6 +908,7 @@ type PerAgentView<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
 /// place among them), the share, allowance and row of every neighbour within the
 /// interaction range (`reach2` = its square), pushed onto `rows` and `row_bounds`, and
 /// its [`NeighbourShare`] onto `neighbours` (cleared first); returns `R_me`.
+#[inline(always)]
 fn neighbour_rows(
     (agents, me, params, reach2): (&[AgentObs], usize, &MethodParams, f64),
     (visible, me_v, (risks, bounds, bounds2, losses)): (&[usize], usize, PerAgentView),
@@ -1116,6 +1190,17 @@ mod tests {
     /// Up to [`SMALL`] agents with random states and specifications (double integrators
     /// among them), loaded into a [`Small`] as [`constraints_into`] loads them.
     fn small_scene() -> impl Strategy<Value = (Small, usize)> {
+        scene_agents().prop_map(|agents| {
+            let mut s = Small::default();
+            s.fill(agents.iter());
+            s.pad(agents.len());
+            (s, agents.len())
+        })
+    }
+
+    /// Two to [`SMALL`] agents with random states and specifications, double
+    /// integrators among them.
+    fn scene_agents() -> impl Strategy<Value = Vec<AgentObs>> {
         let agent = (
             (-6.0..6.0f64, -6.0..6.0f64, -2.0..2.0f64, -2.0..2.0f64),
             (0.05..1.0f64, 0.1..5.0f64, -0.3..0.3f64, -0.3..0.3f64),
@@ -1147,11 +1232,11 @@ mod tests {
                     }
                 },
             );
-        prop::collection::vec(agent, 2..=SMALL).prop_map(|agents| {
-            let mut s = Small::default();
-            s.fill(agents.iter());
-            s.pad(agents.len());
-            (s, agents.len())
+        prop::collection::vec(agent, 2..=SMALL).prop_map(|mut agents| {
+            for (k, a) in agents.iter_mut().enumerate() {
+                a.id = k;
+            }
+            agents
         })
     }
 
@@ -1247,6 +1332,47 @@ mod tests {
                 let (a, b) = (run_small(&s, n, me, consts, plain), run_small(&s, n, me, consts, avx));
                 for q in 0..4 {
                     prop_assert_eq!(bits(&a[q][..n]), bits(&b[q][..n]), "output {}", q);
+                }
+            }
+        }
+
+        /// The AVX build of the whole decision (`decide_with` and `decide_into` on a CPU
+        /// with AVX) gives the plain build's decision, to the last bit.
+        #[test]
+        fn the_avx_decision_equals_the_plain_one_bit_for_bit(
+            agents in scene_agents(),
+            me_pick in 0usize..SMALL,
+            nominal in (-2.0..2.0f64, -2.0..2.0f64),
+            range in prop::option::of(1.0..8.0f64),
+            paper in any::<bool>(),
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx") {
+                let me = me_pick % agents.len();
+                let nominal = Vec2::new(nominal.0, nominal.1);
+                let params = if paper {
+                    MethodParams::first_edition(0.95, 0.1)
+                } else {
+                    MethodParams::new(0.95, 0.1, crate::model::Allocation::Gated)
+                };
+                let params = params.map_err(|e| TestCaseError::fail(e.to_string()))?;
+                let params = params.with_sensing_range(range);
+                let input = (nominal, &[][..]);
+                let mut ws = Workspace::default();
+                let plain = decide_value(&agents, me, input, &params, Solver::Exact, &mut ws);
+                // SAFETY: only called where the CPU has AVX (checked above).
+                let avx = unsafe { decide_with_avx(&agents, me, input, &params, Solver::Exact, &mut ws) };
+                let mut into = plain.clone();
+                // SAFETY: as above.
+                unsafe { decide_into_avx(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut into) };
+                for d in [&avx, &into] {
+                    prop_assert_eq!(bits(&[d.command.x, d.command.y, d.risk]), bits(&[plain.command.x, plain.command.y, plain.risk]));
+                    prop_assert_eq!(d.status, plain.status);
+                    prop_assert_eq!(d.neighbours.len(), plain.neighbours.len());
+                    for (x, y) in d.neighbours.iter().zip(&plain.neighbours) {
+                        prop_assert_eq!(x.id, y.id);
+                        prop_assert_eq!(bits(&[x.risk, x.share, x.bound, x.allowance]), bits(&[y.risk, y.share, y.bound, y.allowance]));
+                    }
                 }
             }
         }

@@ -128,6 +128,7 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>) 
 /// [`solve_exact`] with a reusable buffer for the normalized rows (the decision's hot
 /// path: nothing is allocated once `unit` has grown to the largest row count). The
 /// answer is the same as [`solve_exact`]'s, to the last bit.
+#[inline(always)]
 pub fn solve_exact_with(
     target: Vec2,
     rows: &[HalfPlane],
@@ -149,6 +150,7 @@ const ZERO_ROW: HalfPlane = HalfPlane {
 /// incremental method (start from the box-clamped target; whenever a row is violated,
 /// the new optimum lies on that row's line, a one-dimensional problem over the rows
 /// before it and the box).
+#[inline(always)]
 fn solve_exact_into(
     target: Vec2,
     rows: &[HalfPlane],
