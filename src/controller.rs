@@ -617,39 +617,6 @@ pub fn decide_with(
     solver: Solver,
     ws: &mut Workspace,
 ) -> Decision {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU has AVX (checked just above), the one feature the callee is
-        // compiled for.
-        return unsafe { decide_with_avx(agents, me, (nominal, own_rows), params, solver, ws) };
-    }
-    decide_value(agents, me, (nominal, own_rows), params, solver, ws)
-}
-
-/// [`decide_value`] compiled for AVX (see [`decide_parts`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-fn decide_with_avx(
-    agents: &[AgentObs],
-    me: usize,
-    (nominal, own_rows): (Vec2, &[HalfPlane]),
-    params: &MethodParams,
-    solver: Solver,
-    ws: &mut Workspace,
-) -> Decision {
-    decide_value(agents, me, (nominal, own_rows), params, solver, ws)
-}
-
-/// The body of [`decide_with`].
-#[inline(always)]
-fn decide_value(
-    agents: &[AgentObs],
-    me: usize,
-    (nominal, own_rows): (Vec2, &[HalfPlane]),
-    params: &MethodParams,
-    solver: Solver,
-    ws: &mut Workspace,
-) -> Decision {
     let mut neighbours = Neighbours::new();
     let (command, risk, status) = decide_parts(
         agents,
@@ -684,40 +651,6 @@ pub fn decide_into(
     (solver, ws): (Solver, &mut Workspace),
     out: &mut Decision,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU has AVX (checked just above), the one feature the callee is
-        // compiled for.
-        unsafe { decide_into_avx(agents, me, (nominal, own_rows), params, (solver, ws), out) };
-        return;
-    }
-    decide_in_place(agents, me, (nominal, own_rows), params, (solver, ws), out);
-}
-
-/// [`decide_in_place`] compiled for AVX (see [`decide_parts`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-fn decide_into_avx(
-    agents: &[AgentObs],
-    me: usize,
-    (nominal, own_rows): (Vec2, &[HalfPlane]),
-    params: &MethodParams,
-    (solver, ws): (Solver, &mut Workspace),
-    out: &mut Decision,
-) {
-    decide_in_place(agents, me, (nominal, own_rows), params, (solver, ws), out);
-}
-
-/// The body of [`decide_into`].
-#[inline(always)]
-fn decide_in_place(
-    agents: &[AgentObs],
-    me: usize,
-    (nominal, own_rows): (Vec2, &[HalfPlane]),
-    params: &MethodParams,
-    (solver, ws): (Solver, &mut Workspace),
-    out: &mut Decision,
-) {
     let (command, risk, status) = decide_parts(
         agents,
         me,
@@ -737,13 +670,47 @@ fn decide_in_place(
 /// The decision's command, own risk and status, with its neighbours written into
 /// `neighbours` (cleared first): what [`decide_with`] and [`decide_into`] put together.
 ///
-/// Inlined, with everything it calls on the exact solver's path, into an AVX build of
-/// each (on x86-64 CPUs that have AVX, detected at run time): the scalar arithmetic is
-/// then encoded as three-operand VEX instructions (fewer moves between registers), and
-/// the answer is the same to the last bit (no fused multiply-add either way; every
-/// operation correctly rounded).
+/// On x86-64 CPUs with AVX (detected at run time) this is [`decide_parts_avx`]: the
+/// same body, with everything it calls on the exact solver's path inlined, compiled for
+/// AVX. Its scalar arithmetic is then encoded as three-operand VEX instructions (fewer
+/// moves between registers) and the answer is the same to the last bit (no fused
+/// multiply-add either way, every operation correctly rounded;
+/// `the_avx_decision_equals_the_plain_one_bit_for_bit`).
 #[inline(always)]
 fn decide_parts(
+    agents: &[AgentObs],
+    me: usize,
+    input: (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    (solver, ws): (Solver, &mut Workspace),
+    neighbours: &mut Neighbours,
+) -> (Vec2, f64, QpStatus) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (checked just above), the one feature the callee is
+        // compiled for.
+        return unsafe { decide_parts_avx(agents, me, input, params, (solver, ws), neighbours) };
+    }
+    decide_body(agents, me, input, params, (solver, ws), neighbours)
+}
+
+/// [`decide_body`] compiled for AVX (see [`decide_parts`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn decide_parts_avx(
+    agents: &[AgentObs],
+    me: usize,
+    input: (Vec2, &[HalfPlane]),
+    params: &MethodParams,
+    (solver, ws): (Solver, &mut Workspace),
+    neighbours: &mut Neighbours,
+) -> (Vec2, f64, QpStatus) {
+    decide_body(agents, me, input, params, (solver, ws), neighbours)
+}
+
+/// The body of [`decide_parts`].
+#[inline(always)]
+fn decide_body(
     agents: &[AgentObs],
     me: usize,
     (nominal, own_rows): (Vec2, &[HalfPlane]),
@@ -1336,8 +1303,9 @@ mod tests {
             }
         }
 
-        /// The AVX build of the whole decision (`decide_with` and `decide_into` on a CPU
-        /// with AVX) gives the plain build's decision, to the last bit.
+        /// The AVX build of the whole decision ([`decide_parts_avx`], what `decide_with`
+        /// and `decide_into` run on a CPU with AVX) gives the plain build's decision, to
+        /// the last bit.
         #[test]
         fn the_avx_decision_equals_the_plain_one_bit_for_bit(
             agents in scene_agents(),
@@ -1359,13 +1327,27 @@ mod tests {
                 let params = params.with_sensing_range(range);
                 let input = (nominal, &[][..]);
                 let mut ws = Workspace::default();
-                let plain = decide_value(&agents, me, input, &params, Solver::Exact, &mut ws);
+                let (mut plain_nb, mut avx_nb) = (Neighbours::new(), Neighbours::new());
+                let plain = decide_body(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut plain_nb);
                 // SAFETY: only called where the CPU has AVX (checked above).
-                let avx = unsafe { decide_with_avx(&agents, me, input, &params, Solver::Exact, &mut ws) };
-                let mut into = plain.clone();
-                // SAFETY: as above.
-                unsafe { decide_into_avx(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut into) };
-                for d in [&avx, &into] {
+                let avx = unsafe { decide_parts_avx(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut avx_nb) };
+                prop_assert_eq!(bits(&[avx.0.x, avx.0.y, avx.1]), bits(&[plain.0.x, plain.0.y, plain.1]));
+                prop_assert_eq!(avx.2, plain.2);
+                let plain = Decision {
+                    command: plain.0,
+                    nominal,
+                    risk: plain.1,
+                    neighbours: plain_nb,
+                    status: plain.2,
+                    method: Some(params),
+                    observed: Default::default(),
+                };
+                // The public entry points (AVX on this CPU) give the same decision.
+                let with = decide_with(&agents, me, input, &params, Solver::Exact, &mut ws);
+                let mut into = with.clone();
+                decide_into(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut into);
+                prop_assert_eq!(avx_nb.len(), plain.neighbours.len());
+                for d in [&with, &into] {
                     prop_assert_eq!(bits(&[d.command.x, d.command.y, d.risk]), bits(&[plain.command.x, plain.command.y, plain.risk]));
                     prop_assert_eq!(d.status, plain.status);
                     prop_assert_eq!(d.neighbours.len(), plain.neighbours.len());
