@@ -1327,27 +1327,28 @@ mod tests {
                 let params = params.with_sensing_range(range);
                 let input = (nominal, &[][..]);
                 let mut ws = Workspace::default();
-                let (mut plain_nb, mut avx_nb) = (Neighbours::new(), Neighbours::new());
-                let plain = decide_body(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut plain_nb);
-                // SAFETY: only called where the CPU has AVX (checked above).
-                let avx = unsafe { decide_parts_avx(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut avx_nb) };
-                prop_assert_eq!(bits(&[avx.0.x, avx.0.y, avx.1]), bits(&[plain.0.x, plain.0.y, plain.1]));
-                prop_assert_eq!(avx.2, plain.2);
-                let plain = Decision {
-                    command: plain.0,
+                // The plain body and the AVX one, each as the decision it makes.
+                let as_decision = |(command, risk, status): (Vec2, f64, QpStatus), neighbours| Decision {
+                    command,
                     nominal,
-                    risk: plain.1,
-                    neighbours: plain_nb,
-                    status: plain.2,
+                    risk,
+                    neighbours,
+                    status,
                     method: Some(params),
                     observed: Default::default(),
                 };
+                let mut nb = Neighbours::new();
+                let plain = decide_body(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut nb);
+                let plain = as_decision(plain, nb);
+                let mut nb = Neighbours::new();
+                // SAFETY: only called where the CPU has AVX (checked above).
+                let avx = unsafe { decide_parts_avx(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut nb) };
+                let avx = as_decision(avx, nb);
                 // The public entry points (AVX on this CPU) give the same decision.
                 let with = decide_with(&agents, me, input, &params, Solver::Exact, &mut ws);
                 let mut into = with.clone();
                 decide_into(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut into);
-                prop_assert_eq!(avx_nb.len(), plain.neighbours.len());
-                for d in [&with, &into] {
+                for d in [&avx, &with, &into] {
                     prop_assert_eq!(bits(&[d.command.x, d.command.y, d.risk]), bits(&[plain.command.x, plain.command.y, plain.risk]));
                     prop_assert_eq!(d.status, plain.status);
                     prop_assert_eq!(d.neighbours.len(), plain.neighbours.len());
