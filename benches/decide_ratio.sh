@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Issue 13's first target, `decide/exact/6 <= 1.0x decide/orca/6` (criterion medians,
+# the same run for each ratio), measured RUNS times: each run is one
+# `cargo bench --bench decide` with only those two benchmarks (plus `exact_into/6`, the
+# same decision into a reused `Decision`), and the ratio is taken within that run. One
+# Markdown row per run, then how many runs met the target and the median ratio.
+#
+# On a shared or virtual machine the run-to-run spread of either benchmark is as large
+# as the gap between them (5-10%, more in bursts), so one run says little; this script
+# gives the distribution. Needs python3 (to read criterion's estimates.json).
+#   benches/decide_ratio.sh [RUNS]        (default 5)
+# Extra arguments go to the benchmark binary, e.g. `benches/decide_ratio.sh 5
+# --measurement-time 10`.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+repo="$(cd "$here/.." && pwd)"
+runs="${1:-5}"
+shift || true
+if ! [[ "$runs" =~ ^[1-9][0-9]*$ ]]; then
+  echo "decide_ratio.sh: RUNS must be a positive integer, got '$runs'" >&2
+  exit 2
+fi
+if ! command -v python3 > /dev/null; then
+  echo "decide_ratio.sh: needs python3 (to read criterion's estimates.json)" >&2
+  exit 2
+fi
+cd "$repo"
+cargo bench --locked --bench decide --no-run >&2
+crit="$repo/target/criterion/decide"
+median() {
+  python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["median"]["point_estimate"])' \
+    "$crit/$1/6/new/estimates.json"
+}
+ratios=()
+echo "| run | exact/6 (ns) | orca/6 (ns) | exact/6 / orca/6 | exact_into/6 (ns) |"
+echo "| --- | --- | --- | --- | --- |"
+for ((r = 1; r <= runs; r++)); do
+  cargo bench --locked --bench decide -- 'decide/(exact|exact_into|orca)/6$' --noplot "$@" \
+    > /dev/null 2>&1
+  exact="$(median exact)"
+  orca="$(median orca)"
+  into="$(median exact_into)"
+  ratio="$(python3 -c 'import sys; print(f"{float(sys.argv[1]) / float(sys.argv[2]):.3f}")' "$exact" "$orca")"
+  ratios+=("$ratio")
+  printf '| %d | %.1f | %.1f | %s | %.1f |\n' "$r" "$exact" "$orca" "$ratio" "$into"
+done
+python3 - "${ratios[@]}" <<'EOF'
+import statistics, sys
+r = [float(x) for x in sys.argv[1:]]
+met = sum(1 for x in r if x <= 1.0)
+print(f"\n{met} of {len(r)} runs met exact/6 <= 1.0x orca/6; median ratio {statistics.median(r):.3f} "
+      f"(min {min(r):.3f}, max {max(r):.3f})")
+EOF
