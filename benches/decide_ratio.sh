@@ -27,22 +27,31 @@ fi
 cd "$repo"
 cargo bench --locked --bench decide --no-run >&2
 crit="$repo/target/criterion/decide"
-median() {
-  python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["median"]["point_estimate"])' \
-    "$crit/$1/6/new/estimates.json"
-}
+log="$(mktemp)"
+trap 'rm -f "$log"' EXIT
 ratios=()
 echo "| run | exact/6 (ns) | orca/6 (ns) | exact/6 / orca/6 | exact_into/6 (ns) |"
 echo "| --- | --- | --- | --- | --- |"
 for ((r = 1; r <= runs; r++)); do
-  cargo bench --locked --bench decide -- 'decide/(exact|exact_into|orca)/6$' --noplot "$@" \
-    > /dev/null 2>&1
-  exact="$(median exact)"
-  orca="$(median orca)"
-  into="$(median exact_into)"
-  ratio="$(python3 -c 'import sys; print(f"{float(sys.argv[1]) / float(sys.argv[2]):.3f}")' "$exact" "$orca")"
-  ratios+=("$ratio")
-  printf '| %d | %.1f | %.1f | %s | %.1f |\n' "$r" "$exact" "$orca" "$ratio" "$into"
+  if ! cargo bench --locked --bench decide -- 'decide/(exact|exact_into|orca)/6$' --noplot "$@" \
+    > "$log" 2>&1; then
+    cat "$log" >&2
+    echo "decide_ratio.sh: run $r of the decide benchmark failed (its output above)" >&2
+    exit 1
+  fi
+  # This run's medians (criterion's estimates.json): its row, then its ratio alone.
+  out="$(python3 - "$crit" "$r" <<'EOF'
+import json, sys
+crit, run = sys.argv[1], int(sys.argv[2])
+m = {k: json.load(open(f"{crit}/{k}/6/new/estimates.json"))["median"]["point_estimate"]
+     for k in ("exact", "orca", "exact_into")}
+ratio = m["exact"] / m["orca"]
+print(f"| {run} | {m['exact']:.1f} | {m['orca']:.1f} | {ratio:.3f} | {m['exact_into']:.1f} |")
+print(f"{ratio:.3f}")
+EOF
+)"
+  head -n 1 <<< "$out"
+  ratios+=("$(tail -n 1 <<< "$out")")
 done
 python3 - "${ratios[@]}" <<'EOF'
 import statistics, sys
