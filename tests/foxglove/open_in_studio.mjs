@@ -3,7 +3,7 @@
 // checks what Studio shows:
 //
 //   node tests/foxglove/open_in_studio.mjs BAG.mcap LAYOUT.json [--screenshot OUT.png]
-//       [--chromium /usr/bin/chromium] [--min-drawn N]
+//       [--chromium /usr/bin/chromium] [--min-drawn N] [--draw-within SECONDS]
 //
 // The app is @foxglove/studio-base 1.48.0 from npm, whose `assets/index.js` is Studio's
 // whole web bundle (UMD, needing only React 17) with its web workers and wasm beside it.
@@ -19,7 +19,8 @@
 // and lists no problem (a reader error such as "Chunks without message indexes are not
 // currently supported" is one); the RawMessages panel shows a message of its topic; and
 // the 3D panel's canvas, in a screenshot, has at least --min-drawn coloured pixels
-// (default 300, about one agent's disc) off its background: the markers' viridis discs, arrows and share lines
+// (default 300, about one agent's disc) off its background within --draw-within seconds
+// (default 30; screenshots every second): the markers' viridis discs, arrows and share lines
 // (Studio's grey overlays and an empty scene's origin axes are not counted or are a few
 // dozen). Prints a JSON summary; exits 1 with
 // "open_in_studio: FAILED: ..." on the first failed check, 2 on bad usage.
@@ -43,16 +44,17 @@ function fail(why) {
 
 function args() {
   const a = process.argv.slice(2);
-  const out = { chromium: process.env.RISKSHARE_CHROMIUM ?? "/usr/bin/chromium", minDrawn: 300 };
+  const out = { chromium: process.env.RISKSHARE_CHROMIUM ?? "/usr/bin/chromium", minDrawn: 300, drawWithin: 30 };
   const pos = [];
   for (let i = 0; i < a.length; i++) {
     if (a[i] === "--screenshot") out.screenshot = a[++i];
     else if (a[i] === "--chromium") out.chromium = a[++i];
     else if (a[i] === "--min-drawn") out.minDrawn = Number(a[++i]);
+    else if (a[i] === "--draw-within") out.drawWithin = Number(a[++i]);
     else pos.push(a[i]);
   }
-  if (pos.length !== 2 || !(out.minDrawn >= 0)) {
-    console.error("usage: open_in_studio.mjs BAG.mcap LAYOUT.json [--screenshot OUT.png] [--chromium PATH] [--min-drawn N]");
+  if (pos.length !== 2 || !(out.minDrawn >= 0) || !(out.drawWithin > 0)) {
+    console.error("usage: open_in_studio.mjs BAG.mcap LAYOUT.json [--screenshot OUT.png] [--chromium PATH] [--min-drawn N] [--draw-within SECONDS]");
     process.exit(2);
   }
   [out.bag, out.layout] = pos;
@@ -229,6 +231,31 @@ function decodePng(png) {
   return { width, height, channels, pixels: out };
 }
 
+/**
+ * Counts the coloured pixels of the 3D canvas `rect` in the screenshot `img` that differ
+ * from its background (its most common colour).
+ */
+function drawnPixels(img, rect) {
+  const x0 = Math.ceil(rect.x), y0 = Math.ceil(rect.y);
+  const x1 = Math.min(img.width, Math.floor(rect.x + rect.width)), y1 = Math.min(img.height, Math.floor(rect.y + rect.height));
+  const at = (x, y) => { const i = (y * img.width + x) * img.channels; return [img.pixels[i], img.pixels[i + 1], img.pixels[i + 2]]; };
+  const counts = new Map();
+  for (let y = y0; y < y1; y += 4) for (let x = x0; x < x1; x += 4) {
+    const k = at(x, y).join(",");
+    counts.set(k, (counts.get(k) ?? 0) + 1);
+  }
+  const bg = [...counts.entries()].sort((a, b) => b[1] - a[1])[0][0].split(",").map(Number);
+  let drawn = 0;
+  for (let y = y0; y < y1; y++) for (let x = x0; x < x1; x++) {
+    const p = at(x, y);
+    // Coloured, not grey: Studio's own overlays on the canvas (the settings hint, the
+    // toolbar) are neutral, the markers are not (viridis discs, green arrows, share lines).
+    const chroma = Math.max(...p) - Math.min(...p);
+    if (chroma > 50 && Math.max(Math.abs(p[0] - bg[0]), Math.abs(p[1] - bg[1]), Math.abs(p[2] - bg[2])) > 40) drawn += 1;
+  }
+  return { bg, drawn };
+}
+
 async function main() {
   const opt = args();
   for (const f of [opt.bag, opt.layout, join(modules, "@foxglove/studio-base/assets/index.js"), opt.chromium]) {
@@ -302,43 +329,37 @@ async function main() {
     }
     if (!state.start || state.start === "—") return await finish(`Studio shows no start time for the bag in 90 s:\n${state.text}`);
     if (!state.raw) return await finish(`the RawMessages panel shows no message in 90 s:\n${state.text}`);
-    // Let the 3D panel draw the first frame's markers, then look at its canvas.
-    await new Promise((ok) => setTimeout(ok, 3000));
-    const rect = await evaluate(`(() => {
-      const cs = [...document.querySelectorAll("canvas")].map((c) => c.getBoundingClientRect())
-        .filter((r) => r.width > 0 && r.height > 0).sort((a, b) => b.width * b.height - a.width * a.height);
-      return cs.length ? { x: cs[0].x, y: cs[0].y, width: cs[0].width, height: cs[0].height } : null;
-    })()`);
-    if (!rect) return await finish("no canvas on the page (the 3D panel did not start)");
-    const shot = await call("Page.captureScreenshot", { format: "png" });
-    const png = Buffer.from(shot.data, "base64");
+    // The 3D panel draws asynchronously (a software GL in headless Chromium, slower under
+    // load), so a fixed pause is a race: the canvas is looked at every second until it
+    // shows --min-drawn coloured pixels or --draw-within seconds have passed. A bag without
+    // markers still fails, at the deadline; `drawn_after_ms` tells how long drawing took.
+    const drawStart = Date.now();
+    let rect, png, bg, drawn;
+    for (;;) {
+      await new Promise((ok) => setTimeout(ok, 1000));
+      rect = await evaluate(`(() => {
+        const cs = [...document.querySelectorAll("canvas")].map((c) => c.getBoundingClientRect())
+          .filter((r) => r.width > 0 && r.height > 0).sort((a, b) => b.width * b.height - a.width * a.height);
+        return cs.length ? { x: cs[0].x, y: cs[0].y, width: cs[0].width, height: cs[0].height } : null;
+      })()`);
+      if (rect) {
+        const shot = await call("Page.captureScreenshot", { format: "png" });
+        png = Buffer.from(shot.data, "base64");
+        ({ bg, drawn } = drawnPixels(decodePng(png), rect));
+        if (drawn >= opt.minDrawn) break;
+      }
+      if (Date.now() - drawStart > opt.drawWithin * 1000) break;
+    }
+    if (!rect) return await finish(`no canvas on the page in ${opt.drawWithin} s (the 3D panel did not start)`);
     if (opt.screenshot) await writeFile(opt.screenshot, png);
-    const img = decodePng(png);
-    // The background: the most common colour of the 3D canvas; drawn pixels differ from it.
-    const x0 = Math.ceil(rect.x), y0 = Math.ceil(rect.y);
-    const x1 = Math.min(img.width, Math.floor(rect.x + rect.width)), y1 = Math.min(img.height, Math.floor(rect.y + rect.height));
-    const at = (x, y) => { const i = (y * img.width + x) * img.channels; return [img.pixels[i], img.pixels[i + 1], img.pixels[i + 2]]; };
-    const counts = new Map();
-    for (let y = y0; y < y1; y += 4) for (let x = x0; x < x1; x += 4) {
-      const k = at(x, y).join(",");
-      counts.set(k, (counts.get(k) ?? 0) + 1);
-    }
-    const bg = [...counts.entries()].sort((a, b) => b[1] - a[1])[0][0].split(",").map(Number);
-    let drawn = 0;
-    for (let y = y0; y < y1; y++) for (let x = x0; x < x1; x++) {
-      const p = at(x, y);
-      // Coloured, not grey: Studio's own overlays on the canvas (the settings hint, the
-      // toolbar) are neutral, the markers are not (viridis discs, green arrows, share lines).
-      const chroma = Math.max(...p) - Math.min(...p);
-      if (chroma > 50 && Math.max(Math.abs(p[0] - bg[0]), Math.abs(p[1] - bg[1]), Math.abs(p[2] - bg[2])) > 40) drawn += 1;
-    }
     const outside = requests.filter((p) => !(p === "/" || p.startsWith("/assets/") || p.startsWith("/react") || p === "/bag.mcap" || p === "/layout.json"));
     const summary = {
       bag: opt.bag, start: state.start, canvas: rect, background: bg, drawn_pixels: drawn,
+      drawn_after_ms: drawn >= opt.minDrawn ? Date.now() - drawStart : null,
       requests: requests.length, bag_requests: requests.filter((p) => p === "/bag.mcap").length, other_requests: outside,
     };
     if (drawn < opt.minDrawn) {
-      return await finish(`the 3D panel draws ${drawn} pixels off its background (fewer than ${opt.minDrawn}): no markers shown; ${JSON.stringify(summary)}`);
+      return await finish(`the 3D panel draws ${drawn} pixels off its background (fewer than ${opt.minDrawn}) in ${opt.drawWithin} s: no markers shown; ${JSON.stringify(summary)}`);
     }
     console.log(JSON.stringify(summary));
   } catch (e) {
