@@ -204,6 +204,71 @@ fn lockstep_swap6_over_dds_reproduces_the_in_process_run_exactly() {
     lockstep_run_equals_in_process("risk", ControllerKind::Risk, None);
 }
 
+/// The simulator of a lockstep run waits for a slow agent: agent_3 is stopped (SIGSTOP)
+/// for 1.2 s, longer than the agents' `stale_timeout` (0.5 s) and shorter than the
+/// simulator's step timeout (2 s). The others, having answered, hear no odometry all that
+/// time; the run must still equal the in-process one state for state (a zero command they
+/// sent for their own silence used to replace their answers).
+#[test]
+fn a_lockstep_run_waiting_for_a_stalled_agent_longer_than_the_stale_timeout_equals_the_in_process_run()
+ {
+    if !netns_available() {
+        return;
+    }
+    let (dump, stats) = (tmp("stall-states.jsonl"), tmp("stall-stats.json"));
+    let (log, summary) = (tmp("stall-sim.log"), tmp("stall-summary.json"));
+    let out = in_netns(&format!(
+        r#"B="$RISKSHARE_BIN"; S=scenarios/swap6.toml
+RUST_LOG=info "$B/riskshare-sim" --scenario $S --mode lockstep --dump-states {dump} --stats {stats} > {summary} 2> {log} &
+sim=$!
+agents=()
+for n in $("$B/riskshare-sim" --scenario $S --list-agents); do
+  "$B/riskshare-agent" --scenario $S --name "$n" --mode lockstep 2>/dev/null &
+  agents+=($!)
+done
+# Stop agent_3 as the stepping starts (the whole run takes well under a second).
+for _ in $(seq 3000); do grep -q "all agents discovered" {log} 2>/dev/null && break; sleep 0.01; done
+kill -STOP ${{agents[3]}}; sleep 1.2; kill -CONT ${{agents[3]}}
+wait $sim; rc=$?
+for p in "${{agents[@]}}"; do wait $p; done
+exit $rc"#,
+        dump = dump.display(),
+        stats = stats.display(),
+        summary = summary.display(),
+        log = log.display(),
+    ));
+    assert!(
+        out.status.success(),
+        "the stalled run failed: {}\n{}",
+        out.status,
+        std::fs::read_to_string(&log).unwrap_or_default()
+    );
+    let stats: riskshare::ros::sim::SimStats =
+        serde_json::from_slice(&std::fs::read(&stats).expect("stats")).expect("stats json");
+    assert!(
+        stats.max_step_interval_ms >= 1000.0,
+        "the simulator never waited for the stopped agent (longest step {} ms): the stop \
+         came after the run",
+        stats.max_step_interval_ms
+    );
+    assert_eq!(stats.misses, 0, "a 1.2 s wait is inside the step timeout");
+    let scn = Scenario::from_file(&root().join("scenarios/swap6.toml")).expect("scenario");
+    let mut cap = Capture(Vec::new());
+    let expected = runner::run_trial(&scn, ControllerKind::Risk, scn.seed, &mut cap).expect("run");
+    let lines: Vec<StateLine> = std::fs::read_to_string(&dump)
+        .expect("state dump")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("state line"))
+        .collect();
+    for (got, want) in lines.iter().zip(&cap.0) {
+        assert_eq!(got.bits, want.bits, "states differ at step {}", want.step);
+    }
+    assert_eq!(lines.len(), cap.0.len(), "number of recorded steps");
+    let summary: RunSummary =
+        serde_json::from_slice(&std::fs::read(&summary).expect("summary")).expect("summary json");
+    assert_eq!(summary.trials, vec![expected]);
+}
+
 #[test]
 fn lockstep_with_equal_shares_reproduces_the_in_process_equal_run() {
     if !netns_available() {

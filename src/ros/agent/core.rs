@@ -319,11 +319,20 @@ impl AgentCore {
     }
 
     /// The stamp a `STATUS_STALE` report (zero command) must carry if one is due at
-    /// `now`: the own odometry has gone silent for `stale_timeout`. Never before the first
-    /// own sample: a report then could only be stamped 0, and a lockstep simulator would
-    /// take it for this agent's answer to step 0 (seen with DDS Security, whose key
-    /// exchange delays the first odometry past `stale_timeout`).
+    /// `now`: realtime, the own odometry has gone silent for `stale_timeout`. Never before
+    /// the first own sample: a report then could only be stamped 0.
+    ///
+    /// Never in lockstep. There the own odometry falls silent whenever the simulator waits
+    /// for a slower agent, and the report, stamped with the step this agent has just
+    /// answered, would replace that answer (the simulator holds the newest command of a
+    /// stamp) or answer the open step with zero: the run would silently leave the
+    /// in-process one (seen with DDS Security, whose key exchange delays the first
+    /// odometry past `stale_timeout`, and with an agent paused for 1 s). A lockstep
+    /// simulator zeroes a missing command itself, after its step timeout, and counts it.
     pub fn stale_report_stamp(&self, now: Instant) -> Option<u64> {
+        if self.mode == AgentMode::Lockstep {
+            return None;
+        }
         let limit = Duration::from_secs_f64(self.settings.stale_timeout_s);
         self.latest[self.me]
             .filter(|s| now.saturating_duration_since(s.received) > limit)
@@ -566,12 +575,12 @@ circle_radius = 2.0
     #[test]
     fn no_stale_report_before_the_first_own_odometry_then_one_with_its_stamp() {
         let s = scn();
-        let mut core = core_of(&s, 0, AgentMode::Lockstep);
+        let mut core = core_of(&s, 0, AgentMode::Realtime);
         let t = Instant::now();
         assert_eq!(
             core.stale_report_stamp(t + Duration::from_secs(5)),
             None,
-            "a report stamped 0 would answer step 0 of a lockstep run"
+            "a report before any own odometry could only be stamped 0"
         );
         core.on_odom(0, st(7, s.dt, Vec2::zeros()), t);
         assert_eq!(
@@ -581,6 +590,35 @@ circle_radius = 2.0
         assert_eq!(
             core.stale_report_stamp(t + Duration::from_secs(1)),
             Some(crate::world::stamp_nanos(7, s.dt))
+        );
+    }
+
+    #[test]
+    fn a_lockstep_agent_never_reports_stale_so_a_waiting_simulator_keeps_its_answer() {
+        // The simulator waits for a slower agent: this one has answered step 7 and hears
+        // nothing for 5 s. A zero command stamped 7 would replace its answer.
+        let s = scn();
+        let mut core = core_of(&s, 0, AgentMode::Lockstep);
+        let t = Instant::now();
+        for j in 0..3 {
+            core.on_odom(j, st(7, s.dt, Vec2::new(j as f64, 0.0)), t);
+        }
+        assert!(core.try_answer(t).is_some(), "step 7 complete");
+        assert!(core.own_stale(t + Duration::from_secs(5), t));
+        assert_eq!(core.stale_report_stamp(t + Duration::from_secs(5)), None);
+        // Unanswered (a neighbour's sample of step 8 is late): no zero answer either.
+        core.on_odom(0, st(8, s.dt, Vec2::zeros()), t);
+        assert!(
+            core.try_answer(t).is_none(),
+            "step 8 waits for its neighbours"
+        );
+        assert_eq!(core.stale_report_stamp(t + Duration::from_secs(5)), None);
+        // The same agent in realtime stops, stamped with its newest own sample.
+        let mut rt = core_of(&s, 0, AgentMode::Realtime);
+        rt.on_odom(0, st(8, s.dt, Vec2::zeros()), t);
+        assert_eq!(
+            rt.stale_report_stamp(t + Duration::from_secs(5)),
+            Some(crate::world::stamp_nanos(8, s.dt))
         );
     }
 

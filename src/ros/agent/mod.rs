@@ -25,9 +25,12 @@
 //! `gamma` parameter applied.
 //!
 //! # Staleness
-//! - **Own odometry stale** (no sample for `stale_timeout` s of wall time): the agent
-//!   cannot know where it is, so it commands zero and reports `STATUS_STALE`, every
-//!   `stale_timeout` until odometry resumes.
+//! - **Own odometry stale** (realtime; no sample for `stale_timeout` s of wall time):
+//!   the agent cannot know where it is, so it commands zero and reports `STATUS_STALE`,
+//!   every `stale_timeout` until odometry resumes. Not in lockstep, where the silence is
+//!   the simulator waiting for a slower agent and such a report would replace the answer
+//!   just given ([`AgentCore::stale_report_stamp`]); the simulator's step timeout zeroes
+//!   a missing command there.
 //! - **A neighbour's odometry stale** (its newest stamp older than ours by more than
 //!   `stale_timeout` s of sim time): it is kept, never dropped, at its last observed
 //!   position and velocity, and its noise covariance is raised by `u_max_j^2 I` (see

@@ -389,17 +389,19 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             }
             answers += 1;
             last_stale_report = None;
-        } else if let Some(stamp) = core.stale_report_stamp(now)
-            && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
-        {
-            // Own odometry stale: stop, and say so.
-            let stop = Decision::stop(Vec2::zeros(), core.settings().method().ok());
-            let _ = risk_pub.publish(convert::risk_state(&me_name, stamp, &stop, &names, 0.0));
-            let _ = cmd_pub.publish(stamp, Vec2::zeros());
-            if last_stale_report.is_none() && answers > 0 {
-                tracing::warn!("own odometry stale: commanding zero");
+        } else {
+            if let Some(stamp) = core.stale_report_stamp(now)
+                && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
+            {
+                // Own odometry stale (realtime): stop, and say so.
+                let stop = Decision::stop(Vec2::zeros(), core.settings().method().ok());
+                let _ = risk_pub.publish(convert::risk_state(&me_name, stamp, &stop, &names, 0.0));
+                let _ = cmd_pub.publish(stamp, Vec2::zeros());
+                if last_stale_report.is_none() && answers > 0 {
+                    tracing::warn!("own odometry stale: commanding zero");
+                }
+                last_stale_report = Some(now);
             }
-            last_stale_report = Some(now);
             if let Some(limit) = exit_after_stale
                 && core.own_silence(now).is_some_and(|q| q >= limit)
             {
