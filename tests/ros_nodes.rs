@@ -205,10 +205,13 @@ fn lockstep_swap6_over_dds_reproduces_the_in_process_run_exactly() {
 }
 
 /// The simulator of a lockstep run waits for a slow agent: agent_3 is stopped (SIGSTOP)
-/// for 1.2 s, longer than the agents' `stale_timeout` (0.5 s) and shorter than the
-/// simulator's step timeout (2 s). The others, having answered, hear no odometry all that
+/// for 1.2 s, longer than the agents' `stale_timeout` (0.5 s) and well inside the
+/// simulator's step timeout (5 s here, 2 s by default). The others, having answered, hear no odometry all that
 /// time; the run must still equal the in-process one state for state (a zero command they
-/// sent for their own silence used to replace their answers).
+/// sent for their own silence used to replace their answers). The stopped agent must come
+/// back: RustDDS 0.15.1 ended its event loop on the EINTR that `epoll_wait` returns after
+/// SIGSTOP and SIGCONT, and the agent never heard from the simulator again (vendor/README.md,
+/// tenth change).
 #[test]
 fn a_lockstep_run_waiting_for_a_stalled_agent_longer_than_the_stale_timeout_equals_the_in_process_run()
  {
@@ -219,7 +222,7 @@ fn a_lockstep_run_waiting_for_a_stalled_agent_longer_than_the_stale_timeout_equa
     let (log, summary) = (tmp("stall-sim.log"), tmp("stall-summary.json"));
     let out = in_netns(&format!(
         r#"B="$RISKSHARE_BIN"; S=scenarios/swap6.toml
-RUST_LOG=info "$B/riskshare-sim" --scenario $S --mode lockstep --dump-states {dump} --stats {stats} > {summary} 2> {log} &
+RUST_LOG=info "$B/riskshare-sim" --scenario $S --mode lockstep --step-timeout 5 --dump-states {dump} --stats {stats} > {summary} 2> {log} &
 sim=$!
 agents=()
 for n in $("$B/riskshare-sim" --scenario $S --list-agents); do
