@@ -267,8 +267,14 @@ async function main() {
   }
   const { server, port, requests } = await serve(opt.bag, opt.layout);
   const profile = await mkdtemp(join(tmpdir(), "riskshare-studio-"));
+  // WebGL through ANGLE on SwiftShader (software), named the way this Chromium wants it.
+  // The older `--use-gl=swiftshader` made the first GPU process fail its initialization
+  // ("Requested GL implementation (gl=none,angle=none) not found", "Exiting GPU process
+  // due to errors during initialization", "ContextResult::kTransientFailure") and
+  // Chromium start another one; a WebGL context asked for meanwhile could fail, and the
+  // 3D panel then stayed blank (0 pixels) for the whole run, in CI and once in the suite.
   const proc = spawn(opt.chromium, [
-    "--headless", "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
+    "--headless", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
     "--no-first-run", "--no-default-browser-check", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--disable-extensions", "--mute-audio",
     "--no-proxy-server", "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
@@ -359,7 +365,12 @@ async function main() {
       requests: requests.length, bag_requests: requests.filter((p) => p === "/bag.mcap").length, other_requests: outside,
     };
     if (drawn < opt.minDrawn) {
-      return await finish(`the 3D panel draws ${drawn} pixels off its background (fewer than ${opt.minDrawn}) in ${opt.drawWithin} s: no markers shown; ${JSON.stringify(summary)}`);
+      // What Studio says on the page then (a panel's error, a missing frame), and
+      // Chromium's own complaints (a GL context it could not make), to tell why.
+      const errors = await evaluate("window.__errors || []");
+      const text = String(await evaluate("document.body ? document.body.innerText : ''")).replace(/\s+/g, " ");
+      const panels = text.includes("/riskshare/markers") ? text.slice(text.lastIndexOf("/riskshare/markers")) : text;
+      return await finish(`the 3D panel draws ${drawn} pixels off its background (fewer than ${opt.minDrawn}) in ${opt.drawWithin} s: no markers shown; ${JSON.stringify(summary)}\npage errors: ${JSON.stringify(errors)}\npage text (from the last /riskshare/markers on): ${panels.slice(0, 2500)}\nchromium: ${chromiumErr.slice(-1500)}`);
     }
     console.log(JSON.stringify(summary));
   } catch (e) {
