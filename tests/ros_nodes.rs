@@ -20,6 +20,22 @@ impl StepSink for Capture {
     }
 }
 
+/// The simulator's state dump (`--dump-states`) equals the in-process states `want`, step
+/// for step and bit for bit, and has as many steps.
+fn assert_states_equal(dump: &Path, want: &[StateLine]) {
+    let lines: Vec<StateLine> = std::fs::read_to_string(dump)
+        .expect("state dump")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("state line"))
+        .collect();
+    for (got, want) in lines.iter().zip(want) {
+        assert_eq!(got.step, want.step);
+        assert_eq!(got.stamp_nanos, want.stamp_nanos);
+        assert_eq!(got.bits, want.bits, "states differ at step {}", want.step);
+    }
+    assert_eq!(lines.len(), want.len(), "number of recorded steps");
+}
+
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("riskshare-ros-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
@@ -99,17 +115,7 @@ fn lockstep_trial_equals_in_process(
     let expected =
         runner::run_trial(&scn, kind, seed.unwrap_or(scn.seed), &mut cap).expect("in-process run");
 
-    let lines: Vec<StateLine> = std::fs::read_to_string(&dump)
-        .expect("state dump")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("state line"))
-        .collect();
-    assert_eq!(lines.len(), cap.0.len(), "number of recorded steps");
-    for (got, want) in lines.iter().zip(&cap.0) {
-        assert_eq!(got.step, want.step);
-        assert_eq!(got.stamp_nanos, want.stamp_nanos);
-        assert_eq!(got.bits, want.bits, "states differ at step {}", want.step);
-    }
+    assert_states_equal(&dump, &cap.0);
     assert_eq!(summary.controller, controller);
     assert_eq!(
         summary.trials,
@@ -258,15 +264,7 @@ exit $rc"#,
     let scn = Scenario::from_file(&root().join("scenarios/swap6.toml")).expect("scenario");
     let mut cap = Capture(Vec::new());
     let expected = runner::run_trial(&scn, ControllerKind::Risk, scn.seed, &mut cap).expect("run");
-    let lines: Vec<StateLine> = std::fs::read_to_string(&dump)
-        .expect("state dump")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("state line"))
-        .collect();
-    for (got, want) in lines.iter().zip(&cap.0) {
-        assert_eq!(got.bits, want.bits, "states differ at step {}", want.step);
-    }
-    assert_eq!(lines.len(), cap.0.len(), "number of recorded steps");
+    assert_states_equal(&dump, &cap.0);
     let summary: RunSummary =
         serde_json::from_slice(&std::fs::read(&summary).expect("summary")).expect("summary json");
     assert_eq!(summary.trials, vec![expected]);
