@@ -135,9 +135,11 @@ pub fn solve_exact_with(
     bounds: impl Into<Bounds>,
     unit: &mut Vec<HalfPlane>,
 ) -> Option<Vec2> {
-    unit.clear();
-    unit.resize(rows.len(), ZERO_ROW);
-    solve_exact_into(target, rows, bounds.into(), unit)
+    // Grown once to the largest row count; the rows are then overwritten, not zeroed.
+    if unit.len() < rows.len() {
+        unit.resize(rows.len(), ZERO_ROW);
+    }
+    solve_exact_into(target, rows, bounds.into(), &mut unit[..rows.len()])
 }
 
 /// The zero row `0 . u <= 0`.
