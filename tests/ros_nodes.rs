@@ -260,6 +260,13 @@ exit $rc"#,
          came after the run",
         stats.max_step_interval_ms
     );
+    // The stats name the step that ended the wait: one after the first, within the run.
+    assert!(
+        matches!(stats.max_step_interval_step, Some(s) if s >= 1 && s < stats.steps),
+        "the longest step's index {:?} is not a step of the run's {}",
+        stats.max_step_interval_step,
+        stats.steps
+    );
     assert_eq!(stats.misses, 0, "a 1.2 s wait is inside the step timeout");
     let scn = Scenario::from_file(&root().join("scenarios/swap6.toml")).expect("scenario");
     let mut cap = Capture(Vec::new());

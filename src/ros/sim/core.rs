@@ -42,6 +42,10 @@ pub struct SimStats {
     /// The largest wall-clock interval between two consecutive step publications (ms):
     /// in realtime, how far the simulator itself fell behind its rate.
     pub max_step_interval_ms: f64,
+    /// The step whose publication ended that interval (counted from 0, the first step
+    /// published); `None` for a run of fewer than two steps.
+    #[serde(default)]
+    pub max_step_interval_step: Option<u64>,
     /// `cmd_vel` / `cmd_accel` and `risk` samples ignored for their stamp: newer than the
     /// current step (a clock running ahead) or older than the one already held (out of
     /// order).
@@ -514,6 +518,7 @@ impl SimCore {
                 .map(|l| l.max_command_gap.as_secs_f64() * 1e3)
                 .fold(0.0, f64::max),
             max_step_interval_ms: 0.0,
+            max_step_interval_step: None,
             rejected_stamps: self.rejected_stamps,
             rejected_commands: self.rejects.total() - clamped_commands,
             clamped_commands,

@@ -439,6 +439,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let mut next_tick = t_start;
     let mut last_pub: Option<Instant> = None;
     let mut max_step_interval = Duration::ZERO;
+    // Steps published so far, and the one that ended the longest interval.
+    let (mut published, mut slowest_step) = (0u64, None);
     while !episode.is_over() {
         let k = episode.world().stamp_nanos();
         // Each command is clamped into the box of the step it answers (a double
@@ -447,10 +449,14 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         sim.core.begin_step(k);
         sim.publish_state(episode.world())?;
         let t_pub = Instant::now();
-        if let Some(prev) = last_pub {
-            max_step_interval = max_step_interval.max(t_pub - prev);
+        if let Some(prev) = last_pub
+            && t_pub - prev > max_step_interval
+        {
+            max_step_interval = t_pub - prev;
+            slowest_step = Some(published);
         }
         last_pub = Some(t_pub);
+        published += 1;
         let applied = match args.mode {
             SimMode::Lockstep => {
                 let live = sim.core.live();
@@ -535,6 +541,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         .core
         .stats(&format!("{:?}", args.mode).to_lowercase(), steps, wall_s);
     stats.max_step_interval_ms = max_step_interval.as_secs_f64() * 1e3;
+    stats.max_step_interval_step = slowest_step;
     stats.interrupted = interrupted;
     tracing::info!(
         steps,
