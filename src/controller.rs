@@ -108,7 +108,8 @@ impl Small {
     /// them as vectors (a vector load over several pending scalar stores cannot be
     /// forwarded from them and waits; agent by agent, the whole fill did), and the
     /// loop's own overhead is a third of one field per pass's (3,183 instructions per
-    /// decision of the bench's 6 agents against 3,454).
+    /// decision of the bench's 6 agents against 3,454; no measurable change in the
+    /// decision's time, README, benchmarks).
     #[inline(always)]
     fn fill<'a>(&mut self, slots: impl Iterator<Item = &'a AgentObs> + Clone) {
         macro_rules! fields {
