@@ -212,12 +212,12 @@ fn lockstep_swap6_over_dds_reproduces_the_in_process_run_exactly() {
 
 /// The simulator of a lockstep run waits for a slow agent: agent_3 is stopped (SIGSTOP)
 /// for 1.2 s, longer than the agents' `stale_timeout` (0.5 s) and well inside the
-/// simulator's step timeout (5 s here, 2 s by default). The others, having answered, hear no odometry all that
-/// time; the run must still equal the in-process one state for state (a zero command they
-/// sent for their own silence used to replace their answers). The stopped agent must come
-/// back: RustDDS 0.15.1 ended its event loop on the EINTR that `epoll_wait` returns after
-/// SIGSTOP and SIGCONT, and the agent never heard from the simulator again (vendor/README.md,
-/// tenth change).
+/// simulator's step timeout (5 s here, 2 s by default). The others, having answered, hear
+/// no odometry all that time; the run must still equal the in-process one state for state
+/// (a zero command they sent for their own silence used to replace their answers). The
+/// stopped agent must come back: RustDDS 0.15.1 ended its event loop on the EINTR that
+/// `epoll_wait` returns after SIGSTOP and SIGCONT, and the agent never heard from the
+/// simulator again (vendor/README.md, tenth change).
 #[test]
 fn a_lockstep_run_waiting_for_a_stalled_agent_longer_than_the_stale_timeout_equals_the_in_process_run()
  {

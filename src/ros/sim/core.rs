@@ -42,8 +42,8 @@ pub struct SimStats {
     /// The largest wall-clock interval between two consecutive step publications (ms):
     /// in realtime, how far the simulator itself fell behind its rate.
     pub max_step_interval_ms: f64,
-    /// The step whose publication ended that interval (counted from 0, the first step
-    /// published); `None` for a run of fewer than two steps.
+    /// The step (its index, 0 for the initial state) whose publication ended that
+    /// interval; `None` for a run of fewer than two steps.
     #[serde(default)]
     pub max_step_interval_step: Option<u64>,
     /// `cmd_vel` / `cmd_accel` and `risk` samples ignored for their stamp: newer than the

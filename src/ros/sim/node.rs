@@ -439,8 +439,8 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let mut next_tick = t_start;
     let mut last_pub: Option<Instant> = None;
     let mut max_step_interval = Duration::ZERO;
-    // Steps published so far, and the one that ended the longest interval.
-    let (mut published, mut slowest_step) = (0u64, None);
+    // The step whose publication ended the longest interval.
+    let mut slowest_step = None;
     while !episode.is_over() {
         let k = episode.world().stamp_nanos();
         // Each command is clamped into the box of the step it answers (a double
@@ -453,10 +453,9 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
             && t_pub - prev > max_step_interval
         {
             max_step_interval = t_pub - prev;
-            slowest_step = Some(published);
+            slowest_step = Some(episode.world().step_index());
         }
         last_pub = Some(t_pub);
-        published += 1;
         let applied = match args.mode {
             SimMode::Lockstep => {
                 let live = sim.core.live();
