@@ -102,63 +102,32 @@ impl Default for Small {
 }
 
 impl Small {
-    /// Fills the slots in order with `slots` (at most [`SMALL_ROOM`] of them), three
-    /// fields per pass over the agents: the stores of one array are issued close
-    /// together, so that they have left the store buffer before [`lane_pairs`] loads
-    /// them as vectors (a vector load over several pending scalar stores cannot be
-    /// forwarded from them and waits; agent by agent, the whole fill did), and the
-    /// loop's own overhead is a third of one field per pass's (3,183 instructions per
-    /// decision of the bench's 6 agents against 3,454; no measurable change in the
-    /// decision's time, README, benchmarks).
+    /// Fills the slots in order with `slots` (at most [`SMALL_ROOM`] of them), one field
+    /// at a time: the stores of one array are issued together, so that they have left
+    /// the store buffer before [`lane_pairs`] loads them as vectors (a vector load over
+    /// several pending scalar stores cannot be forwarded from them and waits; agent by
+    /// agent, the whole fill did).
     #[inline(always)]
     fn fill<'a>(&mut self, slots: impl Iterator<Item = &'a AgentObs> + Clone) {
-        macro_rules! fields {
-            ($d1:ident, $g1:expr, $d2:ident, $g2:expr, $d3:ident, $g3:expr) => {
-                for (((d1, d2), d3), a) in self
-                    .$d1
-                    .iter_mut()
-                    .zip(self.$d2.iter_mut())
-                    .zip(self.$d3.iter_mut())
-                    .zip(slots.clone())
-                {
-                    *d1 = $g1(a);
-                    *d2 = $g2(a);
-                    *d3 = $g3(a);
+        macro_rules! field {
+            ($dst:ident, $get:expr) => {
+                for (d, a) in self.$dst.iter_mut().zip(slots.clone()) {
+                    *d = $get(a);
                 }
             };
         }
-        fields!(
-            px,
-            |a: &AgentObs| a.position.x,
-            py,
-            |a: &AgentObs| a.position.y,
-            rho,
-            |a: &AgentObs| a.spec.radius
-        );
-        fields!(
-            vx,
-            |a: &AgentObs| a.velocity.x,
-            vy,
-            |a: &AgentObs| a.velocity.y,
-            gamma,
-            |a: &AgentObs| a.spec.gamma
-        );
-        fields!(
-            mx,
-            |a: &AgentObs| a.spec.noise_mean.x,
-            my,
-            |a: &AgentObs| a.spec.noise_mean.y,
-            gamma2,
-            |a: &AgentObs| gamma2_or_zero(a.spec.dynamics)
-        );
-        fields!(
-            sxx,
-            |a: &AgentObs| a.spec.noise_cov[(0, 0)],
-            sxy,
-            |a: &AgentObs| a.spec.noise_cov[(0, 1)],
-            syy,
-            |a: &AgentObs| a.spec.noise_cov[(1, 1)]
-        );
+        field!(px, |a: &AgentObs| a.position.x);
+        field!(py, |a: &AgentObs| a.position.y);
+        field!(vx, |a: &AgentObs| a.velocity.x);
+        field!(vy, |a: &AgentObs| a.velocity.y);
+        field!(mx, |a: &AgentObs| a.spec.noise_mean.x);
+        field!(my, |a: &AgentObs| a.spec.noise_mean.y);
+        field!(sxx, |a: &AgentObs| a.spec.noise_cov[(0, 0)]);
+        field!(sxy, |a: &AgentObs| a.spec.noise_cov[(0, 1)]);
+        field!(syy, |a: &AgentObs| a.spec.noise_cov[(1, 1)]);
+        field!(rho, |a: &AgentObs| a.spec.radius);
+        field!(gamma, |a: &AgentObs| a.spec.gamma);
+        field!(gamma2, |a: &AgentObs| gamma2_or_zero(a.spec.dynamics));
     }
 
     /// Makes the slots from `n` on, up to [`LANES`] - 1 of them, agents at NaN
@@ -841,13 +810,7 @@ fn constraints_into(
         let mut risks = [0.0; SMALL_ROOM];
         let (mut bounds, mut bounds2, mut losses) =
             ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
-        if n == agents.len() {
-            // Everyone is visible (`visible` is then `0..n`): straight from `agents`,
-            // with no index to look up and check per field and agent.
-            ws.small.fill(agents.iter());
-        } else {
-            ws.small.fill(ws.visible.iter().map(|&k| &agents[k]));
-        }
+        ws.small.fill(ws.visible.iter().map(|&k| &agents[k]));
         ws.small.pad(n);
         small_losses(
             &ws.small,
