@@ -3,8 +3,10 @@
 //! node by name, one type per topic, `/clock` included), parameters listed, set and
 //! refused, in lockstep and realtime, with `lo`'s MULTICAST flag on and off; and rclpy
 //! launched together with the riskshare processes, and already running when they
-//! start, 20 times each, with no incomplete graph. Each configuration runs `tests/interop/run_rclpy_check.sh`, which puts every
-//! process in a private network namespace with only loopback.
+//! start, 20 times each, with no incomplete graph (each of those runs ends as soon as the
+//! graph is complete and every topic has delivered a message). Each configuration runs
+//! `tests/interop/run_rclpy_check.sh`, which puts every process in a private network
+//! namespace with only loopback.
 //!
 //! Needs root, a Python with rclpy in `RISKSHARE_PYTHON` (`launch_scripts/setup.sh
 //! --python`) and, for `spec` and `risk`, riskshare_msgs for Python
@@ -181,6 +183,7 @@ fn rclpy_launched_with_the_riskshare_processes_sees_the_whole_graph_20_times_in_
         "20",
         "--start",
         "together",
+        "--until-complete",
     ]);
     if total.is_null() {
         return;
@@ -247,6 +250,7 @@ fn rclpy_already_running_when_the_riskshare_processes_start_sees_the_whole_graph
         "20",
         "--start",
         "rclpy-first",
+        "--until-complete",
     ]);
     if total.is_null() {
         return;

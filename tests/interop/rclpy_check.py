@@ -77,6 +77,9 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=8.0, help="seconds to listen")
     ap.add_argument("--graph-timeout", type=float, default=10.0,
                     help="seconds the graph may take to become complete")
+    ap.add_argument("--until-complete", action="store_true",
+                    help="stop listening as soon as the graph is complete and every topic "
+                         "has delivered a message, instead of after --duration")
     ap.add_argument("--params", default="", help="agent whose parameters to exercise")
     ap.add_argument("--ready-file", default="",
                     help="write this file once rclpy's node and all its readers exist")
@@ -174,6 +177,8 @@ def main() -> int:
             if not any(state):
                 graph_ok_at = time.monotonic() - start
         if graph_ok_at is not None and time.monotonic() - start >= args.duration:
+            break
+        if graph_ok_at is not None and args.until_complete and all(counts.values()):
             break
 
     report = {"counts": counts, "have_msgs": HAVE_MSGS,

@@ -4,7 +4,7 @@
 # riskshare-agent processes (scenarios/swap6.toml).
 #
 #   run_rclpy_check.sh --mode realtime|lockstep --multicast on|off [--runs N] [--params]
-#                      [--start together|rclpy-first]
+#                      [--start together|rclpy-first] [--until-complete]
 #
 # realtime: rclpy is launched together with the riskshare processes (the discovery race
 # of issue 14), N times; with `--start rclpy-first` the riskshare processes start the
@@ -13,9 +13,12 @@
 # (`--wait-subscribers 1`), so that it sees every step. `--multicast` sets lo's MULTICAST
 # flag (the realtime simulator then fans odometry out by loopback multicast). When
 # riskshare_msgs for Python is built (launch_scripts/build_msgs_python.sh), spec and risk
-# are echoed too. Prints one JSON line per run and a last one with the totals; exits
-# non-zero when any run failed. Needs root (unshare -n), the release binaries and a
-# Python with rclpy in RISKSHARE_PYTHON (launch_scripts/setup.sh --python).
+# are echoed too. With `--until-complete` each run's check ends as soon as rclpy's graph
+# is complete and every topic has delivered a message, instead of listening for its whole
+# duration (the graph-discovery repetitions). Prints one JSON line per run and a last
+# one with the totals; exits non-zero when any run failed. Needs root (unshare -n), the
+# release binaries and a Python with rclpy in RISKSHARE_PYTHON (launch_scripts/setup.sh
+# --python).
 # With RISKSHARE_CAPTURE_DIR set, every run is recorded with tcpdump on lo, and the
 # capture and the processes' logs of each failed run are kept there (run<N>/).
 set -euo pipefail
@@ -25,7 +28,7 @@ bin="${RISKSHARE_BIN:-$repo/target/release}"
 python="${RISKSHARE_PYTHON:-$repo/target/pyenv/bin/python}"
 msgs_setup="${RISKSHARE_MSGS_PY:-$repo/target/riskshare_msgs_py/setup.sh}"
 
-mode=realtime multicast=off runs=1 params=0 inside=0 start=together
+mode=realtime multicast=off runs=1 params=0 inside=0 start=together until=0
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --mode) mode="$2"; shift 2 ;;
@@ -33,8 +36,9 @@ while [[ $# -gt 0 ]]; do
     --runs) runs="$2"; shift 2 ;;
     --params) params=1; shift ;;
     --start) start="$2"; shift 2 ;;
+    --until-complete) until=1; shift ;;
     --inside) inside=1; shift ;;
-    -h|--help) sed -n 2,16p "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n 2,23p "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "run_rclpy_check: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -50,6 +54,7 @@ if [[ $inside == 0 ]]; then
     echo "run_rclpy_check: no rclpy in $python; run launch_scripts/setup.sh --python" >&2; exit 2; }
   args=(--mode "$mode" --multicast "$multicast" --runs "$runs" --start "$start")
   [[ $params == 1 ]] && args+=(--params)
+  [[ $until == 1 ]] && args+=(--until-complete)
   exec unshare -n bash "${BASH_SOURCE[0]}" --inside "${args[@]}"
 fi
 
@@ -57,6 +62,7 @@ ip link set lo up
 ip link set lo multicast "$multicast"
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 check_args=(--agents 6)
+[[ $until == 1 ]] && check_args+=(--until-complete)
 if [[ -f "$msgs_setup" ]]; then
   # shellcheck disable=SC1090
   source "$msgs_setup"
