@@ -541,8 +541,7 @@ async fn clock_anomalies_inside() {
         )
         .expect("node");
     // The spinner keeps the node's view of the graph (matched readers) current.
-    let spinner = node.spinner().expect("spinner");
-    tokio::spawn(spinner.spin());
+    let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
     let topic = |kind| ros::create_topic(&node, "agent_0", kind).expect("topic");
     let (odom_t, cmd_t) = (topic(MessageKind::Odom), topic(MessageKind::CmdVel));
     let odom_sub = node

@@ -110,10 +110,7 @@ async fn replay_and_receive(
             NodeOptions::new(),
         )
         .expect("node");
-    let spinner = node.spinner().expect("spinner");
-    tokio::spawn(async move {
-        let _ = spinner.spin().await;
-    });
+    let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
     let mut collectors = Vec::new();
     for t in topics {
         let name = Name::parse(t).expect("topic name");
@@ -334,10 +331,7 @@ fn replay_delivers_a_double_integrators_accel_stamped_commands_with_the_recorded
                 NodeOptions::new(),
             )
             .expect("node");
-        let spinner = node.spinner().expect("spinner");
-        tokio::spawn(async move {
-            let _ = spinner.spin().await;
-        });
+        let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
         let kind = MessageKind::CmdAccel;
         let t = node
             .create_topic(

@@ -126,8 +126,7 @@ async fn inside() {
             NodeOptions::new().enable_rosout(false),
         )
         .expect("node");
-    let spinner = node.spinner().expect("spinner");
-    tokio::spawn(spinner.spin());
+    let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let getter = node
         .create_client::<GetParametersRequest, GetParametersResponse>(
@@ -358,8 +357,7 @@ async fn bag_alone_inside() {
             NodeOptions::new().enable_rosout(false),
         )
         .expect("node");
-    let spinner = node.spinner().expect("spinner");
-    tokio::spawn(spinner.spin());
+    let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
     let (_, set0) = clients(&mut node, "agent_0");
     let (_, set1) = clients(&mut node, "agent_1");
     // Mid-run: once the simulator is 2 s into the run (sim time), well before the swap

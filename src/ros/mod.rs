@@ -160,11 +160,15 @@ where
     })
 }
 
-/// Starts `node`'s spinner (graph, `/clock`, parameter services) on the runtime. Hand
-/// the returned task to [`close_node`].
-pub(crate) async fn start_spinner(
-    node: &mut ros2_client::Node,
-) -> anyhow::Result<tokio::task::JoinHandle<()>> {
+/// Starts `node`'s spinner (graph, `/clock`, parameter services) as a task on the
+/// current tokio runtime (call it from within one). The nodes hand the returned task to
+/// `close_node` when they shut down.
+///
+/// A plain function, not an `async` one: the spinner's future (ros2-client's largest
+/// state machine) is then compiled once, here, and not again in every binary and test
+/// that starts a node (an `async fn` or a `tokio::spawn(spinner.spin())` at the call site
+/// makes each calling crate compile it anew).
+pub fn spawn_spinner(node: &mut ros2_client::Node) -> anyhow::Result<tokio::task::JoinHandle<()>> {
     let spinner = node
         .spinner()
         .map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;

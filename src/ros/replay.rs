@@ -469,7 +469,7 @@ pub async fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayStats> {
     let mut node = context
         .new_node(ros::node_name("riskshare_replay")?, NodeOptions::new())
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_replay: {e:?}"))?;
-    let spinner = ros::start_spinner(&mut node).await?;
+    let spinner = ros::spawn_spinner(&mut node)?;
     let mut publishers: BTreeMap<String, AnyPublisher> = BTreeMap::new();
     for (topic, ty) in &selected {
         let qos = qos_for(topic, &index.topics[topic]);

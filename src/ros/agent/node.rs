@@ -269,7 +269,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let mut node = context
         .new_node(ros::node_name(&args.name)?, options)
         .map_err(|e| anyhow::anyhow!("cannot create node {}: {e:?}", args.name))?;
-    let spinner = ros::start_spinner(&mut node).await?;
+    let spinner = ros::spawn_spinner(&mut node)?;
 
     let (tasks, mut rx) = subscribe_inputs(&mut node, &args, &names, me)?;
 

@@ -159,7 +159,7 @@ async fn open_dds(
                 .start_parameter_services(true),
         )
         .map_err(|e| anyhow::anyhow!("cannot create node riskshare_sim: {e:?}"))?;
-    let spinner = ros::start_spinner(&mut node).await?;
+    let spinner = ros::spawn_spinner(&mut node)?;
 
     // The agents' answers: reliable in lockstep (every one is waited for). In realtime
     // a command is held until the next one, so a lost one is superseded a period
