@@ -113,7 +113,8 @@ fn check_bag(node: &Path, bag: &Path, layout: &Path) -> Output {
         .expect("run node")
 }
 
-fn open_in_studio(node: &Path, chromium: &Path, bag: &Path, shot: &Path) -> Output {
+/// `open_in_studio.mjs` on `bag`, with `extra` arguments after the script's own.
+fn open_in_studio(node: &Path, chromium: &Path, bag: &Path, shot: &Path, extra: &[&str]) -> Output {
     let mut cmd = Command::new("unshare");
     cmd.args(["-n", "-p", "-f", "--mount-proc"])
         .args(["sh", "-c", "ip link set lo up && exec \"$@\"", "sh"])
@@ -124,7 +125,8 @@ fn open_in_studio(node: &Path, chromium: &Path, bag: &Path, shot: &Path) -> Outp
         .arg("--chromium")
         .arg(chromium)
         .arg("--screenshot")
-        .arg(shot);
+        .arg(shot)
+        .args(extra);
     output_within(&mut cmd, Duration::from_secs(300))
         .expect("open_in_studio.mjs did not finish within 5 minutes")
 }
@@ -381,7 +383,7 @@ fn foxglove_studio_opens_riskshare_bags_with_the_layout_and_draws_the_markers() 
         let shot = dir.path().join(format!("{name}.png"));
         let r = passed(
             &format!("open_in_studio.mjs on {name}"),
-            &open_in_studio(&node, &chromium, bag, &shot),
+            &open_in_studio(&node, &chromium, bag, &shot, &[]),
         );
         eprintln!("{name}: {r}");
         assert_eq!(r["start"], "0.000000000", "{name}: the bag starts at 0");
@@ -406,9 +408,19 @@ fn foxglove_studio_draws_nothing_for_a_bag_without_markers_and_refuses_an_uninde
         ..BagOptions::default()
     };
     record_trial(&off, &scn, ControllerKind::Risk, 1, options).expect("run");
+    // Nothing drawn within 10 s, not the positive test's 30: Studio draws riskshare's
+    // markers about 2.5 s after the bag is loaded (`drawn_after_ms` in the positive test's
+    // output), so 10 s still leaves four times that for a bag with markers, and the
+    // failure comes 20 s sooner (it can only come at the deadline).
     failed_with(
         "open_in_studio.mjs on a bag recorded with --markers off",
-        &open_in_studio(&node, &chromium, &off, &dir.path().join("off.png")),
+        &open_in_studio(
+            &node,
+            &chromium,
+            &off,
+            &dir.path().join("off.png"),
+            &["--draw-within", "10"],
+        ),
         &["the 3D panel draws", "no markers shown"],
     );
     let (_, bag) = recorded(dir.path()).remove(0);
@@ -416,7 +428,7 @@ fn foxglove_studio_draws_nothing_for_a_bag_without_markers_and_refuses_an_uninde
     rewrite(&bag, &empty, None, true);
     failed_with(
         "open_in_studio.mjs on a schemas-only chunk",
-        &open_in_studio(&node, &chromium, &empty, &dir.path().join("empty.png")),
+        &open_in_studio(&node, &chromium, &empty, &dir.path().join("empty.png"), &[]),
         &["Chunks without message indexes are not currently supported"],
     );
 }
