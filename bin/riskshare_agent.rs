@@ -15,25 +15,6 @@ struct Cli {
 fn main() -> ExitCode {
     riskshare::ros::init_tracing();
     let cli = Cli::parse();
-    // One worker thread, and the node's loop spawned onto it: the sample forwarders and
-    // the decision loop then share a thread (no cross-thread wake-up per sample), while
-    // the runtime stays a multi-thread one (ros2-client's spawned tasks need that).
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("riskshare-agent: cannot start the async runtime: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let outcome = runtime.block_on(async {
-        match tokio::spawn(riskshare::ros::agent::run_agent(cli.args)).await {
-            Ok(result) => result,
-            Err(e) => Err(anyhow::anyhow!("agent task failed: {e}")),
-        }
-    });
+    let outcome = riskshare::ros::agent::run_agent_blocking(cli.args);
     riskshare::cli::report("riskshare-agent", outcome)
 }

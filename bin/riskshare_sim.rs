@@ -1,7 +1,7 @@
 //! `riskshare-sim`: the simulator node (see `riskshare::ros::sim`).
 
 use clap::Parser;
-use riskshare::ros::sim::{SimArgs, run_sim};
+use riskshare::ros::sim::{SimArgs, run_sim_blocking};
 use std::process::ExitCode;
 
 /// The riskshare simulator as a ROS 2 node: integrates the dynamics, publishes every
@@ -55,12 +55,7 @@ fn run(args: SimArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
-    let summary = runtime.block_on(run_sim(args, bag))?;
+    let summary = run_sim_blocking(args, bag)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }

@@ -58,7 +58,8 @@ pub mod settings;
 
 pub use self::core::{AgentCore, Answer, stale_view};
 pub use node::{
-    REJECT_WARN_PERIOD, load_scenario, run_agent, shutdown_signal, shutdown_signal_with_grace,
+    REJECT_WARN_PERIOD, load_scenario, run_agent, run_agent_blocking, shutdown_signal,
+    shutdown_signal_with_grace,
 };
 pub use settings::{
     AUTO_SPEC_TOPICS_MAX_AGENTS, AgentArgs, AgentMode, DEFAULT_EXIT_AFTER_STALE_S, NeighbourSpecs,

@@ -213,6 +213,28 @@ fn announce_settings(
     Ok(writer)
 }
 
+/// [`run_agent`] on a runtime of its own, until it ends: what `riskshare-agent` runs.
+///
+/// One worker thread, and the node's loop spawned onto it: the sample forwarders and the
+/// decision loop then share a thread (no cross-thread wake-up per sample), while the
+/// runtime stays a multi-thread one (ros2-client's spawned tasks need that).
+///
+/// A plain function of the library, so that the node's future is compiled here once,
+/// not again in the binary (each crate that polls a future compiles it anew).
+pub fn run_agent_blocking(args: AgentArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
+    runtime.block_on(async {
+        match tokio::spawn(run_agent(args)).await {
+            Ok(result) => result,
+            Err(e) => Err(anyhow::anyhow!("agent task failed: {e}")),
+        }
+    })
+}
+
 /// Runs the agent node until SIGINT/SIGTERM (Ok) or a fatal error.
 pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let (scn, _seed) = load_scenario(&args.scenario, args.agents, args.seed)?;

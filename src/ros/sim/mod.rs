@@ -34,5 +34,5 @@ pub mod settings;
 pub use self::core::{
     Applied, LatencyStats, SimCore, SimStats, StateLine, latency_stats, stamp_acceptable,
 };
-pub use node::run_sim;
+pub use node::{run_sim, run_sim_blocking};
 pub use settings::{SimArgs, SimController, SimMode, wait_set};

@@ -348,6 +348,19 @@ impl Sim {
     }
 }
 
+/// [`run_sim`] on a runtime of its own (two worker threads), until it ends: what
+/// `riskshare-sim` runs. A plain function of the library, so that the simulator's future
+/// is compiled here once, not again in the binary (each crate that polls a future
+/// compiles it anew).
+pub fn run_sim_blocking(args: SimArgs, bag: Option<BagWriter>) -> anyhow::Result<RunSummary> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
+    runtime.block_on(run_sim(args, bag))
+}
+
 /// Runs the simulator. `bag` (a live recording, [`crate::bag::BagOptions::live`])
 /// receives every step: the simulator's own odometry, `/clock`, applied commands and
 /// diagnostics, and every message the agents published as it arrived; it is finished
