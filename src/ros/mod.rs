@@ -160,6 +160,16 @@ where
     })
 }
 
+/// A multi-thread tokio runtime with `workers` worker threads and every driver enabled:
+/// what the nodes and `riskshare replay` run on.
+pub fn runtime(workers: usize) -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(workers)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))
+}
+
 /// Starts `node`'s spinner (graph, `/clock`, parameter services) as a task on the
 /// current tokio runtime (call it from within one). The nodes hand the returned task to
 /// `close_node` when they shut down.

@@ -653,11 +653,7 @@ pub fn cli_replay(args: &ReplayArgs) -> anyhow::Result<()> {
         bail!("bag {} does not exist", args.bag.display());
     }
     ros::init_tracing();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
+    let runtime = ros::runtime(2)?;
     let stats = runtime.block_on(replay(args))?;
     eprintln!(
         "riskshare replay: {} messages and {} /clock in {:.2} s ({} pass{}){}",

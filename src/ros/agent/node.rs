@@ -222,11 +222,7 @@ fn announce_settings(
 /// A plain function of the library, so that the node's future is compiled here once,
 /// not again in the binary (each crate that polls a future compiles it anew).
 pub fn run_agent_blocking(args: AgentArgs) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
+    let runtime = ros::runtime(1)?;
     runtime.block_on(async {
         match tokio::spawn(run_agent(args)).await {
             Ok(result) => result,

@@ -353,11 +353,7 @@ impl Sim {
 /// is compiled here once, not again in the binary (each crate that polls a future
 /// compiles it anew).
 pub fn run_sim_blocking(args: SimArgs, bag: Option<BagWriter>) -> anyhow::Result<RunSummary> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
+    let runtime = ros::runtime(2)?;
     runtime.block_on(run_sim(args, bag))
 }
 
