@@ -810,7 +810,13 @@ fn constraints_into(
         let mut risks = [0.0; SMALL_ROOM];
         let (mut bounds, mut bounds2, mut losses) =
             ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
-        ws.small.fill(ws.visible.iter().map(|&k| &agents[k]));
+        // The visible agents' references first: the fill's twelve passes then read
+        // them from one small array, not each through `visible` and a bounds check.
+        let mut refs = [this; SMALL];
+        for (r, &k) in refs.iter_mut().zip(&ws.visible) {
+            *r = &agents[k];
+        }
+        ws.small.fill(refs[..n].iter().copied());
         ws.small.pad(n);
         small_losses(
             &ws.small,

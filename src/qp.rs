@@ -173,9 +173,11 @@ fn solve_exact_into(
                 b: r.b,
             }
         } else {
+            // One division per row, then products.
+            let inv = 1.0 / norm;
             HalfPlane {
-                a: r.a / norm,
-                b: r.b / norm,
+                a: r.a * inv,
+                b: r.b * inv,
             }
         };
     }
