@@ -210,92 +210,113 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
         unsafe { small_losses_avx(s, n, me, consts, out) };
         return;
     }
-    small_losses_lanes(s, n, me, consts, out, lane_pairs);
+    small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs);
 }
 
-/// [`small_losses_lanes`] compiled for AVX, with [`lane_pairs_avx`].
+/// [`small_losses_lanes`] compiled for AVX, with [`lane_pairs_avx`] for the full
+/// vectors and [`lane_pairs_avx_half`] for the tails of at most two pairs.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 fn small_losses_avx(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
-    small_losses_lanes(s, n, me, consts, out, |s, a, b0, consts| {
-        lane_pairs_avx(s, a, b0, consts)
-    });
+    small_losses_lanes(
+        s,
+        n,
+        me,
+        consts,
+        out,
+        |s, a, b0, consts| lane_pairs_avx(s, a, b0, consts),
+        |s, a, b0, consts| lane_pairs_avx_half(s, a, b0, consts),
+    );
 }
 
-/// [`lane_pairs`] as AVX vectors: the same operations in the same order, lane by lane
-/// (`f64::min`'s NaN rule included), so the same bits.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-fn lane_pairs_avx(
-    s: &Small,
-    a: usize,
-    b0: usize,
-    (k_alpha, c, reach2): (f64, f64, f64),
-) -> (Lanes, Lanes) {
-    use std::arch::x86_64::{
-        __m256d, _CMP_GT_OQ, _CMP_LE_OQ, _CMP_UNORD_Q, _mm256_add_pd, _mm256_and_pd,
-        _mm256_blendv_pd, _mm256_cmp_pd, _mm256_loadu_pd, _mm256_min_pd, _mm256_mul_pd,
-        _mm256_set1_pd, _mm256_sqrt_pd, _mm256_storeu_pd, _mm256_sub_pd,
+/// A build of [`lane_pairs`] as vectors of `$lanes` lanes, with the AVX intrinsics
+/// named: the same operations in the same order, lane by lane (`f64::min`'s NaN rule
+/// included), so the same bits. The lanes past `$lanes` are returned as zeros.
+macro_rules! lane_pairs_simd {
+    ($(#[$doc:meta])* $name:ident, $v:ident, $lanes:expr, $load:ident, $store:ident,
+     $set1:ident, $sub:ident, $add:ident, $mul:ident, $min:ident, $blendv:ident,
+     $cmp:ident, $and:ident, $sqrt:ident) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx")]
+        fn $name(
+            s: &Small,
+            a: usize,
+            b0: usize,
+            (k_alpha, c, reach2): (f64, f64, f64),
+        ) -> (Lanes, Lanes) {
+            use std::arch::x86_64::{
+                $add, $and, $blendv, $cmp, $load, $min, $mul, $set1, $sqrt, $store, $sub,
+                $v, _CMP_GT_OQ, _CMP_LE_OQ, _CMP_UNORD_Q,
+            };
+            const N: usize = $lanes;
+            let b0 = b0.min(SMALL_ROOM - N);
+            let lanes = |v: &[f64; SMALL_ROOM]| -> $v {
+                let x: &[f64] = &v[b0..b0 + N];
+                // SAFETY: `x` holds N f64, what the unaligned load reads.
+                unsafe { $load(x.as_ptr()) }
+            };
+            let one = |v: &[f64; SMALL_ROOM]| $set1(v[a]);
+            let (sub, add, mul) = ($sub, $add, $mul);
+            let dx = sub(one(&s.px), lanes(&s.px));
+            let dy = sub(one(&s.py), lanes(&s.py));
+            let dvx = sub(one(&s.vx), lanes(&s.vx));
+            let dvy = sub(one(&s.vy), lanes(&s.vy));
+            let dmx = sub(one(&s.mx), lanes(&s.mx));
+            let dmy = sub(one(&s.my), lanes(&s.my));
+            let sxx = add(one(&s.sxx), lanes(&s.sxx));
+            let sxy = add(one(&s.sxy), lanes(&s.sxy));
+            let syy = add(one(&s.syy), lanes(&s.syy));
+            let margin = add(one(&s.rho), lanes(&s.rho));
+            // f64::min(g_a, g_b): the smaller, or the other one when one is NaN.
+            // vminpd(x, y) gives y when x is NaN; a NaN g_a is then replaced by g_b.
+            let (ga, gb) = (one(&s.gamma), lanes(&s.gamma));
+            let gain = $blendv($min(gb, ga), gb, $cmp::<_CMP_UNORD_Q>(ga, ga));
+            let zero = $set1(0.0);
+            let two = $set1(2.0);
+            let nonneg = |x: $v| $and($cmp::<_CMP_GT_OQ>(x, zero), x);
+            // pair_scalars, operation by operation.
+            let (dx2, dy2) = (mul(dx, dx), mul(dy, dy));
+            let d2 = add(dx2, dy2);
+            let h = sub(d2, mul(margin, margin));
+            let m = add(mul(dx, dmx), mul(dy, dmy));
+            let s2 = add(
+                add(mul(dx2, sxx), mul(mul(mul(two, dx), dy), sxy)),
+                mul(dy2, syy),
+            );
+            let cvar = sub(mul($sqrt(nonneg(s2)), $set1(k_alpha)), m);
+            let closing = mul($set1(-2.0), add(mul(dx, dvx), mul(dy, dvy)));
+            let gh = mul(gain, h);
+            let bound = sub(gh, mul(two, cvar));
+            let loss = nonneg(add(sub(add(closing, mul(two, cvar)), gh), $set1(c)));
+            // within: the loss where d^2 <= reach^2, else 0.
+            let loss = $and($cmp::<_CMP_LE_OQ>(d2, $set1(reach2)), loss);
+            let (mut b_out, mut l_out) = (Lanes([0.0; LANES]), Lanes([0.0; LANES]));
+            // SAFETY: each array holds LANES >= N f64, of which the store writes N.
+            unsafe {
+                $store(b_out.0.as_mut_ptr(), bound);
+                $store(l_out.0.as_mut_ptr(), loss);
+            }
+            (b_out, l_out)
+        }
     };
-    let b0 = b0.min(SMALL_ROOM - LANES);
-    let lanes = |v: &[f64; SMALL_ROOM]| -> __m256d {
-        let x: &[f64] = &v[b0..b0 + LANES];
-        // SAFETY: `x` holds LANES = 4 f64, what the unaligned load reads.
-        unsafe { _mm256_loadu_pd(x.as_ptr()) }
-    };
-    let one = |v: &[f64; SMALL_ROOM]| _mm256_set1_pd(v[a]);
-    let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
-    let dx = sub(one(&s.px), lanes(&s.px));
-    let dy = sub(one(&s.py), lanes(&s.py));
-    let dvx = sub(one(&s.vx), lanes(&s.vx));
-    let dvy = sub(one(&s.vy), lanes(&s.vy));
-    let dmx = sub(one(&s.mx), lanes(&s.mx));
-    let dmy = sub(one(&s.my), lanes(&s.my));
-    let sxx = add(one(&s.sxx), lanes(&s.sxx));
-    let sxy = add(one(&s.sxy), lanes(&s.sxy));
-    let syy = add(one(&s.syy), lanes(&s.syy));
-    let margin = add(one(&s.rho), lanes(&s.rho));
-    // f64::min(g_a, g_b): the smaller, or the other one when one is NaN. vminpd(x, y)
-    // gives y when x is NaN; a NaN g_a is then replaced by g_b.
-    let (ga, gb) = (one(&s.gamma), lanes(&s.gamma));
-    let gain = _mm256_blendv_pd(
-        _mm256_min_pd(gb, ga),
-        gb,
-        _mm256_cmp_pd::<_CMP_UNORD_Q>(ga, ga),
-    );
-    let zero = _mm256_set1_pd(0.0);
-    let two = _mm256_set1_pd(2.0);
-    let nonneg = |x: __m256d| _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(x, zero), x);
-    // pair_scalars, operation by operation.
-    let (dx2, dy2) = (mul(dx, dx), mul(dy, dy));
-    let d2 = add(dx2, dy2);
-    let h = sub(d2, mul(margin, margin));
-    let m = add(mul(dx, dmx), mul(dy, dmy));
-    let s2 = add(
-        add(mul(dx2, sxx), mul(mul(mul(two, dx), dy), sxy)),
-        mul(dy2, syy),
-    );
-    let cvar = sub(mul(_mm256_sqrt_pd(nonneg(s2)), _mm256_set1_pd(k_alpha)), m);
-    let closing = mul(_mm256_set1_pd(-2.0), add(mul(dx, dvx), mul(dy, dvy)));
-    let gh = mul(gain, h);
-    let bound = sub(gh, mul(two, cvar));
-    let loss = nonneg(add(
-        sub(add(closing, mul(two, cvar)), gh),
-        _mm256_set1_pd(c),
-    ));
-    // within: the loss where d^2 <= reach^2, else 0.
-    let loss = _mm256_and_pd(
-        _mm256_cmp_pd::<_CMP_LE_OQ>(d2, _mm256_set1_pd(reach2)),
-        loss,
-    );
-    let (mut b_out, mut l_out) = (Lanes([0.0; LANES]), Lanes([0.0; LANES]));
-    // SAFETY: each array holds LANES = 4 f64, what the unaligned store writes.
-    unsafe {
-        _mm256_storeu_pd(b_out.0.as_mut_ptr(), bound);
-        _mm256_storeu_pd(l_out.0.as_mut_ptr(), loss);
-    }
-    (b_out, l_out)
 }
+
+lane_pairs_simd!(
+    /// [`lane_pairs`] as one 256-bit AVX vector of [`LANES`] pairs.
+    lane_pairs_avx, __m256d, LANES, _mm256_loadu_pd, _mm256_storeu_pd, _mm256_set1_pd,
+    _mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd, _mm256_min_pd, _mm256_blendv_pd,
+    _mm256_cmp_pd, _mm256_and_pd, _mm256_sqrt_pd
+);
+
+lane_pairs_simd!(
+    /// The first two lanes of [`lane_pairs`] as one 128-bit vector (VEX-encoded), the
+    /// others zero: for the last one or two pairs of an `a`, where a 256-bit vector
+    /// would carry two or three padding lanes. On CPUs that execute a 256-bit operation
+    /// as two 128-bit halves (AMD Zen 1) it costs half as much; elsewhere the same.
+    lane_pairs_avx_half, __m128d, 2, _mm_loadu_pd, _mm_storeu_pd, _mm_set1_pd, _mm_sub_pd,
+    _mm_add_pd, _mm_mul_pd, _mm_min_pd, _mm_blendv_pd, _mm_cmp_pd, _mm_and_pd, _mm_sqrt_pd
+);
 
 /// Pairs evaluated together by [`lane_pairs`].
 const LANES: usize = 4;
@@ -329,7 +350,8 @@ fn lane_pairs(
 }
 
 /// The body of [`small_losses`], inlined into its plain and its AVX build, with `pairs`
-/// evaluating the lanes.
+/// evaluating the lanes, and `tail` the last one or two pairs of an `a` (lanes from
+/// the third on may be zeros: only lanes of visible agents are read).
 #[inline(always)]
 fn small_losses_lanes(
     s: &Small,
@@ -338,6 +360,7 @@ fn small_losses_lanes(
     consts: (f64, f64, f64),
     out: PerAgent,
     pairs: impl Fn(&Small, usize, usize, (f64, f64, f64)) -> (Lanes, Lanes),
+    tail: impl Fn(&Small, usize, usize, (f64, f64, f64)) -> (Lanes, Lanes),
 ) {
     let n = n.min(SMALL);
     let k_alpha = consts.0;
@@ -354,7 +377,13 @@ fn small_losses_lanes(
         let mut acc = risks[a];
         let mut b0 = a + 1;
         while b0 < n {
-            let (Lanes(bound), Lanes(loss)) = &pairs(s, a, b0, consts);
+            // The last one or two pairs of this `a` by `tail` (its lanes from the
+            // third on are zeros, past the visible agents like the padding's).
+            let (Lanes(bound), Lanes(loss)) = &if n - b0 <= 2 {
+                tail(s, a, b0, consts)
+            } else {
+                pairs(s, a, b0, consts)
+            };
             let b0c = b0.min(SMALL_ROOM - LANES);
             for (r, l) in risks[b0c..b0c + LANES].iter_mut().zip(loss) {
                 acc += l;
@@ -1239,7 +1268,7 @@ mod tests {
     }
 
     fn plain(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
-        small_losses_lanes(s, n, me, consts, out, lane_pairs);
+        small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs);
     }
 
     fn bits(v: &[f64]) -> Vec<u64> {
