@@ -187,7 +187,9 @@ fn replay_delivers_every_odometry_message_in_order_with_the_recorded_payload() {
     let (got, clocks) = runtime().block_on(replay_and_receive(
         &bag,
         &["/agent_0/odom"],
-        &["--rate", "100", "--wait-for", "/agent_0/odom"],
+        // The test's /clock reader is waited for too: it asserts that clocks arrive, and
+        // a replay at 100x can end before a reader that is matched late sees any.
+        &["--rate", "100", "--wait-for", "/agent_0/odom", "/clock"],
         want.len(),
     ));
     let got = &got[0];
