@@ -213,6 +213,36 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
     small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs);
 }
 
+/// [`small_losses`] for a caller compiled with AVX (`AVX`, only [`decide_parts_avx`]):
+/// the body of [`small_losses_avx`] inlined there, with no run-time check of the CPU
+/// and no call; [`small_losses`] otherwise.
+#[inline(always)]
+fn small_losses_in<const AVX: bool>(
+    s: &Small,
+    n: usize,
+    me: usize,
+    consts: (f64, f64, f64),
+    out: PerAgent,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY (both closures): `AVX` is true only in the build of
+        // [`decide_parts_avx`], which is called only on CPUs with AVX, the one feature
+        // the callees are compiled for.
+        small_losses_lanes(
+            s,
+            n,
+            me,
+            consts,
+            out,
+            |s, a, b0, consts| unsafe { lane_pairs_avx(s, a, b0, consts) },
+            |s, a, b0, consts| unsafe { lane_pairs_avx_half(s, a, b0, consts) },
+        );
+        return;
+    }
+    small_losses(s, n, me, consts, out);
+}
+
 /// [`small_losses_lanes`] compiled for AVX, with [`lane_pairs_avx`] for the full
 /// vectors and [`lane_pairs_avx_half`] for the tails of at most two pairs.
 #[cfg(target_arch = "x86_64")]
@@ -239,6 +269,7 @@ macro_rules! lane_pairs_simd {
         $(#[$doc])*
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx")]
+        #[inline]
         fn $name(
             s: &Small,
             a: usize,
@@ -720,7 +751,7 @@ fn decide_parts(
         // compiled for.
         return unsafe { decide_parts_avx(agents, me, input, params, (solver, ws), neighbours) };
     }
-    decide_body(agents, me, input, params, (solver, ws), neighbours)
+    decide_body::<false>(agents, me, input, params, (solver, ws), neighbours)
 }
 
 /// [`decide_body`] compiled for AVX (see [`decide_parts`]).
@@ -734,12 +765,13 @@ fn decide_parts_avx(
     (solver, ws): (Solver, &mut Workspace),
     neighbours: &mut Neighbours,
 ) -> (Vec2, f64, QpStatus) {
-    decide_body(agents, me, input, params, (solver, ws), neighbours)
+    decide_body::<true>(agents, me, input, params, (solver, ws), neighbours)
 }
 
-/// The body of [`decide_parts`].
+/// The body of [`decide_parts`]; `AVX` when it is compiled for AVX
+/// ([`decide_parts_avx`]), so that the pair loop is inlined ([`small_losses_in`]).
 #[inline(always)]
-fn decide_body(
+fn decide_body<const AVX: bool>(
     agents: &[AgentObs],
     me: usize,
     (nominal, own_rows): (Vec2, &[HalfPlane]),
@@ -747,7 +779,7 @@ fn decide_body(
     (solver, ws): (Solver, &mut Workspace),
     neighbours: &mut Neighbours,
 ) -> (Vec2, f64, QpStatus) {
-    let risk_me = constraints_into(agents, me, params, ws, neighbours);
+    let risk_me = constraints_into::<AVX>(agents, me, params, ws, neighbours);
     // The agent's own rows count as inside the buffer (bound -inf): the staged
     // relaxation keeps them hard in stage 1 and, in stage 2, they cost the most.
     for row in own_rows {
@@ -800,14 +832,14 @@ pub fn constraints(
     ws: &mut Workspace,
 ) -> (f64, Neighbours) {
     let mut neighbours = Neighbours::new();
-    let risk = constraints_into(agents, me, params, ws, &mut neighbours);
+    let risk = constraints_into::<false>(agents, me, params, ws, &mut neighbours);
     (risk, neighbours)
 }
 
 /// [`constraints`] with the neighbours written into `neighbours` (cleared first);
-/// returns the agent's aggregated risk.
+/// returns the agent's aggregated risk. `AVX` as in [`decide_body`].
 #[inline(always)]
-fn constraints_into(
+fn constraints_into<const AVX: bool>(
     agents: &[AgentObs],
     me: usize,
     params: &MethodParams,
@@ -847,7 +879,7 @@ fn constraints_into(
         }
         ws.small.fill(refs[..n].iter().copied());
         ws.small.pad(n);
-        small_losses(
+        small_losses_in::<AVX>(
             &ws.small,
             n,
             me_v,
@@ -1373,7 +1405,7 @@ mod tests {
                     observed: Default::default(),
                 };
                 let mut nb = Neighbours::new();
-                let plain = decide_body(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut nb);
+                let plain = decide_body::<false>(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut nb);
                 let plain = as_decision(plain, nb);
                 let mut nb = Neighbours::new();
                 // SAFETY: only called where the CPU has AVX (checked above).
