@@ -38,8 +38,33 @@ pub struct Workspace {
     flat: Flat,
     /// The visible agents of the small all-pairs loop (up to [`SMALL`]).
     small: Small,
-    /// The normalized rows of the exact solver.
-    unit: Vec<HalfPlane>,
+    /// The rows normalized for the exact solver, made with [`Self::rows`].
+    unit: UnitRows,
+}
+
+/// The rows of a decision as the exact solver takes them ([`qp::unit_row`]), normalized
+/// where each row is made (not in a second pass over the rows).
+#[derive(Clone, Debug, Default)]
+struct UnitRows {
+    rows: Vec<HalfPlane>,
+    /// Whether every row pushed since the last [`Self::clear`] was finite (else the
+    /// exact solver has no answer, and `rows` lacks the ones that were not).
+    finite: bool,
+}
+
+impl UnitRows {
+    fn clear(&mut self) {
+        self.rows.clear();
+        self.finite = true;
+    }
+
+    #[inline(always)]
+    fn push(&mut self, row: &HalfPlane) {
+        match qp::unit_row(row) {
+            Some(unit) => self.rows.push(unit),
+            None => self.finite = false,
+        }
+    }
 }
 
 impl Workspace {
@@ -784,11 +809,13 @@ fn decide_body<const AVX: bool>(
     // relaxation keeps them hard in stage 1 and, in stage 2, they cost the most.
     for row in own_rows {
         ws.rows.push(*row);
+        ws.unit.push(row);
         ws.row_bounds.push(f64::NEG_INFINITY);
     }
     let bx = command_box(&agents[me]);
     let exact = match solver {
-        Solver::Exact => qp::solve_exact_with(nominal, &ws.rows, bx, &mut ws.unit),
+        Solver::Exact if ws.unit.finite => qp::solve_exact_unit(nominal, &ws.unit.rows, bx),
+        Solver::Exact => None,
         Solver::Clarabel => {
             let (outcome, x) = qp::solve_clarabel(&qp::agent_problem(nominal, &ws.rows, bx));
             (outcome == ClarabelOutcome::Solved).then(|| bx.clamp(Vec2::new(x[0], x[1])))
@@ -865,6 +892,7 @@ fn constraints_into<const AVX: bool>(
     let reach2 = reach * reach;
     let consts = (params.k_alpha(), params.c, reach2);
     ws.rows.clear();
+    ws.unit.clear();
     ws.row_bounds.clear();
     if n <= SMALL {
         // Few agents: the plain double loop over fixed arrays (`Small`).
@@ -895,7 +923,7 @@ fn constraints_into<const AVX: bool>(
         return neighbour_rows(
             (agents, me, params, reach2),
             (&ws.visible, me_v, per),
-            (&mut ws.rows, &mut ws.row_bounds, neighbours),
+            (&mut ws.rows, &mut ws.row_bounds, &mut ws.unit, neighbours),
         );
     }
     for v in [
@@ -930,7 +958,7 @@ fn constraints_into<const AVX: bool>(
     neighbour_rows(
         (agents, me, params, reach2),
         (&ws.visible, me_v, per),
-        (&mut ws.rows, &mut ws.row_bounds, neighbours),
+        (&mut ws.rows, &mut ws.row_bounds, &mut ws.unit, neighbours),
     )
 }
 
@@ -946,7 +974,12 @@ type PerAgentView<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
 fn neighbour_rows(
     (agents, me, params, reach2): (&[AgentObs], usize, &MethodParams, f64),
     (visible, me_v, (risks, bounds, bounds2, losses)): (&[usize], usize, PerAgentView),
-    (rows, row_bounds, neighbours): (&mut Vec<HalfPlane>, &mut Vec<f64>, &mut Neighbours),
+    (rows, row_bounds, unit, neighbours): (
+        &mut Vec<HalfPlane>,
+        &mut Vec<f64>,
+        &mut UnitRows,
+        &mut Neighbours,
+    ),
 ) -> f64 {
     let this = &agents[me];
     let n = visible.len();
@@ -998,10 +1031,12 @@ fn neighbour_rows(
         };
         // -2 d^T (scale u_i + offset) <= allowance, in the agent's own command.
         let (scale, offset) = risk::control_map(this, &other.spec);
-        rows.push(HalfPlane {
+        let row = HalfPlane {
             a: -2.0 * scale * d,
             b: allowance + 2.0 * d.dot(&offset),
-        });
+        };
+        rows.push(row);
+        unit.push(&row);
         // The staged relaxation keeps a row hard when its pair is inside the noise
         // buffer: `b_ij < 0` for the first-order bound. For a second-order row that is
         // still the first-order `b_ij` (`b2_ij` turns negative far apart, from the
@@ -1367,6 +1402,33 @@ mod tests {
                 for q in 0..4 {
                     prop_assert_eq!(bits(&a[q][..n]), bits(&b[q][..n]), "output {}", q);
                 }
+            }
+        }
+
+        /// The exact decision solves the rows it reports: its rows are normalized where
+        /// they are made ([`UnitRows`]), and the command is [`qp::solve_exact`]'s answer
+        /// for [`Workspace::rows`] and the box, to the last bit.
+        #[test]
+        fn the_exact_command_is_solve_exact_of_the_reported_rows(
+            agents in scene_agents(),
+            me_pick in 0usize..SMALL,
+            nominal in (-2.0..2.0f64, -2.0..2.0f64),
+            range in prop::option::of(1.0..8.0f64),
+        ) {
+            let me = me_pick % agents.len();
+            let nominal = Vec2::new(nominal.0, nominal.1);
+            let params = MethodParams::new(0.95, 0.1, crate::model::Allocation::Gated)
+                .map_err(|e| TestCaseError::fail(e.to_string()))?
+                .with_sensing_range(range);
+            let mut ws = Workspace::default();
+            let d = decide_with(&agents, me, (nominal, &[]), &params, Solver::Exact, &mut ws);
+            let solved = qp::solve_exact(nominal, ws.rows(), command_box(&agents[me]));
+            match d.status {
+                QpStatus::Optimal => {
+                    let u = solved.ok_or_else(|| TestCaseError::fail("optimal, yet no exact answer"))?;
+                    prop_assert_eq!(bits(&[d.command.x, d.command.y]), bits(&[u.x, u.y]));
+                }
+                _ => prop_assert!(solved.is_none(), "relaxed, yet the rows have an exact answer"),
             }
         }
 

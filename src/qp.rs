@@ -148,10 +148,8 @@ const ZERO_ROW: HalfPlane = HalfPlane {
     b: 0.0,
 };
 
-/// [`solve_exact`] with `unit` (as long as `rows`) to hold the normalized rows: the
-/// incremental method (start from the box-clamped target; whenever a row is violated,
-/// the new optimum lies on that row's line, a one-dimensional problem over the rows
-/// before it and the box).
+/// [`solve_exact`] with `unit` (as long as `rows`) to hold the normalized rows
+/// ([`unit_row`]), then [`solve_exact_unit`].
 #[inline(always)]
 fn solve_exact_into(
     target: Vec2,
@@ -159,29 +157,45 @@ fn solve_exact_into(
     bx: Bounds,
     unit: &mut [HalfPlane],
 ) -> Option<Vec2> {
-    let finite = |v: &Vec2| v.x.is_finite() && v.y.is_finite();
-    if !(finite(&target) && bx.is_valid()) || rows.iter().any(|r| !finite(&r.a) || !r.b.is_finite())
-    {
+    for (dst, r) in unit.iter_mut().zip(rows) {
+        *dst = unit_row(r)?;
+    }
+    solve_exact_unit(target, unit, bx)
+}
+
+/// A row as the exact solver takes it: normalized (`|a| = 1`, `b` divided by the same
+/// norm), a zero row keeping `a = 0`; `None` for a row that is not finite (then the
+/// solver has no answer). Normalizing each row where it is made and solving with
+/// [`solve_exact_unit`] gives [`solve_exact`]'s answer, to the last bit.
+#[inline(always)]
+pub fn unit_row(r: &HalfPlane) -> Option<HalfPlane> {
+    if !(r.a.x.is_finite() && r.a.y.is_finite() && r.b.is_finite()) {
         return None;
     }
-    // Normalize every row once; a zero row keeps a = 0.
-    for (dst, r) in unit.iter_mut().zip(rows) {
-        let norm = r.a.norm();
-        *dst = if norm < TINY {
-            HalfPlane {
-                a: Vec2::zeros(),
-                b: r.b,
-            }
-        } else {
-            // One division per row, then products.
-            let inv = 1.0 / norm;
-            HalfPlane {
-                a: r.a * inv,
-                b: r.b * inv,
-            }
-        };
+    let norm = r.a.norm();
+    Some(if norm < TINY {
+        HalfPlane {
+            a: Vec2::zeros(),
+            b: r.b,
+        }
+    } else {
+        // One division per row, then products.
+        let inv = 1.0 / norm;
+        HalfPlane {
+            a: r.a * inv,
+            b: r.b * inv,
+        }
+    })
+}
+
+/// [`solve_exact`] over rows already normalized by [`unit_row`]: the incremental method
+/// (start from the box-clamped target; whenever a row is violated, the new optimum lies
+/// on that row's line, a one-dimensional problem over the rows before it and the box).
+#[inline(always)]
+pub fn solve_exact_unit(target: Vec2, unit: &[HalfPlane], bx: Bounds) -> Option<Vec2> {
+    if !(target.x.is_finite() && target.y.is_finite() && bx.is_valid()) {
+        return None;
     }
-    let unit = &*unit;
     let mut u = bx.clamp(target);
     for (i, row) in unit.iter().enumerate() {
         if row.a == Vec2::zeros() {
