@@ -7,36 +7,13 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use riskshare::controller::{Solver, Workspace, decide_into, decide_with};
-use riskshare::model::{AgentObs, AgentSpec, Allocation, Dynamics, Mat2, MethodParams, Vec2};
+use riskshare::model::{AgentObs, Allocation, Dynamics, MethodParams, Vec2};
 use riskshare::orca::{OrcaParams, orca_decide};
 use std::hint::black_box;
 
-/// N agents on a jittered grid, moving towards the centre: a crowded, deterministic scene.
-fn scene(n: usize) -> Vec<AgentObs> {
-    let side = (n as f64).sqrt().ceil() as usize;
-    (0..n)
-        .map(|k| {
-            let (gx, gy) = ((k % side) as f64, (k / side) as f64);
-            // Deterministic jitter from a small LCG-free hash of k.
-            let j = ((k * 7919) % 97) as f64 / 97.0 - 0.5;
-            let position = Vec2::new(gx * 1.5 + 0.3 * j, gy * 1.5 - 0.2 * j);
-            let centre = Vec2::new(side as f64 * 0.75, side as f64 * 0.75);
-            AgentObs {
-                id: k,
-                position,
-                velocity: (centre - position).normalize() * 0.5,
-                spec: AgentSpec {
-                    radius: 0.3 + 0.1 * (k % 3) as f64,
-                    gamma: 1.0 + 0.5 * (k % 2) as f64,
-                    u_max: 1.0,
-                    noise_mean: Vec2::zeros(),
-                    noise_cov: Mat2::identity() * 1e-3,
-                    dynamics: Default::default(),
-                },
-            }
-        })
-        .collect()
-}
+#[path = "support/scene.rs"]
+mod scene;
+use scene::scene;
 
 /// The sensing range of the `*_range` ids (m): the same as the scale study's.
 const RANGE_M: f64 = riskshare::experiment::scale::SENSING_RANGE_M;
