@@ -9,8 +9,8 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, Decision, Dynamics, MethodParams, Mission, NeighbourShare, Neighbours, QpStatus,
-    Relaxation, Split, Task, Vec2,
+    AgentObs, AgentSpec, Decision, Dynamics, Mat2, MethodParams, Mission, NeighbourShare,
+    Neighbours, QpStatus, Relaxation, Split, Task, Vec2,
 };
 use crate::qp::{self, Bounds, ClarabelOutcome, HalfPlane, QpProblem, command_box};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
@@ -127,17 +127,31 @@ impl Default for Small {
 }
 
 impl Small {
-    /// Fills the slots in order with `slots` (at most [`SMALL_ROOM`] of them), one field
-    /// at a time: the stores of one array are issued together, so that they have left
-    /// the store buffer before [`lane_pairs`] loads them as vectors (a vector load over
-    /// several pending scalar stores cannot be forwarded from them and waits; agent by
-    /// agent, the whole fill did).
+    /// Fills the slots from `slots` (the `n` visible agents, then [`PAD`]) up to the
+    /// first multiple of four past `n`, so that every slot the lanes of [`lane_pairs`]
+    /// read (up to slot `n`) holds a visible agent or the pad, with one of four fills of
+    /// a fixed number of slots ([`Self::fill_fixed`]).
     #[inline(always)]
-    fn fill<'a>(&mut self, slots: impl Iterator<Item = &'a AgentObs> + Clone) {
+    fn fill(&mut self, slots: &[&AgentObs; SMALL_ROOM], n: usize) {
+        match n / 4 {
+            0 => self.fill_fixed::<4>(slots),
+            1 => self.fill_fixed::<8>(slots),
+            2 => self.fill_fixed::<12>(slots),
+            _ => self.fill_fixed::<16>(slots),
+        }
+    }
+
+    /// The first `S` slots from `slots`, one field at a time: the stores of one array are
+    /// issued together, so that they have left the store buffer before [`lane_pairs`]
+    /// loads them as vectors (a vector load over several pending scalar stores cannot be
+    /// forwarded from them and waits; agent by agent, the whole fill did). `S` is a
+    /// constant, so each field's loop is unrolled whole, with no branch.
+    #[inline(always)]
+    fn fill_fixed<const S: usize>(&mut self, slots: &[&AgentObs; SMALL_ROOM]) {
         macro_rules! field {
             ($dst:ident, $get:expr) => {
-                for (d, a) in self.$dst.iter_mut().zip(slots.clone()) {
-                    *d = $get(a);
+                for k in 0..S {
+                    self.$dst[k] = $get(slots[k]);
                 }
             };
         }
@@ -153,16 +167,6 @@ impl Small {
         field!(rho, |a: &AgentObs| a.spec.radius);
         field!(gamma, |a: &AgentObs| a.spec.gamma);
         field!(gamma2, |a: &AgentObs| gamma2_or_zero(a.spec.dynamics));
-    }
-
-    /// Makes the slots from `n` on, up to [`LANES`] - 1 of them, agents at NaN
-    /// positions: no pair with one is within any range ([`within`] is false for NaN),
-    /// so the lanes of [`lane_pairs`] past the visible agents have zero loss.
-    fn pad(&mut self, n: usize) {
-        for k in n..(n + LANES - 1).min(SMALL_ROOM) {
-            self.px[k] = f64::NAN;
-            self.py[k] = f64::NAN;
-        }
     }
 
     /// The inputs of the pair `(a, b)`, as [`Flat::pair`] computes them.
@@ -182,6 +186,33 @@ impl Small {
             gain: self.gamma[a].min(self.gamma[b]),
         }
     }
+}
+
+/// The agent of the slots past the visible ones: at a NaN position, so that no pair with
+/// it is within any range ([`within`] is false for NaN) and the lanes of [`lane_pairs`]
+/// past the visible agents have zero loss; its other fields are zeros.
+static PAD: AgentObs = AgentObs {
+    id: usize::MAX,
+    position: Vec2::new(f64::NAN, f64::NAN),
+    velocity: Vec2::new(0.0, 0.0),
+    spec: AgentSpec {
+        radius: 0.0,
+        gamma: 0.0,
+        u_max: 0.0,
+        noise_mean: Vec2::new(0.0, 0.0),
+        noise_cov: Mat2::new(0.0, 0.0, 0.0, 0.0),
+        dynamics: Dynamics::Single,
+    },
+};
+
+/// The slots of `agents` (at most [`SMALL`] of them, in order), the rest [`PAD`].
+#[inline(always)]
+fn slots_of<'a>(agents: impl IntoIterator<Item = &'a AgentObs>) -> [&'a AgentObs; SMALL_ROOM] {
+    let mut slots = [&PAD; SMALL_ROOM];
+    for (s, a) in slots.iter_mut().zip(agents).take(SMALL) {
+        *s = a;
+    }
+    slots
 }
 
 /// A double integrator's `gamma2`; 0 for a single integrator (what [`condition_bound`]
@@ -235,7 +266,7 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
         unsafe { small_losses_avx(s, n, me, consts, out) };
         return;
     }
-    small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs);
+    small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs_two);
 }
 
 /// [`small_losses`] for a caller compiled with AVX (`AVX`, only [`decide_parts_avx`]):
@@ -383,12 +414,12 @@ const LANES: usize = 4;
 #[repr(C, align(32))]
 struct Lanes([f64; LANES]);
 
-/// The pairs `(a, b0 + l)`, `l < LANES`: each lane's `(b_ab, L_ab)` as [`pair_scalars`]
-/// and [`within`] compute them from [`Small::pair`] (`b0` is kept at most
-/// `SMALL_ROOM - LANES`); lanes past the visible agents pair with [`Small::pad`]'s NaN
-/// positions and have zero loss.
+/// The pairs `(a, b0 + l)`, `l < USED <= LANES`: each lane's `(b_ab, L_ab)` as
+/// [`pair_scalars`] and [`within`] compute them from [`Small::pair`] (`b0` is kept at
+/// most `SMALL_ROOM - LANES`), the lanes from `USED` on zeros; lanes past the visible
+/// agents pair with [`PAD`]'s NaN position and have zero loss.
 #[inline(always)]
-fn lane_pairs(
+fn lane_pairs_used<const USED: usize>(
     s: &Small,
     a: usize,
     b0: usize,
@@ -396,13 +427,27 @@ fn lane_pairs(
 ) -> (Lanes, Lanes) {
     let b0 = b0.min(SMALL_ROOM - LANES);
     let (mut bound, mut loss) = (Lanes([0.0; LANES]), Lanes([0.0; LANES]));
-    for l in 0..LANES {
+    for l in 0..USED.min(LANES) {
         let p = s.pair(a, b0 + l);
         let (_, _, b, x) = pair_scalars(p, k_alpha, c);
         bound.0[l] = b;
         loss.0[l] = within(&p, reach2, x);
     }
     (bound, loss)
+}
+
+/// All [`LANES`] pairs `(a, b0 + l)` ([`lane_pairs_used`]).
+#[inline(always)]
+fn lane_pairs(s: &Small, a: usize, b0: usize, consts: (f64, f64, f64)) -> (Lanes, Lanes) {
+    lane_pairs_used::<LANES>(s, a, b0, consts)
+}
+
+/// The first two pairs `(a, b0)`, `(a, b0 + 1)`, the other lanes zeros, as
+/// [`lane_pairs_avx_half`] (the last one or two pairs of an `a`: the lanes read no slot
+/// past slot `n`, the pad's).
+#[inline(always)]
+fn lane_pairs_two(s: &Small, a: usize, b0: usize, consts: (f64, f64, f64)) -> (Lanes, Lanes) {
+    lane_pairs_used::<2>(s, a, b0, consts)
 }
 
 /// The body of [`small_losses`], inlined into its plain and its AVX build, with `pairs`
@@ -429,7 +474,7 @@ fn small_losses_lanes(
     for a in 0..n {
         // R_a's sum in a register, not through memory: the pairs (j, a), j < a, were
         // added before, then (a, b) for b = a + 1, a + 2, ... one at a time. The lanes
-        // past the visible agents hold 0 ([`Small::pad`]) and add nothing.
+        // past the visible agents hold 0 ([`PAD`]) and add nothing.
         let mut acc = risks[a];
         let mut b0 = a + 1;
         while b0 < n {
@@ -901,12 +946,8 @@ fn constraints_into<const AVX: bool>(
             ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
         // The visible agents' references first: the fill's twelve passes then read
         // them from one small array, not each through `visible` and a bounds check.
-        let mut refs = [this; SMALL];
-        for (r, &k) in refs.iter_mut().zip(&ws.visible) {
-            *r = &agents[k];
-        }
-        ws.small.fill(refs[..n].iter().copied());
-        ws.small.pad(n);
+        let slots = slots_of(ws.visible.iter().map(|&k| &agents[k]));
+        ws.small.fill(&slots, n);
         small_losses_in::<AVX>(
             &ws.small,
             n,
@@ -1261,8 +1302,7 @@ mod tests {
     fn small_scene() -> impl Strategy<Value = (Small, usize)> {
         scene_agents().prop_map(|agents| {
             let mut s = Small::default();
-            s.fill(agents.iter());
-            s.pad(agents.len());
+            s.fill(&slots_of(&agents), agents.len());
             (s, agents.len())
         })
     }
@@ -1335,7 +1375,7 @@ mod tests {
     }
 
     fn plain(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
-        small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs);
+        small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs_two);
     }
 
     fn bits(v: &[f64]) -> Vec<u64> {
