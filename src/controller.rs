@@ -38,6 +38,8 @@ pub struct Workspace {
     flat: Flat,
     /// The visible agents of the small all-pairs loop (up to [`SMALL`]).
     small: Small,
+    /// The small loop's `b_{me,k}`, `B_{me,k}` and `L_{me,k}` ([`PerAgent`]).
+    small_pairs: [[f64; SMALL_ROOM]; 3],
     /// The rows normalized for the exact solver, made with [`Self::rows`].
     unit: UnitRows,
 }
@@ -942,8 +944,9 @@ fn constraints_into<const AVX: bool>(
     if n <= SMALL {
         // Few agents: the plain double loop over fixed arrays (`Small`).
         let mut risks = [0.0; SMALL_ROOM];
-        let (mut bounds, mut bounds2, mut losses) =
-            ([0.0; SMALL_ROOM], [0.0; SMALL_ROOM], [0.0; SMALL_ROOM]);
+        // Written for every k != me before they are read: kept in the workspace, not
+        // zeroed per decision.
+        let [bounds, bounds2, losses] = &mut ws.small_pairs;
         // The visible agents' references first: the fill's twelve passes then read
         // them from one small array, not each through `visible` and a bounds check.
         let slots = slots_of(ws.visible.iter().map(|&k| &agents[k]));
@@ -955,9 +958,9 @@ fn constraints_into<const AVX: bool>(
             consts,
             PerAgent {
                 risks: &mut risks,
-                bounds: &mut bounds,
-                bounds2: &mut bounds2,
-                losses: &mut losses,
+                bounds,
+                bounds2,
+                losses,
             },
         );
         let per = (&risks[..n], &bounds[..n], &bounds2[..n], &losses[..n]);
