@@ -1360,7 +1360,15 @@ mod tests {
         consts: (f64, f64, f64),
         run: fn(&Small, usize, usize, (f64, f64, f64), PerAgent),
     ) -> [[f64; SMALL_ROOM]; 4] {
-        let mut out = [[0.0; SMALL_ROOM]; 4];
+        // The risks start at zero (the loop adds into them); the pair outputs at NaN,
+        // so that one the loop does not write for some k != me shows (the decision
+        // keeps them in the workspace, from one decision to the next).
+        let mut out = [
+            [0.0; SMALL_ROOM],
+            [f64::NAN; SMALL_ROOM],
+            [f64::NAN; SMALL_ROOM],
+            [f64::NAN; SMALL_ROOM],
+        ];
         let [risks, bounds, bounds2, losses] = &mut out;
         run(
             s,
