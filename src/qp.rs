@@ -125,9 +125,10 @@ pub fn solve_exact(target: Vec2, rows: &[HalfPlane], bounds: impl Into<Bounds>) 
     }
 }
 
-/// [`solve_exact`] with a reusable buffer for the normalized rows (the decision's hot
-/// path: nothing is allocated once `unit` has grown to the largest row count). The
-/// answer is the same as [`solve_exact`]'s, to the last bit.
+/// [`solve_exact`] with a reusable buffer for the normalized rows (nothing is allocated
+/// once `unit` has grown to the largest row count). The answer is the same as
+/// [`solve_exact`]'s, to the last bit. (The decision itself normalizes each row where it
+/// makes it, with [`unit_row`], and solves with [`solve_exact_unit`].)
 #[inline(always)]
 pub fn solve_exact_with(
     target: Vec2,
