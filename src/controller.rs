@@ -271,9 +271,9 @@ fn small_losses(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: Pe
     small_losses_lanes(s, n, me, consts, out, lane_pairs, lane_pairs_two);
 }
 
-/// [`small_losses`] for a caller compiled with AVX (`AVX`, only [`decide_parts_avx`]):
-/// the body of [`small_losses_avx`] inlined there, with no run-time check of the CPU
-/// and no call; [`small_losses`] otherwise.
+/// [`small_losses`] for a caller compiled with AVX (`AVX`: [`decide_parts_avx`] and
+/// [`small_losses_avx`]): the AVX pair loop inlined there, with no run-time check of the
+/// CPU and no call; [`small_losses`] otherwise.
 #[inline(always)]
 fn small_losses_in<const AVX: bool>(
     s: &Small,
@@ -284,9 +284,9 @@ fn small_losses_in<const AVX: bool>(
 ) {
     #[cfg(target_arch = "x86_64")]
     if AVX {
-        // SAFETY (both closures): `AVX` is true only in the build of
-        // [`decide_parts_avx`], which is called only on CPUs with AVX, the one feature
-        // the callees are compiled for.
+        // SAFETY (both closures): `AVX` is true only in the builds of
+        // [`decide_parts_avx`] and [`small_losses_avx`], which are called only on CPUs
+        // with AVX, the one feature the callees are compiled for.
         small_losses_lanes(
             s,
             n,
@@ -306,15 +306,7 @@ fn small_losses_in<const AVX: bool>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 fn small_losses_avx(s: &Small, n: usize, me: usize, consts: (f64, f64, f64), out: PerAgent) {
-    small_losses_lanes(
-        s,
-        n,
-        me,
-        consts,
-        out,
-        |s, a, b0, consts| lane_pairs_avx(s, a, b0, consts),
-        |s, a, b0, consts| lane_pairs_avx_half(s, a, b0, consts),
-    );
+    small_losses_in::<true>(s, n, me, consts, out);
 }
 
 /// A build of [`lane_pairs`] as vectors of `$lanes` lanes, with the AVX intrinsics
