@@ -1476,8 +1476,8 @@ mod tests {
         }
 
         /// The AVX build of the whole decision ([`decide_parts_avx`], what `decide_with`
-        /// and `decide_into` run on a CPU with AVX) gives the plain build's decision, to
-        /// the last bit.
+        /// and `decide_into` run on a CPU with AVX) gives the plain build's decision, and
+        /// leaves the same rows, row bounds and normalized rows, to the last bit.
         #[test]
         fn the_avx_decision_equals_the_plain_one_bit_for_bit(
             agents in scene_agents(),
@@ -1485,9 +1485,18 @@ mod tests {
             nominal in (-2.0..2.0f64, -2.0..2.0f64),
             range in prop::option::of(1.0..8.0f64),
             paper in any::<bool>(),
+            singles in any::<bool>(),
         ) {
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx") {
+                let mut agents = agents;
+                if singles {
+                    // Only single integrators (random dynamics rarely give a scene
+                    // without a double integrator).
+                    for a in &mut agents {
+                        a.spec.dynamics = Dynamics::Single;
+                    }
+                }
                 let me = me_pick % agents.len();
                 let nominal = Vec2::new(nominal.0, nominal.1);
                 let params = if paper {
@@ -1512,10 +1521,18 @@ mod tests {
                 let mut nb = Neighbours::new();
                 let plain = decide_body::<false>(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut nb);
                 let plain = as_decision(plain, nb);
+                let row_bits = |ws: &Workspace| -> Vec<u64> {
+                    let rows = ws.rows().iter().chain(&ws.unit.rows);
+                    let values: Vec<f64> = rows.flat_map(|r| [r.a.x, r.a.y, r.b]).collect();
+                    bits(&values)
+                };
+                let plain_rows = (row_bits(&ws), bits(ws.row_bounds()), ws.unit.finite);
                 let mut nb = Neighbours::new();
                 // SAFETY: only called where the CPU has AVX (checked above).
                 let avx = unsafe { decide_parts_avx(&agents, me, input, &params, (Solver::Exact, &mut ws), &mut nb) };
                 let avx = as_decision(avx, nb);
+                // The same rows, bounds and normalized rows.
+                prop_assert_eq!((row_bits(&ws), bits(ws.row_bounds()), ws.unit.finite), plain_rows);
                 // The public entry points (AVX on this CPU) give the same decision.
                 let with = decide_with(&agents, me, input, &params, Solver::Exact, &mut ws);
                 let mut into = with.clone();
