@@ -763,9 +763,10 @@ pub fn decide_with(
 /// A separate call (never inlined), so that the compiler hands it the caller's return
 /// slot itself: `slot` is written only by this call before [`decide_with`] returns it,
 /// so no copy is made. Made in a local and returned, the decision cost a 256-byte copy
-/// of its neighbour list (432 bytes when the whole `Decision` was built first): 30-45 ns
+/// of its neighbour list (432 bytes when the whole `Decision` was built first): 34-106 ns
 /// per decision on a first-generation AMD EPYC, against the same decision made into a
-/// reused `Decision` ([`decide_into`]), which now costs the same.
+/// reused `Decision` ([`decide_into`]; criterion's `decide/exact/6` against
+/// `decide/exact_into/6`), which now costs the same.
 #[inline(never)]
 fn decide_in_slot(
     agents: &[AgentObs],
