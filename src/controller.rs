@@ -785,17 +785,7 @@ fn decide_in_slot(
         method: Some(*params),
         observed: Default::default(),
     });
-    let (command, risk, status) = decide_parts(
-        agents,
-        me,
-        (nominal, own_rows),
-        params,
-        (solver, ws),
-        &mut out.neighbours,
-    );
-    out.command = command;
-    out.risk = risk;
-    out.status = status;
+    decide_parts(agents, me, (nominal, own_rows), params, (solver, ws), out);
 }
 
 /// [`decide_with`] into a caller's [`Decision`]: `out` is overwritten with the decision
@@ -810,24 +800,15 @@ pub fn decide_into(
     (solver, ws): (Solver, &mut Workspace),
     out: &mut Decision,
 ) {
-    let (command, risk, status) = decide_parts(
-        agents,
-        me,
-        (nominal, own_rows),
-        params,
-        (solver, ws),
-        &mut out.neighbours,
-    );
-    out.command = command;
+    decide_parts(agents, me, (nominal, own_rows), params, (solver, ws), out);
     out.nominal = nominal;
-    out.risk = risk;
-    out.status = status;
     out.method = Some(*params);
     out.observed = Default::default();
 }
 
-/// The decision's command, own risk and status, with its neighbours written into
-/// `neighbours` (cleared first): what [`decide_with`] and [`decide_into`] put together.
+/// The decision's command, own risk, status and neighbours (the list cleared first),
+/// written into `out` (its other fields left as they are): what [`decide_with`] and
+/// [`decide_into`] put together.
 ///
 /// On x86-64 CPUs with AVX (detected at run time) this is [`decide_parts_avx`]: the
 /// same body, with everything it calls on the exact solver's path inlined, compiled for
@@ -842,15 +823,23 @@ fn decide_parts(
     input: (Vec2, &[HalfPlane]),
     params: &MethodParams,
     (solver, ws): (Solver, &mut Workspace),
-    neighbours: &mut Neighbours,
-) -> (Vec2, f64, QpStatus) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU has AVX (checked just above), the one feature the callee is
-        // compiled for.
-        return unsafe { decide_parts_avx(agents, me, input, params, (solver, ws), neighbours) };
-    }
-    decide_body::<false>(agents, me, input, params, (solver, ws), neighbours)
+    out: &mut Decision,
+) {
+    let neighbours = &mut out.neighbours;
+    let (command, risk, status) = 'decided: {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX (checked just above), the one feature the callee
+            // is compiled for.
+            break 'decided unsafe {
+                decide_parts_avx(agents, me, input, params, (solver, ws), neighbours)
+            };
+        }
+        decide_body::<false>(agents, me, input, params, (solver, ws), neighbours)
+    };
+    out.command = command;
+    out.risk = risk;
+    out.status = status;
 }
 
 /// [`decide_body`] compiled for AVX (see [`decide_parts`]).
