@@ -87,9 +87,22 @@ fn deep(q: QosProfile) -> QosProfile {
     q.history(History::KeepLast { depth: 100_000 })
 }
 
-/// Subscribes to `topics` (odometry) and `/clock`, runs `riskshare replay` with
-/// `replay_args`, waits until `expect_on[0]` has `want` messages (or 10 s after the
-/// player exited), and returns what each odometry subscriber and the clock received.
+/// Subscribes to `/clock`, starts `riskshare replay` with `replay_args`, waits until its
+/// `/clock` reader has matched the player's `/clock` writer, then subscribes to `topics`
+/// (odometry), waits until `topics[0]` has `want` messages (or 10 s after the player
+/// exited), and returns what each odometry subscriber and the clock received.
+///
+/// The order matters for the best-effort `/clock`. DDS matches each side on its own:
+/// the player's `--wait-for /clock` sees the test's reader once the player has
+/// discovered it, which can be before the test's reader has discovered the player's
+/// writer, and a reader drops data from a writer it has not matched (RustDDS
+/// `Reader::process_received_data`: no writer proxy, sample ignored). A reliable topic
+/// recovers such samples through heartbeats; a best-effort one loses them, and a 100x
+/// replay can be over before the reader's side catches up (CI saw "no /clock
+/// received"). The player starts only once the odometry readers exist (its
+/// `--wait-for` names their topic), and they are created only after the `/clock`
+/// reader has matched the player, so both sides of `/clock` are matched before its
+/// first sample.
 async fn replay_and_receive(
     bag: &Path,
     topics: &[&str],
@@ -111,6 +124,36 @@ async fn replay_and_receive(
         )
         .expect("node");
     let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
+    let clock_topic = node
+        .create_topic(
+            &Name::new("/", "clock").expect("name"),
+            MessageKind::Clock.type_name(),
+            &MessageKind::Clock.dds_qos(),
+        )
+        .expect("clock topic");
+    let clock_sub = node
+        .create_subscription::<Clock>(&clock_topic, Some(deep(MessageKind::Clock.dds_qos())))
+        .expect("clock subscription");
+
+    let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
+    player
+        .arg("replay")
+        .arg(bag)
+        .args(replay_args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .kill_on_drop(true);
+    let player = player.spawn().expect("replay runs");
+    let matched =
+        tokio::time::timeout(Duration::from_secs(30), clock_sub.wait_for_publisher(&node)).await;
+    if matched.is_err() {
+        let out = player.wait_with_output().await.expect("replay output");
+        panic!(
+            "the player's /clock writer was not matched within 30 s; the player said: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let clock = collect(clock_sub);
     let mut collectors = Vec::new();
     for t in topics {
         let name = Name::parse(t).expect("topic name");
@@ -126,28 +169,17 @@ async fn replay_and_receive(
             .expect("subscription");
         collectors.push(collect(sub));
     }
-    let clock_topic = node
-        .create_topic(
-            &Name::new("/", "clock").expect("name"),
-            MessageKind::Clock.type_name(),
-            &MessageKind::Clock.dds_qos(),
-        )
-        .expect("clock topic");
-    let clock = collect(
-        node.create_subscription::<Clock>(&clock_topic, Some(deep(MessageKind::Clock.dds_qos())))
-            .expect("clock subscription"),
-    );
-
-    let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
-    player.arg("replay").arg(bag).args(replay_args);
-    let out = tokio::time::timeout(Duration::from_secs(60), player.output())
+    let out = tokio::time::timeout(Duration::from_secs(60), player.wait_with_output())
         .await
         .expect("replay finishes")
         .expect("replay runs");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "replay failed: {said}");
+    // Waiting for subscribers is normal: it logs no error (ros2-client logged one per
+    // poll for a publisher without a match, vendor/README.md).
     assert!(
-        out.status.success(),
-        "replay failed: {}",
-        String::from_utf8_lossy(&out.stderr)
+        !said.contains("ERROR"),
+        "a clean replay logged errors: {said}"
     );
     let until = Instant::now() + Duration::from_secs(10);
     while collectors[0].snapshot().len() < want && Instant::now() < until {
@@ -188,7 +220,8 @@ fn replay_delivers_every_odometry_message_in_order_with_the_recorded_payload() {
         &bag,
         &["/agent_0/odom"],
         // The test's /clock reader is waited for too: it asserts that clocks arrive, and
-        // a replay at 100x can end before a reader that is matched late sees any.
+        // a replay at 100x can end before a reader the player matches late sees any
+        // (the other side of that match: `replay_and_receive`).
         &["--rate", "100", "--wait-for", "/agent_0/odom", "/clock"],
         want.len(),
     ));

@@ -17,7 +17,10 @@
 //! - **Discovery** stays on this host by default, as for the nodes
 //!   ([`crate::ros::context`]). Volatile topics reach only subscribers that are matched
 //!   when a message is published: `--wait-for TOPIC` holds the start until that topic
-//!   has a subscriber, `--delay S` waits a fixed time.
+//!   has a subscriber, `--delay S` waits a fixed time. DDS matches each side on its
+//!   own, and `--wait-for` sees the player's side: a reliable subscriber recovers what
+//!   it missed while its own side of the match completed, a best-effort one (any
+//!   `/clock` reader) can lose the first samples.
 //!
 //! Messages are decoded with [`crate::bag::BagReader`] and published as the typed
 //! [`crate::msgs`] mirrors, whose CDR is the recorded bytes (f64 survive exactly). A
