@@ -18,7 +18,30 @@ use scene::scene;
 /// The sensing range of the `*_range` ids (m): the same as the scale study's.
 const RANGE_M: f64 = riskshare::experiment::scale::SENSING_RANGE_M;
 
+/// ORCA's step on the scene of `n` agents (`decide/orca/n`).
+fn bench_orca(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    agents: &[AgentObs],
+    (me, nominal): (usize, Vec2),
+    orca: &OrcaParams,
+) {
+    group.bench_with_input(
+        BenchmarkId::new("orca", agents.len()),
+        &agents.len(),
+        |b, _| b.iter(|| orca_decide(black_box(agents), me, nominal, orca)),
+    );
+}
+
 fn bench_decide(c: &mut Criterion) {
+    // With `DECIDE_ORCA_FIRST` set, `orca/n` is measured before `exact/n` instead of
+    // after it: on a shared machine a benchmark's place in the run can move its time
+    // (`benches/decide_ratio.sh` alternates the two orders).
+    let orca_first = std::env::var_os("DECIDE_ORCA_FIRST").is_some();
+    let orca = OrcaParams {
+        time_horizon_s: 2.0,
+        dt: 0.1,
+        sensing_range: None,
+    };
     let mut group = c.benchmark_group("decide");
     let params = match MethodParams::new(0.95, 0.1, Allocation::Gated) {
         Ok(p) => p,
@@ -29,6 +52,9 @@ fn bench_decide(c: &mut Criterion) {
         let me = n / 2;
         let nominal = Vec2::new(0.8, -0.6);
         let mut ws = Workspace::default();
+        if orca_first {
+            bench_orca(&mut group, &agents, (me, nominal), &orca);
+        }
         group.bench_with_input(BenchmarkId::new("exact", n), &n, |b, _| {
             b.iter(|| {
                 decide_with(
@@ -109,14 +135,9 @@ fn bench_decide(c: &mut Criterion) {
                 )
             })
         });
-        let orca = OrcaParams {
-            time_horizon_s: 2.0,
-            dt: 0.1,
-            sensing_range: None,
-        };
-        group.bench_with_input(BenchmarkId::new("orca", n), &n, |b, _| {
-            b.iter(|| orca_decide(black_box(&agents), me, nominal, &orca))
-        });
+        if !orca_first {
+            bench_orca(&mut group, &agents, (me, nominal), &orca);
+        }
         let ranged = params.with_sensing_range(Some(RANGE_M));
         group.bench_with_input(BenchmarkId::new("exact_range", n), &n, |b, _| {
             b.iter(|| {
