@@ -48,7 +48,7 @@ fn swap6_over_dds_and_in_process_record_the_same_odometry() {
     let dds_bag = dir.path().join("dds.mcap");
     let run_bag = dir.path().join("run.mcap");
     let out = in_netns(&format!(
-        "launch_scripts/swap6.sh --seed 3 --out {}",
+        "launch_scripts/swap6.sh --seed 3 --out {} -- --step-timeout 60",
         dds_bag.display()
     ));
     assert!(

@@ -181,7 +181,7 @@ fn recorded_over_dds(dir: &Path) -> Option<PathBuf> {
     }
     let bag = dir.join("dds.mcap");
     let out = in_netns(&format!(
-        "launch_scripts/swap6.sh --seed 3 --out {}",
+        "launch_scripts/swap6.sh --seed 3 --out {} -- --step-timeout 60",
         bag.display()
     ));
     assert!(

@@ -38,6 +38,17 @@ fn available() -> bool {
 
 /// Runs multihost.sh with `args`; returns its output after asserting success.
 fn multihost(args: &[&str]) -> Output {
+    // A lockstep run equals the in-process one only if no step's answer times out (the
+    // simulator then applies a zero command); on a loaded machine the default 2 s can
+    // pass, so the tests wait up to 60 s, as `experiment processes` does.
+    let mut args = args.to_vec();
+    if !args.contains(&"realtime") {
+        if !args.contains(&"--") {
+            args.push("--");
+        }
+        args.extend(["--step-timeout", "60"]);
+    }
+    let args = &args[..];
     let out = output_within(
         Command::new(root().join("launch_scripts/multihost.sh"))
             .args(args)

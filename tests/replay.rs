@@ -87,6 +87,48 @@ fn deep(q: QosProfile) -> QosProfile {
     q.history(History::KeepLast { depth: 100_000 })
 }
 
+/// Subscribes to `/clock` on `node`, starts `riskshare replay BAG ARGS`, and returns
+/// the player and the `/clock` subscription once that subscription has matched the
+/// player's `/clock` writer (this side of the match; see [`replay_and_receive`]). The
+/// readers a test creates after this are matched on this side as soon as they are made
+/// (the player's writers were all announced before its clock writer), so they lose
+/// nothing to a late match of their own.
+async fn start_player(
+    node: &mut ros2_client::Node,
+    bag: &Path,
+    args: &[&str],
+) -> (tokio::process::Child, Subscription<Clock>) {
+    let clock_topic = node
+        .create_topic(
+            &Name::new("/", "clock").expect("name"),
+            MessageKind::Clock.type_name(),
+            &MessageKind::Clock.dds_qos(),
+        )
+        .expect("clock topic");
+    let clock_sub = node
+        .create_subscription::<Clock>(&clock_topic, Some(deep(MessageKind::Clock.dds_qos())))
+        .expect("clock subscription");
+    let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
+    player
+        .arg("replay")
+        .arg(bag)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .kill_on_drop(true);
+    let player = player.spawn().expect("replay runs");
+    let matched =
+        tokio::time::timeout(Duration::from_secs(30), clock_sub.wait_for_publisher(node)).await;
+    if matched.is_err() {
+        let out = player.wait_with_output().await.expect("replay output");
+        panic!(
+            "the player's /clock writer was not matched within 30 s; the player said: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    (player, clock_sub)
+}
+
 /// Subscribes to `/clock`, starts `riskshare replay` with `replay_args`, waits until its
 /// `/clock` reader has matched the player's `/clock` writer, then subscribes to `topics`
 /// (odometry), waits until `topics[0]` has `want` messages (or 10 s after the player
@@ -97,7 +139,8 @@ fn deep(q: QosProfile) -> QosProfile {
 /// discovered it, which can be before the test's reader has discovered the player's
 /// writer, and a reader drops data from a writer it has not matched (RustDDS
 /// `Reader::process_received_data`: no writer proxy, sample ignored). A reliable topic
-/// recovers such samples through heartbeats; a best-effort one loses them, and a 100x
+/// recovers such samples through heartbeats while the player is still there; a
+/// best-effort one loses them, and a 100x
 /// replay can be over before the reader's side catches up (CI saw "no /clock
 /// received"). The player starts only once the odometry readers exist (its
 /// `--wait-for` names their topic), and they are created only after the `/clock`
@@ -124,35 +167,7 @@ async fn replay_and_receive(
         )
         .expect("node");
     let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
-    let clock_topic = node
-        .create_topic(
-            &Name::new("/", "clock").expect("name"),
-            MessageKind::Clock.type_name(),
-            &MessageKind::Clock.dds_qos(),
-        )
-        .expect("clock topic");
-    let clock_sub = node
-        .create_subscription::<Clock>(&clock_topic, Some(deep(MessageKind::Clock.dds_qos())))
-        .expect("clock subscription");
-
-    let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
-    player
-        .arg("replay")
-        .arg(bag)
-        .args(replay_args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .kill_on_drop(true);
-    let player = player.spawn().expect("replay runs");
-    let matched =
-        tokio::time::timeout(Duration::from_secs(30), clock_sub.wait_for_publisher(&node)).await;
-    if matched.is_err() {
-        let out = player.wait_with_output().await.expect("replay output");
-        panic!(
-            "the player's /clock writer was not matched within 30 s; the player said: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+    let (player, clock_sub) = start_player(&mut node, bag, replay_args).await;
     let clock = collect(clock_sub);
     let mut collectors = Vec::new();
     for t in topics {
@@ -375,20 +390,20 @@ fn replay_delivers_a_double_integrators_accel_stamped_commands_with_the_recorded
                 &kind.dds_qos(),
             )
             .expect("topic");
+        // The reader is made once the player is matched on this side (`start_player`):
+        // a reliable reader matched late can miss the samples the player sent before,
+        // if the player has gone away by then.
+        let (player, _clock) = start_player(
+            &mut node,
+            &bag,
+            &["--rate", "100", "--topics", topic, "--wait-for", topic],
+        )
+        .await;
         let sub = node
             .create_subscription::<AccelStamped>(&t, Some(deep(kind.dds_qos())))
             .expect("subscription");
         let collector = collect(sub);
-        let mut player = tokio::process::Command::new(bin_dir().join("riskshare"));
-        player.arg("replay").arg(&bag).args([
-            "--rate",
-            "100",
-            "--topics",
-            topic,
-            "--wait-for",
-            topic,
-        ]);
-        let out = tokio::time::timeout(Duration::from_secs(60), player.output())
+        let out = tokio::time::timeout(Duration::from_secs(60), player.wait_with_output())
             .await
             .expect("replay finishes")
             .expect("replay runs");

@@ -88,7 +88,7 @@ fn lockstep_trial_equals_in_process(
     let bag = tmp(&format!("run-{tag}.mcap"));
     let out = in_netns(&format!(
         "launch_scripts/launch.sh {} --mode lockstep --controller {controller}{seed_arg} \
-         --out {} -- --dump-states {} --graph-dump {}{extra}",
+         --out {} -- --step-timeout 60 --dump-states {} --graph-dump {}{extra}",
         scenario.display(),
         bag.display(),
         dump.display(),

@@ -67,7 +67,14 @@ async fn secured_swap_inside() {
             .arg(&ks)
             .arg("--out")
             .arg(&bag)
-            .args(["--", "--discovery-timeout", "60", "--stats"])
+            .args([
+                "--",
+                "--discovery-timeout",
+                "60",
+                "--step-timeout",
+                "60",
+                "--stats",
+            ])
             .arg(&stats)
             .env("RISKSHARE_BIN", bin_dir())
             .current_dir(root()),

@@ -56,7 +56,7 @@ for k in 0 1 2 3 4; do
 done
 sim_rc=0
 "$bin/riskshare-sim" --scenario "$scn" --mode lockstep --out "$work/swap.mcap" \
-  --discovery-timeout 30 >"$work/summary.json" 2>"$work/sim.log" || sim_rc=$?
+  --discovery-timeout 30 --step-timeout 60 >"$work/summary.json" 2>"$work/sim.log" || sim_rc=$?
 for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
 pids=()
 [[ $sim_rc == 0 ]] || { echo "run_rclpy_examples: riskshare-sim failed ($sim_rc)" >&2; grep -v rustdds "$work/sim.log" | tail -20 >&2; }
