@@ -17,7 +17,8 @@ third-party robot needs to join a run:
 
 The command is move-to-goal, `u = k (goal - x)` clipped to `u_max` in norm: it ignores
 everyone else, as a non-cooperative robot would; the riskshare agents around it keep
-the distance. Exits when its odometry has been silent for --exit-after seconds.
+the distance. Waits for its first odometry as long as it takes, then exits when its
+odometry has been silent for --exit-after seconds (as riskshare-agent does).
 
 Needs riskshare_msgs for Python (launch_scripts/build_msgs_python.sh, then
 `. target/riskshare_msgs_py/setup.sh`).
@@ -48,7 +49,8 @@ def main() -> int:
     ap.add_argument("--noise-var", type=float, default=1e-4,
                     help="variance (m/s)^2 of each axis of its motion noise, as announced")
     ap.add_argument("--exit-after", type=float, default=5.0,
-                    help="exit after this many seconds without own odometry")
+                    help="exit after this many seconds without own odometry, counted from "
+                         "the first one")
     args = ap.parse_args()
     for what, v in (("--gain", args.gain), ("--u-max", args.u_max), ("--radius", args.radius),
                     ("--gamma", args.gamma), ("--exit-after", args.exit_after)):
@@ -75,7 +77,7 @@ def main() -> int:
     spec.dynamics = AgentSpec.SINGLE_INTEGRATOR
     spec_pub.publish(spec)
 
-    state = {"last": time.monotonic(), "steps": 0}
+    state = {"last": None, "steps": 0}
 
     def on_odom(msg: Odometry) -> None:
         p = msg.pose.pose.position
@@ -106,7 +108,10 @@ def main() -> int:
         cb = on_odom if a == args.name else (lambda _msg: None)
         node.create_subscription(Odometry, f"/{a}/odom", cb, QoSProfile(depth=10))
     try:
-        while rclpy.ok() and time.monotonic() - state["last"] < args.exit_after:
+        # No deadline before the first odometry: discovery on a loaded host can take
+        # longer than --exit-after, and the simulator waits for every agent.
+        while rclpy.ok() and (state["last"] is None
+                              or time.monotonic() - state["last"] < args.exit_after):
             rclpy.spin_once(node, timeout_sec=0.05)
     except KeyboardInterrupt:
         pass

@@ -57,6 +57,11 @@ done
 sim_rc=0
 "$bin/riskshare-sim" --scenario "$scn" --mode lockstep --out "$work/swap.mcap" \
   --discovery-timeout 30 --step-timeout 60 >"$work/summary.json" 2>"$work/sim.log" || sim_rc=$?
+# The agents wait for a first odometry as long as it takes: after a failed simulator
+# they are ended here (our own PIDs), not waited for.
+if [[ $sim_rc != 0 ]]; then
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+fi
 for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
 pids=()
 [[ $sim_rc == 0 ]] || { echo "run_rclpy_examples: riskshare-sim failed ($sim_rc)" >&2; grep -v rustdds "$work/sim.log" | tail -20 >&2; }
@@ -70,14 +75,26 @@ for k in 0 1 2 3 4 5; do
     --exit-after-stale 5 2>"$work/rt_agent$k.log" &
   pids+=($!)
 done
-"$python" "$examples/watch_risk.py" --agents agent_0 --json --timeout 10 \
+"$python" "$examples/watch_risk.py" --agents agent_0 --json --timeout 90 \
   >"$work/watch.jsonl" 2>"$work/watch.log" &
 watch=$!
-sleep 4
+# Waits (up to 60 s) for a line of the watcher's that holds $1.
+watched() {
+  for _ in $(seq 600); do
+    grep -q "$1" "$work/watch.jsonl" 2>/dev/null && return 0
+    sleep 0.1
+  done
+  return 1
+}
+# The rule is switched once the watcher has seen it as it starts, and the watcher is
+# stopped once it has seen the switch (the check below names what it missed).
+watched '"allocation": "gated"' || true
 set_ok=0
 "$python" "$examples/set_allocation.py" agent_0 equal >"$work/set_ok.out" 2>&1 || set_ok=$?
 set_bad=0
 "$python" "$examples/set_allocation.py" agent_0 risk >"$work/set_bad.out" 2>&1 || set_bad=$?
+watched '"allocation": "equal"' || true
+kill -INT "$watch" 2>/dev/null || true
 wait "$watch" || true
 kill -INT "${pids[0]}" 2>/dev/null || true
 for p in "${pids[@]:1}"; do kill -TERM "$p" 2>/dev/null || true; done
