@@ -489,3 +489,101 @@ fn a_live_bag_alone_recomputes_its_summary_and_every_published_decision() {
         bag_alone_inside,
     );
 }
+
+/// A wait for a match (`Subscription::wait_for_publisher`, and so `Client::
+/// wait_for_service`, which this file's parameter calls use) resolves once the match
+/// is made even when the event announcing it was dropped: ros2-client's Spinner sends
+/// its events into a channel of 8 per waiter with `try_send`, dropping them while it is
+/// full, and upstream the wait re-checked the match only on the one event that
+/// announces a remote writer, so a burst of other events stranded it for good (CI:
+/// "parameter service discovered: Elapsed" after 20 s; vendor/README.md, ros2-client's
+/// third change). Here the burst is made on purpose: the wait is created (its channel
+/// registered) and polled until discovery is quiet, then not polled while twelve remote
+/// readers match twelve local writers (twelve events, the channel full), and only then
+/// does the awaited writer appear.
+async fn wait_survives_a_burst_inside() {
+    use riskshare::msgs::Clock;
+    use ros2_client::MessageTypeName;
+    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
+    let (here, there) = (
+        ros::make_context(&cfg, 2).expect("context"),
+        ros::make_context(&cfg, 2).expect("context"),
+    );
+    let mut a = here
+        .new_node(ros::node_name("burst_a").expect("name"), NodeOptions::new())
+        .expect("node a");
+    let _spin_a = ros::spawn_spinner(&mut a).expect("spinner a");
+    let mut b = there
+        .new_node(ros::node_name("burst_b").expect("name"), NodeOptions::new())
+        .expect("node b");
+    let _spin_b = ros::spawn_spinner(&mut b).expect("spinner b");
+    let ty = || MessageTypeName::new("rosgraph_msgs", "Clock");
+    let qos = MessageKind::Odom.dds_qos();
+    let topic = |n: &mut Node, name: &str| {
+        n.create_topic(&Name::new("/", name).expect("name"), ty(), &qos)
+            .expect("topic")
+    };
+    let target_topic = topic(&mut a, "burst_target");
+    let awaited = a
+        .create_subscription::<Clock>(&target_topic, Some(qos.clone()))
+        .expect("awaited subscription");
+    let others: Vec<_> = (0..12)
+        .map(|k| {
+            let t = topic(&mut a, &format!("burst_{k}"));
+            a.create_publisher::<Clock>(&t, Some(qos.clone()))
+                .expect("publisher")
+        })
+        .collect();
+    let mut wait = Box::pin(awaited.wait_for_publisher(&a));
+    // Polled for a second first: it drains what the two nodes' discovery sent so far
+    // (among it the matches of node b's own writers, `/parameter_events` and the like,
+    // which would make the old code re-check), and there is no writer yet.
+    assert!(
+        tokio::time::timeout(Duration::from_secs(1), &mut wait)
+            .await
+            .is_err(),
+        "resolved before there was a writer"
+    );
+    let readers: Vec<_> = (0..12)
+        .map(|k| {
+            let t = topic(&mut b, &format!("burst_{k}"));
+            b.create_subscription::<Clock>(&t, Some(qos.clone()))
+                .expect("subscription")
+        })
+        .collect();
+    let until = Instant::now() + Duration::from_secs(30);
+    while others.iter().any(|p| p.get_subscription_count(&a) == 0) {
+        assert!(
+            Instant::now() < until,
+            "the twelve readers did not match in 30 s"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let t = topic(&mut b, "burst_target");
+    let _writer = b
+        .create_publisher::<Clock>(&t, Some(qos.clone()))
+        .expect("awaited writer");
+    while awaited.get_publisher_count(&a) == 0 {
+        assert!(
+            Instant::now() < until,
+            "the awaited writer did not match in 30 s"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert!(
+        tokio::time::timeout(Duration::from_secs(5), wait)
+            .await
+            .is_ok(),
+        "the writer is matched, yet the wait for it did not resolve"
+    );
+    drop(readers);
+}
+
+#[test]
+fn a_wait_for_a_match_resolves_though_a_burst_of_events_dropped_its_own() {
+    let _serial = serial();
+    run_inside(
+        "a_wait_for_a_match_resolves_though_a_burst_of_events_dropped_its_own",
+        wait_survives_a_burst_inside,
+    );
+}

@@ -275,12 +275,17 @@ async fn hostile_inside() {
         "agent_0 may publish its own cmd_vel: {:?}",
         own.cmd_error
     );
-    // Its first odometry before the 4 s of commands.
-    let first_seen = first_odometry(&own, "agent_0's own participant", sim_log).await;
-    let seen = attempt(&own, &watch, 4.0, Vec2::new(1.0, 0.0)).await;
-    // Where agent_0 was before its own commands, and where they took it.
-    let first = first_seen;
-    let last = seen.last().map_or(first, |s| s.1);
+    // Its first odometry before its commands.
+    let first = first_odometry(&own, "agent_0's own participant", sim_log).await;
+    // Commands for up to 30 s, until agent_0 has moved: odometry reaching `own` shows
+    // that path matched, not yet the secured match of `own`'s cmd_vel writer with the
+    // simulator's reader, which can take seconds on a loaded machine.
+    let mut last = first;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while last.x - first.x <= 0.5 && Instant::now() < deadline {
+        let seen = attempt(&own, &watch, 1.0, Vec2::new(1.0, 0.0)).await;
+        last = seen.last().map_or(last, |s| s.1);
+    }
     eprintln!(
         "agent_0 start {start:?}; seen by agent_1 at {before:?}; at the positive control's start \
          {first:?}, end {last:?}"
@@ -295,7 +300,7 @@ async fn hostile_inside() {
     );
     assert!(
         last.x - first.x > 0.5,
-        "the positive control did not move agent_0: the test proves nothing"
+        "the positive control did not move agent_0 within 30 s: the test proves nothing"
     );
     drop(own);
 }
