@@ -103,8 +103,13 @@ for run in $(seq 1 "$runs"); do
     pids+=($!)
   else
     "$python" "$here/rclpy_check.py" "${check_args[@]}" "${extra[@]}" --duration 6 \
-      --graph-timeout 15 >"$work/check.json" 2>"$work/check.log" &
+      --graph-timeout 15 --ready-file "$work/ready" >"$work/check.json" 2>"$work/check.log" &
     check=$!
+    # The lockstep run lasts well under a second and `--wait-subscribers` gates only the
+    # odometry: every rclpy reader (the best-effort /clock one too) exists before any
+    # riskshare participant does, so each of them matches rclpy's readers as it
+    # discovers rclpy's participant, not partway through the run.
+    for _ in $(seq 1 400); do [[ -f "$work/ready" ]] && break; sleep 0.05; done
     "$bin/riskshare-sim" --scenario "$scn" --mode lockstep --wait-subscribers 1 \
       --discovery-timeout 20 >/dev/null 2>"$work/sim.log" &
     pids+=($!)
