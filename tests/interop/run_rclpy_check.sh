@@ -77,6 +77,11 @@ cleanup() {
   rm -rf "$work"
 }
 trap cleanup EXIT
+# Waits (up to 20 s) for rclpy_check.py's --ready-file: its participant and every
+# reader exist.
+wait_ready() {
+  for _ in $(seq 1 400); do [[ -f "$work/ready" ]] && break; sleep 0.05; done
+}
 
 failed=0 incomplete=0
 for run in $(seq 1 "$runs"); do
@@ -96,7 +101,7 @@ for run in $(seq 1 "$runs"); do
       --graph-timeout 15 --ready-file "$work/ready" >"$work/check.json" 2>"$work/check.log" &
     check=$!
     if [[ "$start" == rclpy-first ]]; then
-      for _ in $(seq 1 400); do [[ -f "$work/ready" ]] && break; sleep 0.05; done
+      wait_ready
     fi
     "$bin/riskshare-sim" --scenario "$scn" --mode realtime --rate 10 --max-steps 400 \
       >/dev/null 2>"$work/sim.log" &
@@ -109,7 +114,7 @@ for run in $(seq 1 "$runs"); do
     # odometry: every rclpy reader (the best-effort /clock one too) exists before any
     # riskshare participant does, so each of them matches rclpy's readers as it
     # discovers rclpy's participant, not partway through the run.
-    for _ in $(seq 1 400); do [[ -f "$work/ready" ]] && break; sleep 0.05; done
+    wait_ready
     "$bin/riskshare-sim" --scenario "$scn" --mode lockstep --wait-subscribers 1 \
       --discovery-timeout 20 >/dev/null 2>"$work/sim.log" &
     pids+=($!)
