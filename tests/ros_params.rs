@@ -587,3 +587,101 @@ fn a_wait_for_a_match_resolves_though_a_burst_of_events_dropped_its_own() {
         wait_survives_a_burst_inside,
     );
 }
+
+/// A client whose response reader the server learns of only after it has taken the
+/// request: the server must hold the response until that reader has matched (the
+/// response topic is volatile, so a response written before the match never reaches
+/// it). ros2-client's spinner answered at once, and such a response was lost
+/// (vendor/README.md, ros2-client's fourth change); rmw_fastrtps waits for the match.
+///
+/// The client is built by hand from a publisher and a subscription on the service's
+/// DDS topics, so that its reader can be made late on purpose: the request goes out
+/// once the request writer has matched the server, and the response reader is made a
+/// second later, after the server has answered.
+async fn late_reader_inside() {
+    use ros2_client::MessageTypeName;
+    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
+    let (here, there) = (
+        ros::make_context(&cfg, 2).expect("context"),
+        ros::make_context(&cfg, 2).expect("context"),
+    );
+    let mut server = here
+        .new_node(
+            ros::node_name("late_reply_server").expect("name"),
+            NodeOptions::new().declare_parameter("answer", ParameterValue::Integer(42)),
+        )
+        .expect("server node");
+    let _spin_server = ros::spawn_spinner(&mut server).expect("server spinner");
+    let mut client = there
+        .new_node(
+            ros::node_name("late_reply_client").expect("name"),
+            NodeOptions::new(),
+        )
+        .expect("client node");
+    let _spin_client = ros::spawn_spinner(&mut client).expect("client spinner");
+    // The QoS of ros2-client's parameter services (reliable, volatile, keep last 1).
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let topic = |dds_name: &str, ty: &str| {
+        there
+            .create_topic(
+                dds_name.to_string(),
+                MessageTypeName::new("rcl_interfaces", ty),
+                &qos,
+            )
+            .expect("topic")
+    };
+    let requests = client
+        .create_publisher::<GetParametersRequest>(
+            &topic(
+                "rq/late_reply_server/get_parametersRequest",
+                "GetParameters_Request",
+            ),
+            Some(qos.clone()),
+        )
+        .expect("request writer");
+    let until = Instant::now() + Duration::from_secs(30);
+    while requests.get_subscription_count(&client) == 0 {
+        assert!(
+            Instant::now() < until,
+            "the server's request reader did not match in 30 s"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    requests
+        .publish(GetParametersRequest {
+            names: vec!["answer".to_string()],
+        })
+        .expect("request sent");
+    // Time for the server to take the request and answer it: an answer sent at once
+    // is lost, as no reader of this client exists yet.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let replies = client
+        .create_subscription::<GetParametersResponse>(
+            &topic(
+                "rr/late_reply_server/get_parametersReply",
+                "GetParameters_Response",
+            ),
+            Some(qos.clone()),
+        )
+        .expect("response reader");
+    let reply = tokio::time::timeout(Duration::from_secs(20), replies.async_take())
+        .await
+        .expect("the response reached a reader that matched after the request was taken")
+        .expect("response");
+    let values: Vec<ParameterValue> = reply
+        .0
+        .values
+        .into_iter()
+        .map(ParameterValue::from)
+        .collect();
+    assert_eq!(values, vec![ParameterValue::Integer(42)]);
+}
+
+#[test]
+fn a_parameter_response_waits_for_the_clients_reader_to_match() {
+    let _serial = serial();
+    run_inside(
+        "a_parameter_response_waits_for_the_clients_reader_to_match",
+        late_reader_inside,
+    );
+}
