@@ -1117,9 +1117,9 @@ fn neighbour_rows(
 /// and every command is clamped to the box.
 fn finite_or_zero(u: Vec2, bx: Bounds) -> Vec2 {
     if u.x.is_finite() && u.y.is_finite() {
-        bx.clamp(u)
+        bx.clamp_not_nan(u)
     } else {
-        bx.clamp(Vec2::zeros())
+        bx.clamp_not_nan(Vec2::zeros())
     }
 }
 

@@ -58,6 +58,17 @@ impl Bounds {
         )
     }
 
+    /// [`Self::clamp`] for a `v` that is not NaN (the exact solver's points): the same
+    /// answer, to the bit (zeros' signs included), by two comparisons per axis, without
+    /// the NaN handling of `f64::max`/`f64::min` (a NaN would pass through).
+    #[inline(always)]
+    pub(crate) fn clamp_not_nan(&self, v: Vec2) -> Vec2 {
+        Vec2::new(
+            clamp_not_nan(v.x, self.lo.x, self.hi.x),
+            clamp_not_nan(v.y, self.lo.y, self.hi.y),
+        )
+    }
+
     /// Whether the corners are finite and ordered (the box is not empty).
     pub fn is_valid(&self) -> bool {
         (0..2).all(|k| self.lo[k].is_finite() && self.hi[k].is_finite() && self.lo[k] <= self.hi[k])
@@ -67,6 +78,16 @@ impl Bounds {
     pub fn contains(&self, u: Vec2, tol: f64) -> bool {
         (0..2).all(|k| u[k] >= self.lo[k] - tol && u[k] <= self.hi[k] + tol)
     }
+}
+
+/// `x.max(lo).min(hi)` for an `x` that is not NaN, by comparisons (`maxsd`/`minsd` on
+/// x86-64): `lo` when `lo > x`, then `hi` when `hi < x`, else `x`, which is what
+/// `f64::max` and `f64::min` give for such an `x`, zeros' signs included. (For `lo <= hi`
+/// it is also `x.clamp(lo, hi)`.)
+#[inline(always)]
+pub(crate) fn clamp_not_nan(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if lo > x { lo } else { x };
+    if hi < x { hi } else { x }
 }
 
 /// The box of `agent`'s command: `|u_k| <= u_max` for a single integrator; for a double
@@ -164,13 +185,23 @@ fn solve_exact_into(
     solve_exact_unit(target, unit, bx)
 }
 
+/// 0 for a finite `x`, NaN for an infinite or NaN one (`x - x`): one subtraction, where
+/// `is_finite` is a mask, a compare and a branch.
+#[inline(always)]
+#[allow(clippy::eq_op)]
+fn zero_if_finite(x: f64) -> f64 {
+    x - x
+}
+
 /// A row as the exact solver takes it: normalized (`|a| = 1`, `b` divided by the same
 /// norm), a zero row keeping `a = 0`; `None` for a row that is not finite (then the
 /// solver has no answer). Normalizing each row where it is made and solving with
 /// [`solve_exact_unit`] gives [`solve_exact`]'s answer, to the last bit.
 #[inline(always)]
 pub fn unit_row(r: &HalfPlane) -> Option<HalfPlane> {
-    if !(r.a.x.is_finite() && r.a.y.is_finite() && r.b.is_finite()) {
+    // All three finite, in one test: a sum with a NaN is NaN.
+    let zero = zero_if_finite(r.a.x) + zero_if_finite(r.a.y) + zero_if_finite(r.b);
+    if zero != 0.0 {
         return None;
     }
     let norm = r.a.norm();
@@ -197,7 +228,7 @@ pub fn solve_exact_unit(target: Vec2, unit: &[HalfPlane], bx: Bounds) -> Option<
     if !(target.x.is_finite() && target.y.is_finite() && bx.is_valid()) {
         return None;
     }
-    let mut u = bx.clamp(target);
+    let mut u = bx.clamp_not_nan(target);
     for (i, row) in unit.iter().enumerate() {
         if row.a == Vec2::zeros() {
             // 0 . u <= b: either always true or never.
@@ -264,18 +295,26 @@ fn on_line(target: Vec2, prev: &[HalfPlane], bx: Bounds, n: Vec2, beta: f64) -> 
                 return None;
             }
         } else if rate > 0.0 {
-            hi = hi.min(slack / rate);
+            // hi.min(q) and lo.max(q) by comparison (q is never NaN: `slack` is
+            // finite and `|rate| >= TINY`), as in `clamp_not_nan`.
+            let q = slack / rate;
+            if q < hi {
+                hi = q;
+            }
         } else {
-            lo = lo.max(slack / rate);
+            let q = slack / rate;
+            if q > lo {
+                lo = q;
+            }
         }
     }
     if lo > hi + FEAS_TOL {
         return None;
     }
     let free = dir.dot(&(target - p));
-    let t = free.clamp(lo, hi.max(lo));
+    let t = clamp_not_nan(free, lo, hi.max(lo));
     if in_box(&bx, p, dir, t) {
-        return Some(bx.clamp(p + dir * t));
+        return Some(bx.clamp_not_nan(p + dir * t));
     }
     for k in 0..2 {
         if dir[k].abs() >= TINY {
@@ -288,8 +327,8 @@ fn on_line(target: Vec2, prev: &[HalfPlane], bx: Bounds, n: Vec2, beta: f64) -> 
     if lo > hi + FEAS_TOL {
         return None;
     }
-    let t = free.clamp(lo, hi.max(lo));
-    Some(bx.clamp(p + dir * t))
+    let t = clamp_not_nan(free, lo, hi.max(lo));
+    Some(bx.clamp_not_nan(p + dir * t))
 }
 
 /// Whether `u` satisfies every row and the box to within `tol` (in the normalized rows).
