@@ -172,6 +172,91 @@ impl Small {
         field!(gamma2, |a: &AgentObs| gamma2_or_zero(a.spec.dynamics));
     }
 
+    /// [`Self::fill`], compiled for AVX when `AVX` ([`Self::fill_avx`]).
+    #[inline(always)]
+    fn fill_in<const AVX: bool>(&mut self, slots: &[&AgentObs; SMALL_ROOM], n: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if AVX {
+            // SAFETY: `AVX` is true only in the build of [`decide_parts_avx`], which is
+            // called only on CPUs with AVX, the one feature the callee is compiled for.
+            match n / 4 {
+                0 => unsafe { self.fill_avx::<4>(slots) },
+                1 => unsafe { self.fill_avx::<8>(slots) },
+                2 => unsafe { self.fill_avx::<12>(slots) },
+                _ => unsafe { self.fill_avx::<16>(slots) },
+            }
+            return;
+        }
+        self.fill(slots, n);
+    }
+
+    /// [`Self::fill_fixed`] with AVX: the fields stored as an `(x, y)` pair in
+    /// [`AgentObs`] (position, velocity, noise mean, and the noise covariance's columns)
+    /// are read two at a time and transposed four slots at a time, `[A.x A.y C.x C.y]`
+    /// and `[B.x B.y D.x D.y]` interleaved into `[A.x B.x C.x D.x]` and `[A.y B.y C.y
+    /// D.y]`: eight loads and stores of two values each become four loads, two
+    /// shuffles and two stores. The same values land in the same slots.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    #[inline]
+    fn fill_avx<const S: usize>(&mut self, slots: &[&AgentObs; SMALL_ROOM]) {
+        use std::arch::x86_64::{
+            _mm_loadu_pd, _mm256_castpd128_pd256, _mm256_insertf128_pd, _mm256_storeu_pd,
+            _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+        };
+        // The (x, y) pair of field `$get` (a slice of at least two f64) of slots g..g+4,
+        // as the vectors of its x and of its y.
+        macro_rules! pair {
+            ($g:expr, $a:ident => $get:expr) => {{
+                let load = |k: usize| {
+                    let $a: &AgentObs = slots[$g + k];
+                    let two: &[f64] = $get;
+                    let two = &two[..2];
+                    // SAFETY: `two` holds two f64, what the 128-bit load reads.
+                    unsafe { _mm_loadu_pd(two.as_ptr()) }
+                };
+                let ac = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(load(0)), load(2));
+                let bd = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(load(1)), load(3));
+                (_mm256_unpacklo_pd(ac, bd), _mm256_unpackhi_pd(ac, bd))
+            }};
+        }
+        macro_rules! store {
+            ($dst:ident, $g:expr, $v:expr) => {{
+                let four = &mut self.$dst[$g..$g + 4];
+                // SAFETY: `four` holds four f64, what the 256-bit store writes.
+                unsafe { _mm256_storeu_pd(four.as_mut_ptr(), $v) };
+            }};
+        }
+        let mut g = 0;
+        while g < S {
+            let (px, py) = pair!(g, a => a.position.as_slice());
+            store!(px, g, px);
+            store!(py, g, py);
+            let (vx, vy) = pair!(g, a => a.velocity.as_slice());
+            store!(vx, g, vx);
+            store!(vy, g, vy);
+            let (mx, my) = pair!(g, a => a.spec.noise_mean.as_slice());
+            store!(mx, g, mx);
+            store!(my, g, my);
+            // Column-major: (0, 0), (1, 0), then (0, 1), (1, 1).
+            let (sxx, _) = pair!(g, a => &a.spec.noise_cov.as_slice()[0..2]);
+            store!(sxx, g, sxx);
+            let (sxy, syy) = pair!(g, a => &a.spec.noise_cov.as_slice()[2..4]);
+            store!(sxy, g, sxy);
+            store!(syy, g, syy);
+            g += 4;
+        }
+        for (dst, a) in self.rho[..S].iter_mut().zip(&slots[..S]) {
+            *dst = a.spec.radius;
+        }
+        for (dst, a) in self.gamma[..S].iter_mut().zip(&slots[..S]) {
+            *dst = a.spec.gamma;
+        }
+        for (dst, a) in self.gamma2[..S].iter_mut().zip(&slots[..S]) {
+            *dst = gamma2_or_zero(a.spec.dynamics);
+        }
+    }
+
     /// The inputs of the pair `(a, b)`, as [`Flat::pair`] computes them.
     #[inline(always)]
     fn pair(&self, a: usize, b: usize) -> PairInputs {
@@ -950,7 +1035,11 @@ fn constraints_into<const AVX: bool>(
         None => ws.visible.extend(0..agents.len()),
     }
     let n = ws.visible.len();
-    let me_v = ws.visible.iter().position(|&k| k == me).unwrap_or_default();
+    let me_v = match params.sensing_range {
+        // Everyone visible: `visible` is 0..n, and `me` is its own place.
+        None => me,
+        Some(_) => ws.visible.iter().position(|&k| k == me).unwrap_or_default(),
+    };
     let reach = params.interaction_range();
     let reach2 = reach * reach;
     let consts = (params.k_alpha(), params.c, reach2);
@@ -966,7 +1055,7 @@ fn constraints_into<const AVX: bool>(
         // The visible agents' references first: the fill's twelve passes then read
         // them from one small array, not each through `visible` and a bounds check.
         let slots = slots_of(ws.visible.iter().map(|&k| &agents[k]));
-        ws.small.fill(&slots, n);
+        ws.small.fill_in::<AVX>(&slots, n);
         small_losses_in::<AVX>(
             &ws.small,
             n,
@@ -1468,6 +1557,29 @@ mod tests {
                 let (a, b) = (run_small(&s, n, me, consts, plain), run_small(&s, n, me, consts, avx));
                 for q in 0..4 {
                     prop_assert_eq!(bits(&a[q][..n]), bits(&b[q][..n]), "output {}", q);
+                }
+            }
+        }
+
+        /// The AVX fill puts the plain fill's values in every slot the pair loop reads
+        /// (where the CPU has AVX), the padding's included.
+        #[test]
+        fn the_avx_fill_equals_the_plain_one_slot_for_slot(agents in scene_agents()) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx") {
+                let slots = slots_of(&agents);
+                let n = agents.len();
+                let (mut plain, mut avx) = (Small::default(), Small::default());
+                plain.fill(&slots, n);
+                avx.fill_in::<true>(&slots, n);
+                let fields = |s: &Small| {
+                    [
+                        s.px, s.py, s.vx, s.vy, s.mx, s.my, s.sxx, s.sxy, s.syy, s.rho,
+                        s.gamma, s.gamma2,
+                    ]
+                };
+                for (f, (a, b)) in fields(&plain).iter().zip(fields(&avx).iter()).enumerate() {
+                    prop_assert_eq!(bits(a), bits(b), "field {}", f);
                 }
             }
         }
