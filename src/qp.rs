@@ -230,16 +230,14 @@ pub fn solve_exact_unit(target: Vec2, unit: &[HalfPlane], bx: Bounds) -> Option<
     }
     let mut u = bx.clamp_not_nan(target);
     for (i, row) in unit.iter().enumerate() {
-        if row.a == Vec2::zeros() {
-            // 0 . u <= b: either always true or never.
-            if row.b < -FEAS_TOL {
-                return None;
-            }
-            continue;
-        }
         let (n, beta) = (row.a, row.b);
         if n.dot(&u) <= beta + FEAS_TOL {
             continue;
+        }
+        if n == Vec2::zeros() {
+            // 0 . u <= b never holds (b < -FEAS_TOL): no point satisfies the row. (One
+            // that always holds passed the test above, as 0 <= b + FEAS_TOL.)
+            return None;
         }
         u = on_line(target, &unit[..i], bx, n, beta)?;
     }
@@ -267,6 +265,8 @@ fn in_box(bx: &Bounds, p: Vec2, dir: Vec2, t: f64) -> bool {
 
 /// The optimum on the line `n . u = beta` (`n` a unit normal) of `|u - target|^2` under
 /// the normalized rows `prev` and the box, or `None` when they leave no point of it.
+/// A zero row of `prev` has `b >= -FEAS_TOL` ([`solve_exact_unit`] has returned `None`
+/// for any other before it gets here).
 ///
 /// `u = p + t dir` with `p = n beta`, `dir` along the line, and `t` the free optimum
 /// `dir . (target - p)` clamped to the interval of `t` that the rows and the box allow.
@@ -284,10 +284,9 @@ fn on_line(target: Vec2, prev: &[HalfPlane], bx: Bounds, n: Vec2, beta: f64) -> 
         }
     }
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    // A zero row among `prev` needs no case of its own: it passed the solver's test,
+    // so its `b >= -FEAS_TOL`, and with `rate = 0` the test below lets it pass again.
     for prev in prev {
-        if prev.a == Vec2::zeros() {
-            continue;
-        }
         let slack = prev.b - prev.a.dot(&p);
         let rate = prev.a.dot(&dir);
         if rate.abs() < TINY {

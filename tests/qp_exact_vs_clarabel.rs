@@ -124,3 +124,38 @@ fn exact_solver_rejects_non_finite_input_instead_of_panicking() {
     assert_eq!(solve_exact(Vec2::zeros(), &rows, 1.0), None);
     assert_eq!(solve_exact(Vec2::new(f64::INFINITY, 0.0), &[], 1.0), None);
 }
+
+/// A zero row `0 . u <= b` holds everywhere or nowhere: with every zero row's `b >= 0`
+/// the answer is the answer without them, to the bit, wherever they stand among the
+/// other rows (before and after violated ones, so that the line searches meet them
+/// too); with one `b < 0` (beyond the solver's 1e-9 tolerance) there is none.
+#[test]
+fn zero_rows_are_ignored_when_they_hold_and_make_the_problem_infeasible_when_not() {
+    let mut rng = StdRng::seed_from_u64(20261225);
+    let zero = |b: f64| HalfPlane {
+        a: Vec2::zeros(),
+        b,
+    };
+    for case in 0..2_000 {
+        let (target, rows, u_max) = random_problem(&mut rng);
+        let plain = solve_exact(target, &rows, u_max);
+        let mut with_zeros = rows.clone();
+        for _ in 0..rng.random_range(1..4) {
+            let at = rng.random_range(0..=with_zeros.len());
+            with_zeros.insert(at, zero(rng.random_range(0.0..1.0)));
+        }
+        let bits = |u: Option<Vec2>| u.map(|u| (u.x.to_bits(), u.y.to_bits()));
+        assert_eq!(
+            bits(solve_exact(target, &with_zeros, u_max)),
+            bits(plain),
+            "case {case}: zero rows that hold changed the answer"
+        );
+        let at = rng.random_range(0..=with_zeros.len());
+        with_zeros.insert(at, zero(-rng.random_range(1e-6..1.0)));
+        assert_eq!(
+            solve_exact(target, &with_zeros, u_max),
+            None,
+            "case {case}: a zero row that never holds left an answer"
+        );
+    }
+}
