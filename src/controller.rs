@@ -9,8 +9,8 @@
 //! agent node all call.
 
 use crate::model::{
-    AgentObs, AgentSpec, Decision, Dynamics, Mat2, MethodParams, Mission, NeighbourShare,
-    Neighbours, QpStatus, Relaxation, Split, Task, Vec2,
+    AgentObs, AgentSpec, Decision, Dynamics, INLINE_NEIGHBOURS, Mat2, MethodParams, Mission,
+    NeighbourShare, Neighbours, QpStatus, Relaxation, Split, Task, Vec2,
 };
 use crate::qp::{self, Bounds, ClarabelOutcome, HalfPlane, QpProblem, command_box};
 use crate::risk::{self, PairInputs, pair_scalars, pair_terms};
@@ -1134,9 +1134,11 @@ fn neighbour_rows(
     let n = visible.len();
     let risk_me = risks[me_v];
     neighbours.clear();
-    neighbours.reserve(n.saturating_sub(1));
-    rows.reserve(n.saturating_sub(1));
-    row_bounds.reserve(n.saturating_sub(1));
+    // One allocation for a list past the inline room (else it would grow by doubling);
+    // the workspace's rows keep their room from one decision to the next.
+    if n.saturating_sub(1) > INLINE_NEIGHBOURS {
+        neighbours.reserve(n - 1);
+    }
     for k in 0..n {
         if k == me_v {
             continue;
