@@ -59,8 +59,8 @@ impl Bounds {
     }
 
     /// [`Self::clamp`] for a `v` that is not NaN (the exact solver's points): the same
-    /// answer, to the bit (zeros' signs included), by two comparisons per axis, without
-    /// the NaN handling of `f64::max`/`f64::min` (a NaN would pass through).
+    /// answer ([`clamp_not_nan`]) by two comparisons per axis, without the NaN handling
+    /// of `f64::max`/`f64::min` (a NaN would pass through).
     #[inline(always)]
     pub(crate) fn clamp_not_nan(&self, v: Vec2) -> Vec2 {
         Vec2::new(
@@ -81,9 +81,11 @@ impl Bounds {
 }
 
 /// `x.max(lo).min(hi)` for an `x` that is not NaN, by comparisons (`maxsd`/`minsd` on
-/// x86-64): `lo` when `lo > x`, then `hi` when `hi < x`, else `x`, which is what
-/// `f64::max` and `f64::min` give for such an `x`, zeros' signs included. (For `lo <= hi`
-/// it is also `x.clamp(lo, hi)`.)
+/// x86-64): `lo` when `lo > x`, then `hi` when `hi < x`, else `x`. That is what
+/// `f64::max` and `f64::min` give for such an `x` but for two zeros of opposite signs,
+/// where Rust lets them return either (here: `x`'s, as the x86-64 build of
+/// `f64::max`/`min` did; every scenario's run summary came out byte-identical). For
+/// `lo <= hi` it is also `x.clamp(lo, hi)`.
 #[inline(always)]
 pub(crate) fn clamp_not_nan(x: f64, lo: f64, hi: f64) -> f64 {
     let x = if lo > x { lo } else { x };
