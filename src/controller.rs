@@ -133,15 +133,28 @@ impl Small {
     /// Fills the slots from `slots` (the `n` visible agents, then [`PAD`]) up to the
     /// first multiple of four past `n`, so that every slot the lanes of [`lane_pairs`]
     /// read (up to slot `n`) holds a visible agent or the pad, with one of four fills of
-    /// a fixed number of slots ([`Self::fill_fixed`]).
+    /// a fixed number of slots ([`Self::fill_fixed`]; [`Self::fill_avx`] when `AVX`).
     #[inline(always)]
-    fn fill(&mut self, slots: &[&AgentObs; SMALL_ROOM], n: usize) {
+    fn fill_in<const AVX: bool>(&mut self, slots: &[&AgentObs; SMALL_ROOM], n: usize) {
         match n / 4 {
-            0 => self.fill_fixed::<4>(slots),
-            1 => self.fill_fixed::<8>(slots),
-            2 => self.fill_fixed::<12>(slots),
-            _ => self.fill_fixed::<16>(slots),
+            0 => self.fill_fixed_in::<4, AVX>(slots),
+            1 => self.fill_fixed_in::<8, AVX>(slots),
+            2 => self.fill_fixed_in::<12, AVX>(slots),
+            _ => self.fill_fixed_in::<16, AVX>(slots),
         }
+    }
+
+    /// The first `S` slots: [`Self::fill_avx`] when `AVX`, else [`Self::fill_fixed`].
+    #[inline(always)]
+    fn fill_fixed_in<const S: usize, const AVX: bool>(&mut self, slots: &[&AgentObs; SMALL_ROOM]) {
+        #[cfg(target_arch = "x86_64")]
+        if AVX {
+            // SAFETY: `AVX` is true only in the build of [`decide_parts_avx`], which is
+            // called only on CPUs with AVX, the one feature the callee is compiled for.
+            unsafe { self.fill_avx::<S>(slots) };
+            return;
+        }
+        self.fill_fixed::<S>(slots);
     }
 
     /// The first `S` slots from `slots`, one field at a time: the stores of one array are
@@ -167,27 +180,22 @@ impl Small {
         field!(sxx, |a: &AgentObs| a.spec.noise_cov[(0, 0)]);
         field!(sxy, |a: &AgentObs| a.spec.noise_cov[(0, 1)]);
         field!(syy, |a: &AgentObs| a.spec.noise_cov[(1, 1)]);
-        field!(rho, |a: &AgentObs| a.spec.radius);
-        field!(gamma, |a: &AgentObs| a.spec.gamma);
-        field!(gamma2, |a: &AgentObs| gamma2_or_zero(a.spec.dynamics));
+        self.fill_scalars::<S>(slots);
     }
 
-    /// [`Self::fill`], compiled for AVX when `AVX` ([`Self::fill_avx`]).
+    /// The fields of the first `S` slots that are single values in [`AgentObs`] (radius,
+    /// gain, `gamma2`), one field at a time: the part both fills share.
     #[inline(always)]
-    fn fill_in<const AVX: bool>(&mut self, slots: &[&AgentObs; SMALL_ROOM], n: usize) {
-        #[cfg(target_arch = "x86_64")]
-        if AVX {
-            // SAFETY: `AVX` is true only in the build of [`decide_parts_avx`], which is
-            // called only on CPUs with AVX, the one feature the callee is compiled for.
-            match n / 4 {
-                0 => unsafe { self.fill_avx::<4>(slots) },
-                1 => unsafe { self.fill_avx::<8>(slots) },
-                2 => unsafe { self.fill_avx::<12>(slots) },
-                _ => unsafe { self.fill_avx::<16>(slots) },
-            }
-            return;
+    fn fill_scalars<const S: usize>(&mut self, slots: &[&AgentObs; SMALL_ROOM]) {
+        for (dst, a) in self.rho[..S].iter_mut().zip(&slots[..S]) {
+            *dst = a.spec.radius;
         }
-        self.fill(slots, n);
+        for (dst, a) in self.gamma[..S].iter_mut().zip(&slots[..S]) {
+            *dst = a.spec.gamma;
+        }
+        for (dst, a) in self.gamma2[..S].iter_mut().zip(&slots[..S]) {
+            *dst = gamma2_or_zero(a.spec.dynamics);
+        }
     }
 
     /// [`Self::fill_fixed`] with AVX: the fields stored as an `(x, y)` pair in
@@ -246,15 +254,7 @@ impl Small {
             store!(syy, g, syy);
             g += 4;
         }
-        for (dst, a) in self.rho[..S].iter_mut().zip(&slots[..S]) {
-            *dst = a.spec.radius;
-        }
-        for (dst, a) in self.gamma[..S].iter_mut().zip(&slots[..S]) {
-            *dst = a.spec.gamma;
-        }
-        for (dst, a) in self.gamma2[..S].iter_mut().zip(&slots[..S]) {
-            *dst = gamma2_or_zero(a.spec.dynamics);
-        }
+        self.fill_scalars::<S>(slots);
     }
 
     /// The inputs of the pair `(a, b)`, as [`Flat::pair`] computes them.
@@ -1412,7 +1412,7 @@ mod tests {
     fn small_scene() -> impl Strategy<Value = (Small, usize)> {
         scene_agents().prop_map(|agents| {
             let mut s = Small::default();
-            s.fill(&slots_of(&agents), agents.len());
+            s.fill_in::<false>(&slots_of(&agents), agents.len());
             (s, agents.len())
         })
     }
@@ -1572,7 +1572,7 @@ mod tests {
                 let slots = slots_of(&agents);
                 let n = agents.len();
                 let (mut plain, mut avx) = (Small::default(), Small::default());
-                plain.fill(&slots, n);
+                plain.fill_in::<false>(&slots, n);
                 avx.fill_in::<true>(&slots, n);
                 let fields = |s: &Small| {
                     [
