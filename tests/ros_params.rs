@@ -490,6 +490,23 @@ fn a_live_bag_alone_recomputes_its_summary_and_every_published_decision() {
     );
 }
 
+/// Two nodes, each in a DDS participant of its own (loopback discovery) and with its
+/// spinner running: what the tests of ros2-client's matching below start from.
+fn two_spun_nodes(
+    first: (&str, NodeOptions),
+    second: (&str, NodeOptions),
+) -> [(ros2_client::Context, Node, tokio::task::JoinHandle<()>); 2] {
+    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
+    [first, second].map(|(name, options)| {
+        let context = ros::make_context(&cfg, 2).expect("context");
+        let mut node = context
+            .new_node(ros::node_name(name).expect("name"), options)
+            .expect("node");
+        let spinner = ros::spawn_spinner(&mut node).expect("spinner");
+        (context, node, spinner)
+    })
+}
+
 /// A wait for a match (`Subscription::wait_for_publisher`, and so `Client::
 /// wait_for_service`, which this file's parameter calls use) resolves once the match
 /// is made even when the event announcing it was dropped: ros2-client's Spinner sends
@@ -504,19 +521,10 @@ fn a_live_bag_alone_recomputes_its_summary_and_every_published_decision() {
 async fn wait_survives_a_burst_inside() {
     use riskshare::msgs::Clock;
     use ros2_client::MessageTypeName;
-    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
-    let (here, there) = (
-        ros::make_context(&cfg, 2).expect("context"),
-        ros::make_context(&cfg, 2).expect("context"),
+    let [(_here, mut a, _spin_a), (_there, mut b, _spin_b)] = two_spun_nodes(
+        ("burst_a", NodeOptions::new()),
+        ("burst_b", NodeOptions::new()),
     );
-    let mut a = here
-        .new_node(ros::node_name("burst_a").expect("name"), NodeOptions::new())
-        .expect("node a");
-    let _spin_a = ros::spawn_spinner(&mut a).expect("spinner a");
-    let mut b = there
-        .new_node(ros::node_name("burst_b").expect("name"), NodeOptions::new())
-        .expect("node b");
-    let _spin_b = ros::spawn_spinner(&mut b).expect("spinner b");
     let ty = || MessageTypeName::new("rosgraph_msgs", "Clock");
     let qos = MessageKind::Odom.dds_qos();
     let topic = |n: &mut Node, name: &str| {
@@ -600,25 +608,16 @@ fn a_wait_for_a_match_resolves_though_a_burst_of_events_dropped_its_own() {
 /// second later, after the server has answered.
 async fn late_reader_inside() {
     use ros2_client::MessageTypeName;
-    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
-    let (here, there) = (
-        ros::make_context(&cfg, 2).expect("context"),
-        ros::make_context(&cfg, 2).expect("context"),
-    );
-    let mut server = here
-        .new_node(
-            ros::node_name("late_reply_server").expect("name"),
+    let [
+        (_here, _server, _spin_server),
+        (there, mut client, _spin_client),
+    ] = two_spun_nodes(
+        (
+            "late_reply_server",
             NodeOptions::new().declare_parameter("answer", ParameterValue::Integer(42)),
-        )
-        .expect("server node");
-    let _spin_server = ros::spawn_spinner(&mut server).expect("server spinner");
-    let mut client = there
-        .new_node(
-            ros::node_name("late_reply_client").expect("name"),
-            NodeOptions::new(),
-        )
-        .expect("client node");
-    let _spin_client = ros::spawn_spinner(&mut client).expect("client spinner");
+        ),
+        ("late_reply_client", NodeOptions::new()),
+    );
     // The QoS of ros2-client's parameter services (reliable, volatile, keep last 1).
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let topic = |dds_name: &str, ty: &str| {
