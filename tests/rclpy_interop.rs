@@ -1,10 +1,11 @@
 //! Interop with real ROS 2 rclpy (rmw_fastrtps_cpp, Fast DDS 3.2): every riskshare topic
 //! echoed by rclpy with the types it is announced with, rclpy's graph complete (every
 //! node by name, one type per topic, `/clock` included), parameters listed, set and
-//! refused, in lockstep and realtime, with `lo`'s MULTICAST flag on and off; and rclpy
-//! launched together with the riskshare processes, and already running when they
-//! start, 20 times each, with no incomplete graph (each of those runs ends as soon as the
-//! graph is complete and every topic has delivered a message). Each configuration runs
+//! refused, in lockstep (every odometry sample of the run, from step 0) and realtime,
+//! with `lo`'s MULTICAST flag on and off; and rclpy launched together with the riskshare
+//! processes, and already running when they start, 20 times each, with no incomplete
+//! graph (each of those runs ends as soon as the graph is complete and every topic has
+//! delivered a message). Each configuration runs
 //! `tests/interop/run_rclpy_check.sh`, which puts every process in a private network
 //! namespace with only loopback.
 //!
@@ -163,11 +164,21 @@ fn rclpy_receives_the_realtime_fan_out_and_sets_parameters_with_loopback_multica
 }
 
 #[test]
-fn rclpy_echoes_a_lockstep_run_with_and_without_loopback_multicast() {
+fn rclpy_echoes_a_lockstep_run_and_gets_every_odometry_sample_with_and_without_loopback_multicast()
+{
     for mc in ["off", "on"] {
         let (runs, _) = run_check(&["--mode", "lockstep", "--multicast", mc, "--runs", "1"]);
-        if let Some(run) = runs.first() {
-            assert_full_echo(run);
+        let Some(run) = runs.first() else { return };
+        assert_full_echo(run);
+        // `--wait-subscribers 1` holds step 0 until rclpy's reliable odometry readers
+        // have matched the simulator's writers too (acknowledged them), so not one step
+        // is lost: a match on the simulator's side alone let rclpy miss the first
+        // steps, or a topic's whole run.
+        let steps = run["sim_steps"].as_u64().unwrap_or(0);
+        assert!(steps > 0, "the simulator wrote no --stats: {run}");
+        for k in 0..6 {
+            let n = run["check"]["counts"][format!("odom:agent_{k}")].as_u64();
+            assert_eq!(n, Some(steps), "/agent_{k}/odom, multicast {mc}: {run}");
         }
     }
 }

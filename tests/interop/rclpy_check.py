@@ -120,7 +120,10 @@ def main() -> int:
 
         return check
 
-    reliable = QoSProfile(depth=10)
+    # Deep enough for a whole lockstep run (152 steps of swap6, published in about half
+    # a second): the callbacks of one Python thread can fall behind that burst, and a
+    # shallower history would drop the oldest samples unseen.
+    reliable = QoSProfile(depth=1000)
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
     subs = []

@@ -88,7 +88,7 @@ for run in $(seq 1 "$runs"); do
   pids=()
   extra=()
   [[ $params == 1 && $run == 1 ]] && extra+=(--params agent_0)
-  rm -f "$work/ready"
+  rm -f "$work/ready" "$work/sim_stats.json"
   capture=
   if [[ -n "${RISKSHARE_CAPTURE_DIR:-}" ]]; then
     tcpdump -i lo -s 0 -U -w "$work/run.pcap" 2>/dev/null &
@@ -111,12 +111,14 @@ for run in $(seq 1 "$runs"); do
       --graph-timeout 15 --ready-file "$work/ready" >"$work/check.json" 2>"$work/check.log" &
     check=$!
     # The lockstep run lasts well under a second and `--wait-subscribers` gates only the
-    # odometry: every rclpy reader (the best-effort /clock one too) exists before any
-    # riskshare participant does, so each of them matches rclpy's readers as it
-    # discovers rclpy's participant, not partway through the run.
+    # odometry (until rclpy's readers have acknowledged the simulator's writers): every
+    # rclpy reader (the best-effort /clock one too) exists before any riskshare
+    # participant does, so each of them matches rclpy's readers as it discovers rclpy's
+    # participant, not partway through the run. The simulator's --stats give the steps
+    # it published, which rclpy must all have received on every odometry topic.
     wait_ready
     "$bin/riskshare-sim" --scenario "$scn" --mode lockstep --wait-subscribers 1 \
-      --discovery-timeout 20 >/dev/null 2>"$work/sim.log" &
+      --discovery-timeout 20 --stats "$work/sim_stats.json" >/dev/null 2>"$work/sim.log" &
     pids+=($!)
   fi
   for k in 0 1 2 3 4 5; do
@@ -128,7 +130,10 @@ for run in $(seq 1 "$runs"); do
   wait "$check" || rc=$?
   line="$(tail -n 1 "$work/check.json" 2>/dev/null || true)"
   [[ -n "$line" ]] || line='{"ok": false, "problems": ["no report"]}'
-  echo "{\"run\": $run, \"mode\": \"$mode\", \"multicast\": \"$multicast\", \"check\": $line}"
+  # Lockstep: the steps the simulator published (its --stats), each one odometry sample
+  # per agent; `null` when it wrote none.
+  steps="$(sed -n 's/^ *"steps": *\([0-9][0-9]*\).*$/\1/p' "$work/sim_stats.json" 2>/dev/null | head -n 1)"
+  echo "{\"run\": $run, \"mode\": \"$mode\", \"multicast\": \"$multicast\", \"sim_steps\": ${steps:-null}, \"check\": $line}"
   if [[ $rc != 0 ]]; then
     failed=$((failed + 1))
     grep -q "graph never complete" <<<"$line" && incomplete=$((incomplete + 1))

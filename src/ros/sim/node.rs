@@ -170,6 +170,12 @@ async fn open_dds(
         SimMode::Lockstep => kind.dds_qos(),
         SimMode::Realtime => kind.dds_qos().reliability_best_effort(),
     };
+    // `/clock` before the odometry: a participant processes our endpoints' announcements
+    // in order (ours reach it in order, vendor/README.md's fifth RustDDS change), so a
+    // subscriber whose odometry readers have matched our writers (what the discovery
+    // wait checks) has matched this best-effort writer too, though nothing can confirm
+    // that of a best-effort reader itself.
+    let clock = ros::create_publisher::<Clock>(&mut node, "", MessageKind::Clock)?;
     let (tx, rx) = mpsc::unbounded_channel::<Event>();
     let mut tasks = Vec::new();
     let mut odom = Vec::with_capacity(names.len());
@@ -252,7 +258,6 @@ async fn open_dds(
         ));
     }
     drop(tx);
-    let clock = ros::create_publisher::<Clock>(&mut node, "", MessageKind::Clock)?;
     let applied_pubs = names
         .iter()
         .zip(accel)
@@ -284,26 +289,34 @@ async fn open_dds(
 
 impl Sim {
     /// Why discovery did not complete for the agents `waited` within `timeout_s`: who
-    /// published no spec, or whose readers and writers were not matched.
-    fn discovery_failure(&self, waited: &[usize], timeout_s: f64) -> anyhow::Error {
+    /// published no spec, or whose readers and writers were not matched. `extra` is
+    /// `--wait-subscribers`: the subscribers beyond the agents each odometry topic needed.
+    fn discovery_failure(&self, waited: &[usize], extra: usize, timeout_s: f64) -> anyhow::Error {
         let n_wait = waited.len();
+        let need = n_wait + extra;
         let missing: Vec<&str> = waited
             .iter()
             .filter(|&&j| !self.core.discovered(j))
             .map(|&j| self.core.names[j].as_str())
             .collect();
         if missing.is_empty() {
-            let counts: Vec<usize> = self
+            // Per odometry topic: (readers we matched, of them known to have matched us).
+            let counts: Vec<(usize, usize)> = self
                 .dds
                 .odom
                 .iter()
-                .map(|p| p.get_subscription_count(&self.dds.node))
+                .map(|p| {
+                    (
+                        p.get_subscription_count(&self.dds.node),
+                        p.confirmed_subscription_count(),
+                    )
+                })
                 .collect();
-            let lagging: Vec<&str> = counts
+            let lagging: Vec<String> = counts
                 .iter()
                 .zip(&self.core.names)
-                .filter(|(c, _)| **c < n_wait)
-                .map(|(_, n)| n.as_str())
+                .filter(|((_, confirmed), _)| *confirmed < need)
+                .map(|((matched, confirmed), n)| format!("{n} {confirmed}/{matched}"))
                 .collect();
             let writers_missing: Vec<String> = waited
                 .iter()
@@ -323,11 +336,12 @@ impl Sim {
                 .collect();
             return anyhow::anyhow!(
                 "every agent published its spec, but discovery did not complete within {} s: \
-                     odometry readers matched per topic min {}, max {}, needed {n_wait} (lagging: \
-                     {}); agent writers not discovered: {}",
+                     odometry readers that have matched our writers too, per topic min {}, max \
+                     {}, needed {need} ({n_wait} agents + {extra} --wait-subscribers; lagging, \
+                     as confirmed/matched: {}); agent writers not discovered: {}",
                 timeout_s,
-                counts.iter().min().copied().unwrap_or(0),
-                counts.iter().max().copied().unwrap_or(0),
+                counts.iter().map(|c| c.1).min().unwrap_or(0),
+                counts.iter().map(|c| c.1).max().unwrap_or(0),
                 if lagging.is_empty() {
                     "none".to_string()
                 } else {
@@ -399,7 +413,12 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
 
     // Discovery: every waited-for agent's spec, and its odometry readers matched with
     // our writers (else step 0 could be published before anyone listens), and as many
-    // other subscribers on every odometry topic as `--wait-subscribers` asks for.
+    // other subscribers on every odometry topic as `--wait-subscribers` asks for. A
+    // reader counts once it has matched our writer too (`confirmed_subscription_count`:
+    // a reliable reader once it has acknowledged): our side matching a reader means
+    // only that its announcement reached us, and one whose participant has not yet
+    // processed ours drops what we publish (rclpy lost whole lockstep runs of some
+    // odometry topics that way, a run lasting half a second).
     let n_wait = waited.len();
     let deadline = Instant::now() + Duration::from_secs_f64(args.discovery_timeout);
     tracing::info!(
@@ -410,7 +429,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let discovered = tokio::select! {
         r = sim.pump_until(deadline, Some(DISCOVERY_POLL), |s| {
             waited.iter().all(|&j| s.core.discovered(j))
-                && s.dds.odom.iter().all(|p| p.get_subscription_count(&s.dds.node) >= n_wait + args.wait_subscribers)
+                && s.dds.odom.iter().all(|p| p.confirmed_subscription_count() >= n_wait + args.wait_subscribers)
                 && waited.iter().all(|&j| {
                     s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::commands(s.core.is_accel(j)).0)) >= 1
                         && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::Risk)) >= 1
@@ -422,7 +441,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
         }
     };
     if !discovered {
-        return Err(sim.discovery_failure(&waited, args.discovery_timeout));
+        return Err(sim.discovery_failure(&waited, args.wait_subscribers, args.discovery_timeout));
     }
     tracing::info!("all agents discovered; starting");
 

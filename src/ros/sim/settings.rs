@@ -103,7 +103,9 @@ pub struct SimArgs {
     /// Subscribers beyond the agents to wait for on every odometry topic before step 0:
     /// start `ros2 bag record`, Foxglove or an rclpy tool first and give their number,
     /// so that a lockstep run (which can be over in a fraction of a second) does not
-    /// begin before they listen.
+    /// begin before they listen. A subscriber counts once it has matched the
+    /// simulator's writer too: a reliable one once it has acknowledged, a best-effort one
+    /// (which never answers) from its match.
     #[arg(long, default_value_t = 0)]
     pub wait_subscribers: usize,
     /// DDS discovery range (default: loopback, or ROS_AUTOMATIC_DISCOVERY_RANGE).
