@@ -60,7 +60,9 @@ pub struct ReplayArgs {
     /// Do not publish `/clock`.
     #[arg(long)]
     pub no_clock: bool,
-    /// Before playing, wait until each of these topics has a matched subscriber.
+    /// Before playing, wait until each of these topics has a subscriber that has matched
+    /// the replay's publisher too (a reliable one once it has acknowledged, a best-effort
+    /// one from its match), so that it gets the first message.
     #[arg(long, num_args = 1.., value_name = "TOPIC")]
     pub wait_for: Vec<String>,
     /// Seconds `--wait-for` waits at most before giving up with an error.
@@ -344,17 +346,20 @@ impl AnyPublisher {
         }
     }
 
-    fn subscription_count(&self, node: &Node) -> usize {
+    /// Subscribers that have matched this publisher too (a reliable one once it has
+    /// acknowledged, a best-effort one from its match): those that get what is
+    /// published now.
+    fn subscription_count(&self) -> usize {
         match self {
-            AnyPublisher::Clock(p) => p.get_subscription_count(node),
-            AnyPublisher::Odometry(p) => p.get_subscription_count(node),
-            AnyPublisher::TwistStamped(p) => p.get_subscription_count(node),
-            AnyPublisher::AccelStamped(p) => p.get_subscription_count(node),
-            AnyPublisher::AgentSpec(p) => p.get_subscription_count(node),
-            AnyPublisher::RiskState(p) => p.get_subscription_count(node),
-            AnyPublisher::ParameterEvent(p) => p.get_subscription_count(node),
-            AnyPublisher::DiagnosticArray(p) => p.get_subscription_count(node),
-            AnyPublisher::MarkerArray(p) => p.get_subscription_count(node),
+            AnyPublisher::Clock(p) => p.confirmed_subscription_count(),
+            AnyPublisher::Odometry(p) => p.confirmed_subscription_count(),
+            AnyPublisher::TwistStamped(p) => p.confirmed_subscription_count(),
+            AnyPublisher::AccelStamped(p) => p.confirmed_subscription_count(),
+            AnyPublisher::AgentSpec(p) => p.confirmed_subscription_count(),
+            AnyPublisher::RiskState(p) => p.confirmed_subscription_count(),
+            AnyPublisher::ParameterEvent(p) => p.confirmed_subscription_count(),
+            AnyPublisher::DiagnosticArray(p) => p.confirmed_subscription_count(),
+            AnyPublisher::MarkerArray(p) => p.confirmed_subscription_count(),
         }
     }
 }
@@ -496,7 +501,6 @@ pub async fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayStats> {
     let outcome = play(
         args,
         &Dds {
-            node: &node,
             publishers: &publishers,
             clock: clock.as_ref(),
         },
@@ -512,7 +516,6 @@ pub async fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayStats> {
 
 /// The DDS endpoints a replay publishes on.
 struct Dds<'a> {
-    node: &'a Node,
     publishers: &'a BTreeMap<String, AnyPublisher>,
     clock: Option<&'a AnyPublisher>,
 }
@@ -525,7 +528,7 @@ async fn play(
     per_pass: u64,
 ) -> anyhow::Result<ReplayStats> {
     let path = &args.bag;
-    let (node, publishers, clock) = (dds.node, dds.publishers, dds.clock);
+    let (publishers, clock) = (dds.publishers, dds.clock);
     let shutdown = shutdown_signal();
     tokio::pin!(shutdown);
     let mut stats = ReplayStats::default();
@@ -542,7 +545,7 @@ async fn play(
                 } else {
                     publishers.get(*t)
                 };
-                p.is_none_or(|p| p.subscription_count(node) == 0)
+                p.is_none_or(|p| p.subscription_count() == 0)
             })
             .map(String::as_str)
             .collect();

@@ -132,7 +132,10 @@ for run in $(seq 1 "$runs"); do
   [[ -n "$line" ]] || line='{"ok": false, "problems": ["no report"]}'
   # Lockstep: the steps the simulator published (its --stats), each one odometry sample
   # per agent; `null` when it wrote none.
-  steps="$(sed -n 's/^ *"steps": *\([0-9][0-9]*\).*$/\1/p' "$work/sim_stats.json" 2>/dev/null | head -n 1)"
+  steps=
+  if [[ -f "$work/sim_stats.json" ]]; then
+    steps="$(sed -n 's/^  "steps": *\([0-9][0-9]*\),*$/\1/p' "$work/sim_stats.json")"
+  fi
   echo "{\"run\": $run, \"mode\": \"$mode\", \"multicast\": \"$multicast\", \"sim_steps\": ${steps:-null}, \"check\": $line}"
   if [[ $rc != 0 ]]; then
     failed=$((failed + 1))
