@@ -684,3 +684,103 @@ fn a_parameter_response_waits_for_the_clients_reader_to_match() {
         late_reader_inside,
     );
 }
+
+/// A lockstep agent holds its answer until its command and risk writers have matched
+/// the readers of the simulator's participant (the participant of its odometry's
+/// writer). Those writers are volatile: one that matches a reader only after it wrote
+/// sends that reader a GAP for the sample, so an answer published before the match
+/// never reaches the simulator, which waits out its step timeout and counts a miss.
+/// The simulator's own wait before step 0 sees only its side of that match. Here a
+/// stand-in simulator publishes step 0 and creates its command and risk readers a
+/// second later: the answer must still reach them.
+async fn late_simulator_readers_inside() {
+    use riskshare::msgs::{Odometry, RiskStateMsg, TwistStamped};
+    let scn_path = root().join("scenarios/swap6.toml");
+    let scn = riskshare::scenario::Scenario::from_file(&scn_path).expect("swap6");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("agent_0.log");
+    let _agent = Kill(vec![
+        Command::new(bin_dir().join("riskshare-agent"))
+            .arg("--scenario")
+            .arg(&scn_path)
+            .args(["--name", "agent_0", "--mode", "lockstep"])
+            .stderr(std::fs::File::create(&log).expect("log file"))
+            .spawn()
+            .expect("start the agent"),
+    ]);
+    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
+    let context = ros::make_context(&cfg, 2).expect("context");
+    let mut node = context
+        .new_node(
+            ros::node_name("stand_in_sim").expect("name"),
+            NodeOptions::new(),
+        )
+        .expect("node");
+    let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
+    let odom: Vec<ros2_client::Publisher<Odometry>> = scn
+        .agents
+        .iter()
+        .map(|a| ros::create_publisher(&mut node, &a.name, MessageKind::Odom).expect("odom"))
+        .collect();
+    // Both sides of every odometry match, as the real simulator waits for.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !odom.iter().all(|p| p.confirmed_subscription_count() >= 1) {
+        assert!(
+            Instant::now() < deadline,
+            "agent_0's odometry readers never matched: {}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    for (a, p) in scn.agents.iter().zip(&odom) {
+        p.publish(riskshare::bag::convert::odometry(
+            &a.name,
+            0,
+            a.start,
+            riskshare::model::Vec2::zeros(),
+        ))
+        .expect("publish step 0");
+    }
+    // The agent decides step 0 in well under a second; only then do the readers exist.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let topic = |kind| ros::create_topic(&node, "agent_0", kind).expect("topic");
+    let (cmd_t, risk_t) = (topic(MessageKind::CmdVel), topic(MessageKind::Risk));
+    let cmd_sub = node
+        .create_subscription::<TwistStamped>(&cmd_t, Some(MessageKind::CmdVel.dds_qos()))
+        .expect("cmd_vel subscription");
+    let risk_sub = node
+        .create_subscription::<RiskStateMsg>(&risk_t, Some(MessageKind::Risk.dds_qos()))
+        .expect("risk subscription");
+    let (mut cmd, mut risk) = (None, None);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while (cmd.is_none() || risk.is_none()) && Instant::now() < deadline {
+        if let Ok(Some((m, _))) = cmd_sub.take() {
+            cmd = Some(m.header.stamp.to_nanos());
+        }
+        if let Ok(Some((m, _))) = risk_sub.take() {
+            risk = Some(m.header.stamp.to_nanos());
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let said = std::fs::read_to_string(&log).unwrap_or_default();
+    assert_eq!(
+        cmd,
+        Some(0),
+        "agent_0's answer to step 0 never arrived: {said}"
+    );
+    assert_eq!(
+        risk,
+        Some(0),
+        "agent_0's risk for step 0 never arrived: {said}"
+    );
+    assert!(!said.contains("answering regardless"), "{said}");
+}
+
+#[test]
+fn a_lockstep_agent_holds_its_answer_until_its_writers_have_matched_the_simulators_readers() {
+    let _serial = serial();
+    run_inside(
+        "a_lockstep_agent_holds_its_answer_until_its_writers_have_matched_the_simulators_readers",
+        late_simulator_readers_inside,
+    );
+}

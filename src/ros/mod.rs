@@ -277,6 +277,19 @@ impl CommandPublisher {
         })
     }
 
+    /// Whether this publisher has matched a subscription of the participant `peer`
+    /// belongs to (`Publisher::has_matched_subscription_of`).
+    pub fn has_matched_subscription_of(
+        &self,
+        node: &ros2_client::Node,
+        peer: ros2_client::Gid,
+    ) -> bool {
+        match self {
+            CommandPublisher::Velocity(p) => p.has_matched_subscription_of(node, peer),
+            CommandPublisher::Acceleration(p) => p.has_matched_subscription_of(node, peer),
+        }
+    }
+
     /// Publishes the command `u` (m/s or m/s^2) stamped `stamp_nanos` (the observation
     /// it answers, or the step it was applied at).
     pub fn publish(&self, stamp_nanos: u64, u: crate::model::Vec2) -> Result<(), String> {

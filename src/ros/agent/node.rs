@@ -1,6 +1,6 @@
 //! The agent node: DDS endpoints and parameters around [`super::core::AgentCore`].
 
-use super::core::AgentCore;
+use super::core::{AgentCore, Answer};
 use super::settings::{AgentArgs, AgentMode, Settings, initial_settings};
 use crate::model::{Decision, Vec2};
 use crate::msgs::{AgentSpecMsg, Odometry, ParameterEvent, RiskStateMsg, Time};
@@ -31,7 +31,8 @@ pub fn load_scenario(
 }
 
 enum Event {
-    Odom(usize, Box<Odometry>),
+    /// Agent `j`'s odometry, and the GID of the writer that sent it.
+    Odom(usize, Box<Odometry>, Gid),
     Spec(usize, AgentSpecMsg, Gid),
     BadSample(String),
 }
@@ -158,7 +159,7 @@ fn subscribe_inputs(
         tasks.push(ros::forward(
             sub,
             tx.clone(),
-            move |m, _| Event::Odom(j, Box::new(m)),
+            move |m, info| Event::Odom(j, Box::new(m), info.publisher_gid()),
             Event::BadSample,
         ));
         if !spec_topics && j != me {
@@ -333,19 +334,32 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let shutdown = shutdown_signal();
     tokio::pin!(shutdown);
     let mut answers: u64 = 0;
+    // Lockstep: the writer of our own odometry (the simulator), and the answer held
+    // until our command and risk writers have matched the readers of its participant
+    // (`AnswerHold`).
+    let mut simulator: Option<Gid> = None;
+    let mut hold = AnswerHold::default();
     let outcome: anyhow::Result<()> = loop {
         let stale_every = Duration::from_secs_f64(core.settings().stale_timeout_s);
         let now = Instant::now();
-        let tick = core
+        let mut tick = core
             .deadline()
             .unwrap_or(now + stale_every)
             .min(now + stale_every);
+        if hold.is_holding() {
+            tick = tick.min(now + ANSWER_HOLD_POLL);
+        }
         tokio::select! {
             _ = &mut shutdown => break Ok(()),
             ev = rx.recv() => match ev {
                 None => break Err(anyhow::anyhow!("all subscriptions closed")),
-                Some(Event::Odom(j, msg)) => match convert::odom_state(&msg) {
-                    Ok(st) => core.on_odom(j, st, Instant::now()),
+                Some(Event::Odom(j, msg, gid)) => match convert::odom_state(&msg) {
+                    Ok(st) => {
+                        if j == me {
+                            simulator = Some(gid);
+                        }
+                        core.on_odom(j, st, Instant::now())
+                    }
                     // Refused and counted; the agent keeps its last good sample of j
                     // (and stops when its own goes stale).
                     Err(e) => warn_rejected(&node, &mut rejects, &format!("/{}/odom", names[j]), &e),
@@ -390,7 +404,19 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             }
         }
         let now = Instant::now();
-        if let Some(ans) = core.try_answer(now) {
+        let answer = hold
+            .take()
+            .or_else(|| core.try_answer(now).map(|a| (a, now)));
+        let answer = match (answer, simulator) {
+            (Some((ans, since)), Some(sim)) if args.mode == AgentMode::Lockstep => {
+                let matched = hold.is_confirmed(sim)
+                    || (cmd_pub.has_matched_subscription_of(&node, sim)
+                        && risk_pub.has_matched_subscription_of(&node, sim));
+                hold.decide(ans, since, sim, matched, now)
+            }
+            (answer, _) => answer.map(|(ans, _)| ans),
+        };
+        if let Some(ans) = answer {
             // The command first: it is what the simulator waits for.
             if let Err(e) = cmd_pub.publish(ans.stamp_nanos, ans.decision.command) {
                 tracing::warn!("cannot publish {cmd_topic}: {e}");
@@ -407,7 +433,7 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             }
             answers += 1;
             last_stale_report = None;
-        } else {
+        } else if !hold.is_holding() {
             if let Some(stamp) = core.stale_report_stamp(now)
                 && last_stale_report.is_none_or(|t| now.duration_since(t) >= stale_every)
             {
@@ -438,6 +464,70 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     drop((cmd_pub, risk_pub, spec_pub, start_events));
     ros::close_node(node, spinner, context).await;
     outcome
+}
+
+/// How often a held answer looks again whether its writers have matched.
+const ANSWER_HOLD_POLL: Duration = Duration::from_millis(2);
+
+/// How long an answer is held at most; then it goes out regardless (with a warning),
+/// and answers to that simulator are not held again.
+pub const ANSWER_HOLD_MAX: Duration = Duration::from_secs(5);
+
+/// A lockstep answer held until the agent's command and risk writers have matched the
+/// readers of the simulator's participant. A volatile writer sends a reader it matches
+/// later a GAP for what it wrote before: an answer published before the match would
+/// never reach the simulator, which would wait out its step timeout and count a miss.
+/// The simulator's own wait (its readers have discovered our writers, and our
+/// odometry readers have acknowledged its writers) cannot see this side of the match.
+#[derive(Default)]
+struct AnswerHold {
+    held: Option<(Answer, Instant)>,
+    /// The simulator whose readers our writers are known to have matched (or for which
+    /// a hold ran out): its answers go out at once.
+    confirmed: Option<Gid>,
+}
+
+impl AnswerHold {
+    fn is_holding(&self) -> bool {
+        self.held.is_some()
+    }
+
+    fn take(&mut self) -> Option<(Answer, Instant)> {
+        self.held.take()
+    }
+
+    /// Whether answers to `sim` go out at once.
+    fn is_confirmed(&self, sim: Gid) -> bool {
+        self.confirmed == Some(sim)
+    }
+
+    /// The answer to publish now, if any: `ans` (ready since `since`) goes out when
+    /// the writers have `matched` `sim`'s readers (or did before: [`Self::is_confirmed`]),
+    /// or when it has been held for [`ANSWER_HOLD_MAX`]; otherwise it is held.
+    fn decide(
+        &mut self,
+        ans: Answer,
+        since: Instant,
+        sim: Gid,
+        matched: bool,
+        now: Instant,
+    ) -> Option<Answer> {
+        if matched {
+            self.confirmed = Some(sim);
+            return Some(ans);
+        }
+        if now.duration_since(since) >= ANSWER_HOLD_MAX {
+            tracing::warn!(
+                "the command and risk writers have not matched the simulator's readers \
+                 within {} s; answering regardless (the simulator may not receive it)",
+                ANSWER_HOLD_MAX.as_secs_f64()
+            );
+            self.confirmed = Some(sim);
+            return Some(ans);
+        }
+        self.held = Some((ans, since));
+        None
+    }
 }
 
 /// At most one warning per topic per this period about refused messages.
