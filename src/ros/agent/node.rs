@@ -409,10 +409,10 @@ pub async fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
             .or_else(|| core.try_answer(now).map(|a| (a, now)));
         let answer = match (answer, simulator) {
             (Some((ans, since)), Some(sim)) if args.mode == AgentMode::Lockstep => {
-                let matched = hold.is_confirmed(sim)
-                    || (cmd_pub.has_matched_subscription_of(&node, sim)
-                        && risk_pub.has_matched_subscription_of(&node, sim));
-                hold.decide(ans, since, sim, matched, now)
+                hold.decide(ans, since, sim, now, || {
+                    cmd_pub.has_matched_subscription_of(&node, sim)
+                        && risk_pub.has_matched_subscription_of(&node, sim)
+                })
             }
             (answer, _) => answer.map(|(ans, _)| ans),
         };
@@ -496,23 +496,18 @@ impl AnswerHold {
         self.held.take()
     }
 
-    /// Whether answers to `sim` go out at once.
-    fn is_confirmed(&self, sim: Gid) -> bool {
-        self.confirmed == Some(sim)
-    }
-
     /// The answer to publish now, if any: `ans` (ready since `since`) goes out when
-    /// the writers have `matched` `sim`'s readers (or did before: [`Self::is_confirmed`]),
-    /// or when it has been held for [`ANSWER_HOLD_MAX`]; otherwise it is held.
+    /// the writers have matched `sim`'s readers (`matched`, asked only until they have
+    /// once), or when it has been held for [`ANSWER_HOLD_MAX`]; otherwise it is held.
     fn decide(
         &mut self,
         ans: Answer,
         since: Instant,
         sim: Gid,
-        matched: bool,
         now: Instant,
+        matched: impl FnOnce() -> bool,
     ) -> Option<Answer> {
-        if matched {
+        if self.confirmed == Some(sim) || matched() {
             self.confirmed = Some(sim);
             return Some(ans);
         }

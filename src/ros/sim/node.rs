@@ -420,6 +420,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     // processed ours drops what we publish (rclpy lost whole lockstep runs of some
     // odometry topics that way, a run lasting half a second).
     let n_wait = waited.len();
+    let need_readers = n_wait + args.wait_subscribers;
     let deadline = Instant::now() + Duration::from_secs_f64(args.discovery_timeout);
     tracing::info!(
         agents = names.len(),
@@ -429,7 +430,7 @@ pub async fn run_sim(args: SimArgs, mut bag: Option<BagWriter>) -> anyhow::Resul
     let discovered = tokio::select! {
         r = sim.pump_until(deadline, Some(DISCOVERY_POLL), |s| {
             waited.iter().all(|&j| s.core.discovered(j))
-                && s.dds.odom.iter().all(|p| p.confirmed_subscription_count() >= n_wait + args.wait_subscribers)
+                && s.dds.odom.iter().all(|p| p.confirmed_subscription_count() >= need_readers)
                 && waited.iter().all(|&j| {
                     s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::commands(s.core.is_accel(j)).0)) >= 1
                         && s.dds.node.publisher_count(&ros::topic_name(&s.core.names[j], MessageKind::Risk)) >= 1
