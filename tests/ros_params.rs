@@ -490,21 +490,26 @@ fn a_live_bag_alone_recomputes_its_summary_and_every_published_decision() {
     );
 }
 
-/// Two nodes, each in a DDS participant of its own (loopback discovery) and with its
-/// spinner running: what the tests of ros2-client's matching below start from.
+/// A node in a DDS participant of its own (loopback discovery), its spinner running.
+fn spun_node(
+    name: &str,
+    options: NodeOptions,
+) -> (ros2_client::Context, Node, tokio::task::JoinHandle<()>) {
+    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
+    let context = ros::make_context(&cfg, 2).expect("context");
+    let mut node = context
+        .new_node(ros::node_name(name).expect("name"), options)
+        .expect("node");
+    let spinner = ros::spawn_spinner(&mut node).expect("spinner");
+    (context, node, spinner)
+}
+
+/// Two [`spun_node`]s: what the tests of ros2-client's matching below start from.
 fn two_spun_nodes(
     first: (&str, NodeOptions),
     second: (&str, NodeOptions),
 ) -> [(ros2_client::Context, Node, tokio::task::JoinHandle<()>); 2] {
-    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
-    [first, second].map(|(name, options)| {
-        let context = ros::make_context(&cfg, 2).expect("context");
-        let mut node = context
-            .new_node(ros::node_name(name).expect("name"), options)
-            .expect("node");
-        let spinner = ros::spawn_spinner(&mut node).expect("spinner");
-        (context, node, spinner)
-    })
+    [first, second].map(|(name, options)| spun_node(name, options))
 }
 
 /// A wait for a match (`Subscription::wait_for_publisher`, and so `Client::
@@ -708,15 +713,7 @@ async fn late_simulator_readers_inside() {
             .spawn()
             .expect("start the agent"),
     ]);
-    let cfg = RosContextConfig::from_vars(None, None, None, None).expect("config");
-    let context = ros::make_context(&cfg, 2).expect("context");
-    let mut node = context
-        .new_node(
-            ros::node_name("stand_in_sim").expect("name"),
-            NodeOptions::new(),
-        )
-        .expect("node");
-    let _spinner = ros::spawn_spinner(&mut node).expect("spinner");
+    let (_context, mut node, _spinner) = spun_node("stand_in_sim", NodeOptions::new());
     let odom: Vec<ros2_client::Publisher<Odometry>> = scn
         .agents
         .iter()
